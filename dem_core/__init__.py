@@ -1,0 +1,35 @@
+"""dem_core: a compact soft-sphere discrete element engine (numba).
+
+Spheres, fixed walls and contacts, nothing about shafts: cases are translated into these inputs
+by ``rom.dem_bridge``. Physics inputs are :class:`ContactParameters` (mass-related form) and the
+walls of :mod:`dem_core.walls`; numerical settings are :class:`Numerics`; the time step is
+derived (:func:`time_step`).
+"""
+
+from .params import (
+    MIN_STEPS_PER_COLLISION,
+    ContactParameters,
+    Numerics,
+    TimeStepError,
+    time_step,
+)
+from .simulation import ContactCount, Simulation
+from .walls import Box, ConvexPolygon, Plane, RevolvedSegment, cone, cylinder, rectangle, slide_gate
+
+__all__ = [
+    "MIN_STEPS_PER_COLLISION",
+    "Box",
+    "ContactCount",
+    "ContactParameters",
+    "ConvexPolygon",
+    "Numerics",
+    "Plane",
+    "RevolvedSegment",
+    "Simulation",
+    "TimeStepError",
+    "cone",
+    "cylinder",
+    "rectangle",
+    "slide_gate",
+    "time_step",
+]

@@ -1,0 +1,29 @@
+"""The one place where the JIT flags of every DEM kernel are set.
+
+``cache=True`` keeps compilation (10-20 s for the time loop) out of every run but the first;
+``error_model="numpy"`` drops the Python zero-division checks from the hot loops (a division by
+zero gives inf/nan like NumPy instead of raising); ``fastmath`` stays off because it gained
+0-3.5 % in the prototype (DEM_NOTES 2) and would break bitwise restart reproducibility.
+"""
+
+from __future__ import annotations
+
+import numba
+
+JIT_OPTIONS: dict[str, object] = {
+    "cache": True,
+    "nogil": True,
+    "fastmath": False,
+    "error_model": "numpy",
+    "boundscheck": False,
+}
+
+
+def jit(fn):
+    """Compile ``fn`` serially with the project's flags."""
+    return numba.njit(**JIT_OPTIONS)(fn)
+
+
+def jit_parallel(fn):
+    """Compile ``fn`` with ``parallel=True`` (``prange`` loops) and the project's flags."""
+    return numba.njit(parallel=True, **JIT_OPTIONS)(fn)

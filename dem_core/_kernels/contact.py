@@ -1,0 +1,267 @@
+"""Scalar contact helpers: one particle pair or one particle-wall pair.
+
+Everything here takes and returns scalars (tuples), never small scratch arrays: a helper that
+accumulated into an ``np.zeros(6)`` cost 10x the scalar version in the prototype (DEM_NOTES 1).
+
+Contact law (Cundall & Strack 1979, doi:10.1680/geot.1979.29.1.47; parameters in the
+mass-related form of Thornton 2015, doi:10.1007/978-3-319-18711-2):
+
+* normal: ``F_n = k_n delta - m* gamma_n v_n`` along ``n`` (not clipped at zero), with
+  ``k_n = m* kn_coef`` and ``gamma_n`` the per-mass damping rate ``gn_coef`` [1/s];
+* tangential: history ``xi += v_t dt``, projected onto the current tangent plane, trial force
+  ``F_t = -k_t xi`` with ``k_t = kappa k_n``, capped by Coulomb ``|F_t| <= mu |F_n|`` (history
+  rescaled onto the cap), no tangential dashpot;
+* rolling: constant directional torque ``tau_r = -mu_r R* |F_n| w_r / |w_r|`` with ``w_r`` the
+  relative angular velocity projected on the tangent plane (model A of Ai et al. 2011,
+  doi:10.1016/j.powtec.2010.09.030); ``mu_r`` is dimensionless.
+
+A law is a float64 array of ``LAW_SIZE`` entries: ``[kn_coef, gn_coef, kappa, mu, mu_r]``.
+"""
+
+from __future__ import annotations
+
+import math
+
+from ._jit import jit
+
+LAW_SIZE = 5
+KN, GN, KAPPA, MU, MUR = 0, 1, 2, 3, 4
+
+# Wall kinds understood by ``wall_geometry`` (see dem_core.walls for the parameter layouts).
+PLANE = 0
+POLYGON = 1
+BOX = 2
+REVOLVED = 3
+WALL_FLOATS = 32
+MAX_POLYGON_VERTICES = 8
+
+
+@jit
+def contact_force(
+    nx, ny, nz, delta, vx, vy, vz, wsx, wsy, wsz, wrx, wry, wrz, m_eff, r_eff, law, hx, hy, hz, dt
+):
+    """Force on body i and the updated history of one contact.
+
+    Parameters
+    ----------
+    nx, ny, nz : float
+        Unit normal from body j (or the wall's contact point) towards the centre of i.
+    delta : float
+        Overlap [m], positive.
+    vx, vy, vz : float
+        Relative translational velocity ``v_i - v_j`` [m/s].
+    wsx, wsy, wsz : float
+        ``r_i w_i + r_j w_j`` [m/s] (lever arms are the full radii), for the slip velocity.
+    wrx, wry, wrz : float
+        Relative angular velocity ``w_i - w_j`` [rad/s], for rolling resistance.
+    m_eff, r_eff : float
+        Reduced mass [kg] and reduced radius [m] of the pair.
+    law : ndarray, shape (LAW_SIZE,)
+        ``[kn_coef (1/s^2), gn_coef (1/s), kappa, mu, mu_r]``.
+    hx, hy, hz : float
+        Tangential history (spring elongation) [m] before this step.
+    dt : float
+        Time step [s].
+
+    Returns
+    -------
+    tuple of float
+        ``(fx, fy, fz, tx, ty, tz, rx, ry, rz, hx, hy, hz)``: force on i [N]; ``tx..tz`` the
+        friction torque on i divided by ``r_i`` [N] (multiply by ``r_i`` for i, ``r_j`` for j:
+        both get ``-r n x F_t``); ``rx..rz`` the rolling torque on i [N m] (j gets minus it);
+        the new history [m].
+    """
+    kn = m_eff * law[KN]
+    vn = vx * nx + vy * ny + vz * nz
+    fn = kn * delta - m_eff * law[GN] * vn
+    # slip velocity of the contact point: v_rel - v_n n + n x (r_i w_i + r_j w_j)
+    tvx = vx - vn * nx + (ny * wsz - nz * wsy)
+    tvy = vy - vn * ny + (nz * wsx - nx * wsz)
+    tvz = vz - vn * nz + (nx * wsy - ny * wsx)
+    hx += tvx * dt
+    hy += tvy * dt
+    hz += tvz * dt
+    hn = hx * nx + hy * ny + hz * nz
+    hx -= hn * nx
+    hy -= hn * ny
+    hz -= hn * nz
+    kt = law[KAPPA] * kn
+    ftx = -kt * hx
+    fty = -kt * hy
+    ftz = -kt * hz
+    ft2 = ftx * ftx + fty * fty + ftz * ftz
+    cap = law[MU] * fn
+    # compare squares: no root unless the contact slides (DEM_NOTES 2)
+    if ft2 > cap * cap:
+        scale = abs(cap) / math.sqrt(ft2)
+        ftx *= scale
+        fty *= scale
+        ftz *= scale
+        hx *= scale
+        hy *= scale
+        hz *= scale
+    # -n x F_t (per unit lever arm)
+    tx = -(ny * ftz - nz * fty)
+    ty = -(nz * ftx - nx * ftz)
+    tz = -(nx * fty - ny * ftx)
+    rx = 0.0
+    ry = 0.0
+    rz = 0.0
+    mur = law[MUR]
+    if mur > 0.0:
+        wn = wrx * nx + wry * ny + wrz * nz
+        px = wrx - wn * nx
+        py = wry - wn * ny
+        pz = wrz - wn * nz
+        p2 = px * px + py * py + pz * pz
+        if p2 > 0.0:
+            s = -mur * r_eff * abs(fn) / math.sqrt(p2)
+            rx = s * px
+            ry = s * py
+            rz = s * pz
+    return (fn * nx + ftx, fn * ny + fty, fn * nz + ftz, tx, ty, tz, rx, ry, rz, hx, hy, hz)
+
+
+@jit
+def _segment_closest(px, py, pz, ax, ay, az, bx, by, bz):
+    """Closest point to p on the segment a-b."""
+    ex = bx - ax
+    ey = by - ay
+    ez = bz - az
+    e2 = ex * ex + ey * ey + ez * ez
+    t = 0.0
+    if e2 > 0.0:
+        t = ((px - ax) * ex + (py - ay) * ey + (pz - az) * ez) / e2
+        t = min(1.0, max(0.0, t))
+    return ax + t * ex, ay + t * ey, az + t * ez
+
+
+@jit
+def wall_geometry(kind, wf, w, x, y, z, r):
+    """Overlap and contact normal of a sphere with wall ``w``.
+
+    Parameters
+    ----------
+    kind : int
+        PLANE, POLYGON, BOX or REVOLVED.
+    wf : ndarray, shape (n_walls, WALL_FLOATS)
+        Wall parameters [m] (layouts in ``dem_core.walls``).
+    w : int
+        Row of ``wf``.
+    x, y, z : float
+        Sphere centre [m].
+    r : float
+        Sphere radius [m] (or radius plus a search margin).
+
+    Returns
+    -------
+    tuple of float
+        ``(delta, nx, ny, nz)``: overlap [m] (``<= 0``: no contact) and the unit normal from
+        the wall's closest point to the centre. The normal is only meaningful if delta > 0.
+    """
+    if kind == PLANE:
+        nx = wf[w, 3]
+        ny = wf[w, 4]
+        nz = wf[w, 5]
+        s = (x - wf[w, 0]) * nx + (y - wf[w, 1]) * ny + (z - wf[w, 2]) * nz
+        return r - s, nx, ny, nz
+    if kind == BOX:
+        qx = min(max(x, wf[w, 0]), wf[w, 3])
+        qy = min(max(y, wf[w, 1]), wf[w, 4])
+        qz = min(max(z, wf[w, 2]), wf[w, 5])
+    elif kind == POLYGON:
+        # layout: normal (3), vertex count, vertices (3 each), counter-clockwise about normal
+        nx = wf[w, 0]
+        ny = wf[w, 1]
+        nz = wf[w, 2]
+        nv = int(wf[w, 3])
+        s = (x - wf[w, 4]) * nx + (y - wf[w, 5]) * ny + (z - wf[w, 6]) * nz
+        if s * s >= r * r:
+            return -1.0, nx, ny, nz
+        px = x - s * nx
+        py = y - s * ny
+        pz = z - s * nz
+        inside = True
+        for k in range(nv):
+            k1 = (k + 1) % nv
+            ax = wf[w, 4 + 3 * k]
+            ay = wf[w, 5 + 3 * k]
+            az = wf[w, 6 + 3 * k]
+            ex = wf[w, 4 + 3 * k1] - ax
+            ey = wf[w, 5 + 3 * k1] - ay
+            ez = wf[w, 6 + 3 * k1] - az
+            # outward in-plane edge normal e x n
+            mx = ey * nz - ez * ny
+            my = ez * nx - ex * nz
+            mz = ex * ny - ey * nx
+            if (px - ax) * mx + (py - ay) * my + (pz - az) * mz > 0.0:
+                inside = False
+                break
+        if inside:
+            sg = 1.0 if s >= 0.0 else -1.0
+            return r - abs(s), sg * nx, sg * ny, sg * nz
+        best = 1e300
+        qx = 0.0
+        qy = 0.0
+        qz = 0.0
+        for k in range(nv):
+            k1 = (k + 1) % nv
+            cx, cy, cz = _segment_closest(
+                x,
+                y,
+                z,
+                wf[w, 4 + 3 * k],
+                wf[w, 5 + 3 * k],
+                wf[w, 6 + 3 * k],
+                wf[w, 4 + 3 * k1],
+                wf[w, 5 + 3 * k1],
+                wf[w, 6 + 3 * k1],
+            )
+            d2 = (x - cx) ** 2 + (y - cy) ** 2 + (z - cz) ** 2
+            if d2 < best:
+                best = d2
+                qx = cx
+                qy = cy
+                qz = cz
+    else:
+        # REVOLVED: axis point (3), unit axis (3), segment (s0, rho0, s1, rho1) in the meridian
+        # half-plane; the surface swept by the segment about the axis (cylinder, cone, disc).
+        ux = wf[w, 3]
+        uy = wf[w, 4]
+        uz = wf[w, 5]
+        dx = x - wf[w, 0]
+        dy = y - wf[w, 1]
+        dz = z - wf[w, 2]
+        s = dx * ux + dy * uy + dz * uz
+        ex = dx - s * ux
+        ey = dy - s * uy
+        ez = dz - s * uz
+        rho = math.sqrt(ex * ex + ey * ey + ez * ez)
+        if rho > 0.0:
+            ex /= rho
+            ey /= rho
+            ez /= rho
+        else:
+            # on the axis every meridian is equally close: pick one perpendicular to u
+            if abs(ux) < 0.9:
+                ex, ey, ez = 0.0, -uz, uy
+            else:
+                ex, ey, ez = uz, 0.0, -ux
+            nrm = math.sqrt(ex * ex + ey * ey + ez * ez)
+            ex /= nrm
+            ey /= nrm
+            ez /= nrm
+        qs, qr, _ = _segment_closest(s, rho, 0.0, wf[w, 6], wf[w, 7], 0.0, wf[w, 8], wf[w, 9], 0.0)
+        qx = wf[w, 0] + qs * ux + qr * ex
+        qy = wf[w, 1] + qs * uy + qr * ey
+        qz = wf[w, 2] + qs * uz + qr * ez
+    dx = x - qx
+    dy = y - qy
+    dz = z - qz
+    d2 = dx * dx + dy * dy + dz * dz
+    if d2 >= r * r:
+        return -1.0, 0.0, 0.0, 1.0
+    dist = math.sqrt(d2)
+    if dist == 0.0:
+        return r, 0.0, 0.0, 1.0
+    return r - dist, dx / dist, dy / dist, dz / dist

@@ -1,0 +1,221 @@
+"""Cell list and half Verlet list with skin; tangential histories carried over at rebuilds.
+
+The list is a fixed-width table: row ``i`` holds the partners ``j > i`` within
+``r_i + r_j + skin`` (Allen & Tildesley, Computer Simulation of Liquids, 2nd ed. 2017, sec. 5.3,
+doi:10.1093/oso/9780198803195.001.0001). The tangential history of each pair lives in the same
+slot as the partner index (DEM_NOTES 4); at a rebuild it is copied by searching the old row for
+the same partner. Rows keep their owner (the lower index) because particles are never reordered,
+so no history changes sign.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._jit import jit
+from .contact import wall_geometry
+
+_MAX_CELLS_PER_PARTICLE = 8
+
+
+@jit
+def _cell_grid(x, alive, cell_size):
+    """Grid origin, cell size and cell counts covering the live particles."""
+    n = x.shape[0]
+    lo0 = 1e300
+    lo1 = 1e300
+    lo2 = 1e300
+    hi0 = -1e300
+    hi1 = -1e300
+    hi2 = -1e300
+    n_alive = 0
+    for i in range(n):
+        if alive[i]:
+            n_alive += 1
+            lo0 = min(lo0, x[i, 0])
+            lo1 = min(lo1, x[i, 1])
+            lo2 = min(lo2, x[i, 2])
+            hi0 = max(hi0, x[i, 0])
+            hi1 = max(hi1, x[i, 1])
+            hi2 = max(hi2, x[i, 2])
+    if n_alive == 0:
+        return 0.0, 0.0, 0.0, cell_size, 1, 1, 1
+    # coarsen the grid if stray particles would make it huge (memory O(N), not O(volume))
+    cs = cell_size
+    while True:
+        n0 = int((hi0 - lo0) / cs) + 1
+        n1 = int((hi1 - lo1) / cs) + 1
+        n2 = int((hi2 - lo2) / cs) + 1
+        if n0 * n1 * n2 <= _MAX_CELLS_PER_PARTICLE * n_alive + 64:
+            return lo0, lo1, lo2, cs, n0, n1, n2
+        cs *= 1.5
+
+
+@jit
+def _scan_row(i, fill, nbr, x, radius, skin, cell, count, order, n0, n1, n2):
+    """Partners j > i of particle i in the 27 surrounding cells; returns their number."""
+    c = cell[i]
+    if c < 0:
+        return 0
+    c0 = c % n0
+    c1 = (c // n0) % n1
+    c2 = c // (n0 * n1)
+    xi0 = x[i, 0]
+    xi1 = x[i, 1]
+    xi2 = x[i, 2]
+    ri = radius[i] + skin
+    k = 0
+    for d2 in range(max(c2 - 1, 0), min(c2 + 2, n2)):
+        for d1 in range(max(c1 - 1, 0), min(c1 + 2, n1)):
+            for d0 in range(max(c0 - 1, 0), min(c0 + 2, n0)):
+                cc = (d2 * n1 + d1) * n0 + d0
+                for p in range(count[cc], count[cc + 1]):
+                    j = order[p]
+                    if j <= i:
+                        continue
+                    a = x[j, 0] - xi0
+                    b = x[j, 1] - xi1
+                    e = x[j, 2] - xi2
+                    cut = ri + radius[j]
+                    if a * a + b * b + e * e < cut * cut:
+                        if fill:
+                            nbr[i, k] = j
+                        k += 1
+    return k
+
+
+@jit
+def build_half_list(x, radius, alive, skin, old_nbr, old_nnb, old_hist):
+    """Build the half neighbour list and carry the pair histories over.
+
+    Parameters
+    ----------
+    x : ndarray, shape (N, 3)
+        Positions [m].
+    radius : ndarray, shape (N,)
+        Radii [m].
+    alive : ndarray of uint8, shape (N,)
+        1 for particles in the simulation; removed particles get empty rows.
+    skin : float
+        Verlet skin [m]: pairs closer than ``r_i + r_j + skin`` are listed.
+    old_nbr : ndarray of int32, shape (N, W_old)
+        Previous list (partner indices).
+    old_nnb : ndarray of int32, shape (N,)
+        Previous row lengths.
+    old_hist : ndarray, shape (N, W_old, 3)
+        Previous tangential histories [m].
+
+    Returns
+    -------
+    nbr : ndarray of int32, shape (N, W)
+    nnb : ndarray of int32, shape (N,)
+    hist : ndarray, shape (N, W, 3)
+        New list, row lengths and histories; ``W`` is the longest row (at least 1).
+    """
+    n = x.shape[0]
+    rmax = 0.0
+    for i in range(n):
+        if alive[i]:
+            rmax = max(rmax, radius[i])
+    lo0, lo1, lo2, cs, n0, n1, n2 = _cell_grid(x, alive, 2.0 * rmax + skin)
+    ncell = n0 * n1 * n2
+    cell = np.empty(n, dtype=np.int64)
+    count = np.zeros(ncell + 1, dtype=np.int64)
+    for i in range(n):
+        if alive[i]:
+            c0 = min(int((x[i, 0] - lo0) / cs), n0 - 1)
+            c1 = min(int((x[i, 1] - lo1) / cs), n1 - 1)
+            c2 = min(int((x[i, 2] - lo2) / cs), n2 - 1)
+            c = (c2 * n1 + c1) * n0 + c0
+            cell[i] = c
+            count[c + 1] += 1
+        else:
+            cell[i] = -1
+    for c in range(ncell):
+        count[c + 1] += count[c]
+    start = count.copy()
+    order = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        c = cell[i]
+        if c >= 0:
+            order[start[c]] = i
+            start[c] += 1
+    # two passes over the stencil: count the longest row, then fill
+    nnb = np.zeros(n, dtype=np.int32)
+    nbr = np.empty((n, 1), dtype=np.int32)
+    width = 1
+    for i in range(n):
+        k = _scan_row(i, False, nbr, x, radius, skin, cell, count, order, n0, n1, n2)
+        width = max(width, k)
+    nbr = np.empty((n, width), dtype=np.int32)
+    hist = np.zeros((n, width, 3))
+    for i in range(n):
+        nnb[i] = _scan_row(i, True, nbr, x, radius, skin, cell, count, order, n0, n1, n2)
+    # carry histories: same owner, same partner
+    for i in range(n):
+        m_old = old_nnb[i]
+        if m_old == 0:
+            continue
+        for k in range(nnb[i]):
+            j = nbr[i, k]
+            for kk in range(m_old):
+                if old_nbr[i, kk] == j:
+                    hist[i, k, 0] = old_hist[i, kk, 0]
+                    hist[i, k, 1] = old_hist[i, kk, 1]
+                    hist[i, k, 2] = old_hist[i, kk, 2]
+                    break
+    return nbr, nnb, hist
+
+
+@jit
+def wall_candidates(x, radius, alive, margin, wall_kind, wall_f, wall_hist):
+    """Bit mask of the walls each particle may touch before the next rebuild.
+
+    A particle moves at most ``margin`` (half the skin) between rebuilds, so walls farther than
+    ``r + margin`` need not be tested until then; their histories are cleared here.
+
+    Parameters
+    ----------
+    x : ndarray, shape (N, 3)
+        Positions [m].
+    radius : ndarray, shape (N,)
+        Radii [m].
+    alive : ndarray of uint8, shape (N,)
+        Live flags.
+    margin : float
+        Search margin [m].
+    wall_kind : ndarray of int64, shape (n_walls,)
+        Wall kinds (at most 63 walls).
+    wall_f : ndarray, shape (n_walls, WALL_FLOATS)
+        Wall parameters.
+    wall_hist : ndarray, shape (N, n_walls, 3)
+        Per-particle wall tangential histories [m], cleared in place for non-candidates.
+
+    Returns
+    -------
+    ndarray of int64, shape (N,)
+        Bit ``w`` set where wall ``w`` is a candidate.
+    """
+    n = x.shape[0]
+    nw = wall_kind.shape[0]
+    mask = np.zeros(n, dtype=np.int64)
+    for i in range(n):
+        if not alive[i]:
+            for w in range(nw):
+                wall_hist[i, w, 0] = 0.0
+                wall_hist[i, w, 1] = 0.0
+                wall_hist[i, w, 2] = 0.0
+            continue
+        m = 0
+        for w in range(nw):
+            d = wall_geometry(
+                wall_kind[w], wall_f, w, x[i, 0], x[i, 1], x[i, 2], radius[i] + margin
+            )
+            if d[0] > 0.0:
+                m |= 1 << w
+            else:
+                wall_hist[i, w, 0] = 0.0
+                wall_hist[i, w, 1] = 0.0
+                wall_hist[i, w, 2] = 0.0
+        mask[i] = m
+    return mask

@@ -1,0 +1,630 @@
+"""The time loop: velocity Verlet with rotation, contact forces, rebuilds, all in one jitted call.
+
+Velocity Verlet for translation and rotation (Allen & Tildesley 2017, sec. 3.2; LAMMPS
+``fix nve/sphere``): ``v += dt/2 F/m; w += dt/2 T/I; x += dt v``; forces from the new positions
+and the half-step velocities; ``v += dt/2 F/m; w += dt/2 T/I``. The second half kick of one step
+and the first of the next are done in one pass over the particles.
+
+Race-free parallelism (DEM_NOTES 3): the half list is split into ``n_chunks`` row ranges of
+equal work; chunk ``c`` accumulates its forces and torques into its own buffer ``fbuf[c]``,
+``tbuf[c]``; the kick pass sums the buffers of each particle in a fixed order and zeroes them.
+The result depends on the number of chunks but not on thread scheduling. The serial driver is
+the same code with one chunk and no ``prange``.
+
+State layout shared by all functions (N particles, W list width, n_walls walls):
+``x, v, w, force, torque`` (N, 3) [m, m/s, rad/s, N, N m]; ``radius, mass, inv_mass,
+inertia, inv_inertia`` (N,) [m, kg, 1/kg, kg m^2, 1/(kg m^2)]; ``alive`` (N,) uint8;
+``xref`` (N, 3) positions at the last rebuild [m]; ``nbr`` (N, W) int32, ``nnb`` (N,) int32,
+``hist`` (N, W, 3) [m]; ``wmask`` (N,) int64 candidate walls; ``whist`` (N, n_walls, 3) [m];
+``wall_kind`` (n_walls,) int64, ``wall_f`` (n_walls, WALL_FLOATS) [m], ``wall_law``
+(n_walls, LAW_SIZE), ``wall_on``, ``wall_off`` (n_walls,) [s], ``wall_active`` (n_walls,) uint8;
+``pp_law`` (LAW_SIZE,); ``gravity`` (3,) [m/s^2]; ``box_lo``, ``box_hi`` (3,) [m]: particles
+leaving this box are removed at the next rebuild; ``fbuf, tbuf`` (n_chunks, N, 3).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import prange
+
+from ._jit import jit, jit_parallel
+from .contact import contact_force, wall_geometry
+from .neighbors import build_half_list, wall_candidates
+
+
+@jit
+def force_rows(
+    r0,
+    r1,
+    c,
+    update,
+    dt,
+    x,
+    v,
+    w,
+    radius,
+    mass,
+    nbr,
+    nnb,
+    hist,
+    wmask,
+    whist,
+    wall_kind,
+    wall_f,
+    wall_law,
+    wall_active,
+    pp_law,
+    fbuf,
+    tbuf,
+):
+    """Contact forces of rows ``r0 <= i < r1`` into buffer ``c``.
+
+    ``update`` False leaves the histories untouched (set-up force evaluation).
+    Buffers are accumulated into, not overwritten. Arrays as in the module docstring.
+    """
+    nw = wall_kind.shape[0]
+    for i in range(r0, r1):
+        xi0 = x[i, 0]
+        xi1 = x[i, 1]
+        xi2 = x[i, 2]
+        ri = radius[i]
+        mi = mass[i]
+        vi0 = v[i, 0]
+        vi1 = v[i, 1]
+        vi2 = v[i, 2]
+        wi0 = w[i, 0]
+        wi1 = w[i, 1]
+        wi2 = w[i, 2]
+        fx = 0.0
+        fy = 0.0
+        fz = 0.0
+        tx = 0.0
+        ty = 0.0
+        tz = 0.0
+        for k in range(nnb[i]):
+            j = nbr[i, k]
+            dx = xi0 - x[j, 0]
+            dy = xi1 - x[j, 1]
+            dz = xi2 - x[j, 2]
+            d2 = dx * dx + dy * dy + dz * dz
+            rj = radius[j]
+            rs = ri + rj
+            if d2 >= rs * rs:
+                if update:
+                    hist[i, k, 0] = 0.0
+                    hist[i, k, 1] = 0.0
+                    hist[i, k, 2] = 0.0
+                continue
+            dist = np.sqrt(d2)
+            inv = 1.0 / dist
+            mj = mass[j]
+            res = contact_force(
+                dx * inv,
+                dy * inv,
+                dz * inv,
+                rs - dist,
+                vi0 - v[j, 0],
+                vi1 - v[j, 1],
+                vi2 - v[j, 2],
+                ri * wi0 + rj * w[j, 0],
+                ri * wi1 + rj * w[j, 1],
+                ri * wi2 + rj * w[j, 2],
+                wi0 - w[j, 0],
+                wi1 - w[j, 1],
+                wi2 - w[j, 2],
+                mi * mj / (mi + mj),
+                ri * rj / rs,
+                pp_law,
+                hist[i, k, 0],
+                hist[i, k, 1],
+                hist[i, k, 2],
+                dt,
+            )
+            if update:
+                hist[i, k, 0] = res[9]
+                hist[i, k, 1] = res[10]
+                hist[i, k, 2] = res[11]
+            fx += res[0]
+            fy += res[1]
+            fz += res[2]
+            tx += ri * res[3] + res[6]
+            ty += ri * res[4] + res[7]
+            tz += ri * res[5] + res[8]
+            fbuf[c, j, 0] -= res[0]
+            fbuf[c, j, 1] -= res[1]
+            fbuf[c, j, 2] -= res[2]
+            tbuf[c, j, 0] += rj * res[3] - res[6]
+            tbuf[c, j, 1] += rj * res[4] - res[7]
+            tbuf[c, j, 2] += rj * res[5] - res[8]
+        m = wmask[i]
+        if m != 0:
+            for wl in range(nw):
+                if not ((m >> wl) & 1) or not wall_active[wl]:
+                    continue
+                delta, nx, ny, nz = wall_geometry(wall_kind[wl], wall_f, wl, xi0, xi1, xi2, ri)
+                if delta <= 0.0:
+                    if update:
+                        whist[i, wl, 0] = 0.0
+                        whist[i, wl, 1] = 0.0
+                        whist[i, wl, 2] = 0.0
+                    continue
+                res = contact_force(
+                    nx,
+                    ny,
+                    nz,
+                    delta,
+                    vi0,
+                    vi1,
+                    vi2,
+                    ri * wi0,
+                    ri * wi1,
+                    ri * wi2,
+                    wi0,
+                    wi1,
+                    wi2,
+                    mi,
+                    ri,
+                    wall_law[wl],
+                    whist[i, wl, 0],
+                    whist[i, wl, 1],
+                    whist[i, wl, 2],
+                    dt,
+                )
+                if update:
+                    whist[i, wl, 0] = res[9]
+                    whist[i, wl, 1] = res[10]
+                    whist[i, wl, 2] = res[11]
+                fx += res[0]
+                fy += res[1]
+                fz += res[2]
+                tx += ri * res[3] + res[6]
+                ty += ri * res[4] + res[7]
+                tz += ri * res[5] + res[8]
+        fbuf[c, i, 0] += fx
+        fbuf[c, i, 1] += fy
+        fbuf[c, i, 2] += fz
+        tbuf[c, i, 0] += tx
+        tbuf[c, i, 1] += ty
+        tbuf[c, i, 2] += tz
+
+
+@jit
+def kick_rows(
+    i0,
+    i1,
+    reduce,
+    second,
+    first,
+    dt,
+    half_skin2,
+    x,
+    v,
+    w,
+    force,
+    torque,
+    mass,
+    inv_mass,
+    inertia,
+    inv_inertia,
+    alive,
+    xref,
+    gravity,
+    damp_rate,
+    fbuf,
+    tbuf,
+):
+    """Particle pass over ``i0 <= i < i1``.
+
+    ``reduce``: sum and zero the chunk buffers into ``force``, ``torque`` (plus gravity and the
+    global viscous damping ``-damp_rate m v``, ``-damp_rate I w``); ``second``: second half
+    kick; ``first``: first half kick of the next step and drift. Returns 1 if a particle moved
+    farther than half the skin since the last rebuild (``half_skin2`` is its square), else 0.
+    """
+    nc = fbuf.shape[0]
+    h = 0.5 * dt
+    moved = 0
+    for i in range(i0, i1):
+        if not alive[i]:
+            continue
+        if reduce:
+            fx = 0.0
+            fy = 0.0
+            fz = 0.0
+            tx = 0.0
+            ty = 0.0
+            tz = 0.0
+            for cc in range(nc):
+                fx += fbuf[cc, i, 0]
+                fy += fbuf[cc, i, 1]
+                fz += fbuf[cc, i, 2]
+                tx += tbuf[cc, i, 0]
+                ty += tbuf[cc, i, 1]
+                tz += tbuf[cc, i, 2]
+                fbuf[cc, i, 0] = 0.0
+                fbuf[cc, i, 1] = 0.0
+                fbuf[cc, i, 2] = 0.0
+                tbuf[cc, i, 0] = 0.0
+                tbuf[cc, i, 1] = 0.0
+                tbuf[cc, i, 2] = 0.0
+            mi = mass[i]
+            force[i, 0] = fx + mi * gravity[0] - damp_rate * mi * v[i, 0]
+            force[i, 1] = fy + mi * gravity[1] - damp_rate * mi * v[i, 1]
+            force[i, 2] = fz + mi * gravity[2] - damp_rate * mi * v[i, 2]
+            ii = inertia[i]
+            torque[i, 0] = tx - damp_rate * ii * w[i, 0]
+            torque[i, 1] = ty - damp_rate * ii * w[i, 1]
+            torque[i, 2] = tz - damp_rate * ii * w[i, 2]
+        if second:
+            for a in range(3):
+                v[i, a] += h * force[i, a] * inv_mass[i]
+                w[i, a] += h * torque[i, a] * inv_inertia[i]
+        if first:
+            for a in range(3):
+                v[i, a] += h * force[i, a] * inv_mass[i]
+                w[i, a] += h * torque[i, a] * inv_inertia[i]
+                x[i, a] += dt * v[i, a]
+            d0 = x[i, 0] - xref[i, 0]
+            d1 = x[i, 1] - xref[i, 1]
+            d2 = x[i, 2] - xref[i, 2]
+            if d0 * d0 + d1 * d1 + d2 * d2 > half_skin2:
+                moved = 1
+    return moved
+
+
+@jit
+def split_rows(nnb, n_chunks):
+    """Row boundaries, shape (n_chunks + 1,), that give each chunk about equal pair work."""
+    n = nnb.shape[0]
+    bounds = np.empty(n_chunks + 1, dtype=np.int64)
+    total = 0
+    for i in range(n):
+        total += nnb[i] + 1
+    bounds[0] = 0
+    acc = 0
+    c = 1
+    for i in range(n):
+        acc += nnb[i] + 1
+        while c < n_chunks and acc * n_chunks >= c * total:
+            bounds[c] = i + 1
+            c += 1
+    while c <= n_chunks:
+        bounds[c] = n
+        c += 1
+    bounds[n_chunks] = n
+    return bounds
+
+
+@jit
+def rebuild(
+    x,
+    v,
+    w,
+    force,
+    torque,
+    radius,
+    alive,
+    xref,
+    skin,
+    nbr,
+    nnb,
+    hist,
+    whist,
+    wall_kind,
+    wall_f,
+    box_lo,
+    box_hi,
+):
+    """Remove particles outside the box, rebuild the lists, reset the reference positions.
+
+    Returns ``(nbr, nnb, hist, wmask, n_removed)``.
+    """
+    n = x.shape[0]
+    removed = 0
+    for i in range(n):
+        if not alive[i]:
+            continue
+        out = False
+        for a in range(3):
+            if x[i, a] < box_lo[a] or x[i, a] > box_hi[a]:
+                out = True
+        if out:
+            alive[i] = 0
+            removed += 1
+            for a in range(3):
+                v[i, a] = 0.0
+                w[i, a] = 0.0
+                force[i, a] = 0.0
+                torque[i, a] = 0.0
+    nbr, nnb, hist = build_half_list(x, radius, alive, skin, nbr, nnb, hist)
+    wmask = wall_candidates(x, radius, alive, 0.5 * skin, wall_kind, wall_f, whist)
+    for i in range(n):
+        for a in range(3):
+            xref[i, a] = x[i, a]
+    return nbr, nnb, hist, wmask, removed
+
+
+@jit
+def update_walls(t, wall_on, wall_off, wall_active, whist):
+    """Switch walls on/off at time ``t`` [s]; a switched wall's histories restart at zero."""
+    for wl in range(wall_on.shape[0]):
+        act = 1 if (t >= wall_on[wl] and t < wall_off[wl]) else 0
+        if act != wall_active[wl]:
+            wall_active[wl] = act
+            for i in range(whist.shape[0]):
+                whist[i, wl, 0] = 0.0
+                whist[i, wl, 1] = 0.0
+                whist[i, wl, 2] = 0.0
+
+
+def _make_driver(parallel):
+    """Build the serial or the parallel time loop from one source."""
+    loop = prange if parallel else range
+    deco = jit_parallel if parallel else jit
+
+    def run(
+        n_steps,
+        counters,
+        dt,
+        skin,
+        x,
+        v,
+        w,
+        force,
+        torque,
+        radius,
+        mass,
+        inv_mass,
+        inertia,
+        inv_inertia,
+        alive,
+        xref,
+        nbr,
+        nnb,
+        hist,
+        wmask,
+        whist,
+        wall_kind,
+        wall_f,
+        wall_law,
+        wall_on,
+        wall_off,
+        wall_active,
+        pp_law,
+        gravity,
+        damp_rate,
+        box_lo,
+        box_hi,
+        fbuf,
+        tbuf,
+    ):
+        """Advance ``n_steps``; ``counters`` (int64, 3): step, rebuilds, removed (updated).
+
+        Returns the (possibly reallocated) ``nbr, nnb, hist`` and ``wmask``.
+        """
+        n = x.shape[0]
+        nc = fbuf.shape[0]
+        half_skin2 = 0.25 * skin * skin
+        pbounds = np.empty(nc + 1, dtype=np.int64)
+        for c in range(nc + 1):
+            pbounds[c] = (n * c) // nc
+        rbounds = split_rows(nnb, nc)
+        moved = np.zeros(nc, dtype=np.int64)
+        for c in loop(nc):
+            moved[c] = kick_rows(
+                pbounds[c],
+                pbounds[c + 1],
+                False,
+                False,
+                True,
+                dt,
+                half_skin2,
+                x,
+                v,
+                w,
+                force,
+                torque,
+                mass,
+                inv_mass,
+                inertia,
+                inv_inertia,
+                alive,
+                xref,
+                gravity,
+                damp_rate,
+                fbuf,
+                tbuf,
+            )
+        for s in range(n_steps):
+            counters[0] += 1
+            t = counters[0] * dt
+            if moved.sum() > 0:
+                nbr, nnb, hist, wmask, removed = rebuild(
+                    x,
+                    v,
+                    w,
+                    force,
+                    torque,
+                    radius,
+                    alive,
+                    xref,
+                    skin,
+                    nbr,
+                    nnb,
+                    hist,
+                    whist,
+                    wall_kind,
+                    wall_f,
+                    box_lo,
+                    box_hi,
+                )
+                counters[1] += 1
+                counters[2] += removed
+                rbounds = split_rows(nnb, nc)
+            update_walls(t, wall_on, wall_off, wall_active, whist)
+            for c in loop(nc):
+                force_rows(
+                    rbounds[c],
+                    rbounds[c + 1],
+                    c,
+                    True,
+                    dt,
+                    x,
+                    v,
+                    w,
+                    radius,
+                    mass,
+                    nbr,
+                    nnb,
+                    hist,
+                    wmask,
+                    whist,
+                    wall_kind,
+                    wall_f,
+                    wall_law,
+                    wall_active,
+                    pp_law,
+                    fbuf,
+                    tbuf,
+                )
+            more = s < n_steps - 1
+            for c in loop(nc):
+                moved[c] = kick_rows(
+                    pbounds[c],
+                    pbounds[c + 1],
+                    True,
+                    True,
+                    more,
+                    dt,
+                    half_skin2,
+                    x,
+                    v,
+                    w,
+                    force,
+                    torque,
+                    mass,
+                    inv_mass,
+                    inertia,
+                    inv_inertia,
+                    alive,
+                    xref,
+                    gravity,
+                    damp_rate,
+                    fbuf,
+                    tbuf,
+                )
+        return nbr, nnb, hist, wmask
+
+    run.__name__ = "run_parallel" if parallel else "run_serial"
+    run.__qualname__ = run.__name__
+    return deco(run)
+
+
+run_serial = _make_driver(False)
+run_parallel = _make_driver(True)
+
+
+@jit
+def setup_forces(
+    dt,
+    x,
+    v,
+    w,
+    force,
+    torque,
+    radius,
+    mass,
+    inv_mass,
+    inertia,
+    inv_inertia,
+    alive,
+    xref,
+    nbr,
+    nnb,
+    hist,
+    wmask,
+    whist,
+    wall_kind,
+    wall_f,
+    wall_law,
+    wall_active,
+    pp_law,
+    gravity,
+    damp_rate,
+    fbuf,
+    tbuf,
+):
+    """Fill ``force`` and ``torque`` for the current state without touching the histories."""
+    n = x.shape[0]
+    force_rows(
+        0,
+        n,
+        0,
+        False,
+        dt,
+        x,
+        v,
+        w,
+        radius,
+        mass,
+        nbr,
+        nnb,
+        hist,
+        wmask,
+        whist,
+        wall_kind,
+        wall_f,
+        wall_law,
+        wall_active,
+        pp_law,
+        fbuf,
+        tbuf,
+    )
+    kick_rows(
+        0,
+        n,
+        True,
+        False,
+        False,
+        dt,
+        0.0,
+        x,
+        v,
+        w,
+        force,
+        torque,
+        mass,
+        inv_mass,
+        inertia,
+        inv_inertia,
+        alive,
+        xref,
+        gravity,
+        damp_rate,
+        fbuf,
+        tbuf,
+    )
+
+
+@jit
+def count_contacts(x, radius, alive, nbr, nnb, wmask, wall_kind, wall_f, wall_active):
+    """Numbers of touching pairs (centre distance < r_i + r_j) and of wall contacts."""
+    n = x.shape[0]
+    npair = 0
+    nwall = 0
+    for i in range(n):
+        if not alive[i]:
+            continue
+        for k in range(nnb[i]):
+            j = nbr[i, k]
+            d2 = 0.0
+            for a in range(3):
+                d2 += (x[i, a] - x[j, a]) ** 2
+            rs = radius[i] + radius[j]
+            if d2 < rs * rs:
+                npair += 1
+        for wl in range(wall_kind.shape[0]):
+            if (wmask[i] >> wl) & 1 and wall_active[wl]:
+                d = wall_geometry(wall_kind[wl], wall_f, wl, x[i, 0], x[i, 1], x[i, 2], radius[i])
+                if d[0] > 0.0:
+                    nwall += 1
+    return npair, nwall

@@ -1,0 +1,276 @@
+"""A DEM simulation: the state arrays of one system and the calls that advance it.
+
+A :class:`Simulation` owns the particle arrays, the neighbour list with its tangential histories,
+the per-particle wall histories and the packed wall table; :meth:`Simulation.run` hands them to
+the jitted time loop in ``dem_core._kernels.step``. The time step is derived from the contact
+laws (:func:`dem_core.params.time_step`); the user never types one.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from ._kernels import step as k_step
+from .params import ContactParameters, Numerics, time_step
+from .walls import wall_table
+
+# arrays that make up the dynamic state (saved by checkpoints, restored bitwise)
+_STATE = (
+    "x", "v", "w", "force", "torque", "radius", "mass", "inv_mass", "inertia", "inv_inertia",
+    "alive", "xref", "nbr", "nnb", "hist", "wmask", "whist", "wall_kind", "wall_f", "wall_law",
+    "wall_on", "wall_off", "wall_active", "pp_law", "gravity", "box_lo", "box_hi", "counters",
+)  # fmt: skip
+_SCALARS = ("dt", "skin", "damp_rate", "density", "threads")
+
+
+@dataclass(frozen=True)
+class ContactCount:
+    """Contacts in the current state: touching pairs and particle-wall contacts."""
+
+    pairs: int
+    walls: int
+    n_alive: int
+
+    @property
+    def pair_contacts_per_particle(self) -> float:
+        """2 pairs / N [-] (the coordination number Z_pp)."""
+        return 2.0 * self.pairs / max(self.n_alive, 1)
+
+    @property
+    def wall_contacts_per_particle(self) -> float:
+        """Wall contacts / N [-]."""
+        return self.walls / max(self.n_alive, 1)
+
+
+class Simulation:
+    """Soft-sphere DEM of one system.
+
+    Parameters
+    ----------
+    radius_m : array_like, shape (N,)
+        Particle radii [m] (monodisperse or drawn from a size distribution).
+    density_kg_m3 : float
+        Particle (solid) density [kg/m^3]; masses ``4/3 pi rho r^3``, moments of inertia
+        ``0.4 m r^2`` (solid spheres).
+    positions_m : array_like, shape (N, 3)
+        Initial centres [m].
+    contact_pp, contact_pw : ContactParameters
+        Particle-particle law and the default particle-wall law.
+    walls : sequence of walls
+        From :mod:`dem_core.walls`.
+    velocities_m_s, angular_velocities_rad_s : array_like, shape (N, 3), optional
+        Initial velocities [m/s] and angular velocities [rad/s]; zero by default.
+    gravity_m_s2 : tuple of float
+        Gravitational acceleration [m/s^2].
+    numerics : Numerics
+        Steps per collision, skin, threads.
+    removal_box_m : tuple of two 3-tuples, optional
+        ``(lo, hi)`` [m]: particles leaving the box are removed at the next list rebuild.
+    viscous_damping_time_s : float, optional
+        Global viscous damping ``F -= (m / tau) v``, ``T -= (I / tau) w`` (settling only).
+    """
+
+    def __init__(
+        self,
+        *,
+        radius_m,
+        density_kg_m3: float,
+        positions_m,
+        contact_pp: ContactParameters,
+        contact_pw: ContactParameters,
+        walls: Sequence = (),
+        velocities_m_s=None,
+        angular_velocities_rad_s=None,
+        gravity_m_s2: tuple[float, float, float] = (0.0, 0.0, -9.81),
+        numerics: Numerics | None = None,
+        removal_box_m=None,
+        viscous_damping_time_s: float | None = None,
+    ) -> None:
+        numerics = numerics or Numerics()
+        walls = list(walls)
+        radius = np.ascontiguousarray(radius_m, dtype=float).ravel()
+        n = radius.size
+        x = np.array(positions_m, dtype=float).reshape(n, 3)
+        laws = [contact_pp, contact_pw] + [wl.contact for wl in walls if wl.contact is not None]
+        s: dict[str, np.ndarray] = {}
+        s["x"] = x
+        s["v"] = _vec_or_zero(velocities_m_s, n)
+        s["w"] = _vec_or_zero(angular_velocities_rad_s, n)
+        s["radius"] = radius
+        s["mass"] = density_kg_m3 * (4.0 / 3.0) * math.pi * radius**3
+        s["inv_mass"] = 1.0 / s["mass"]
+        s["inertia"] = 0.4 * s["mass"] * radius**2
+        s["inv_inertia"] = 1.0 / s["inertia"]
+        s["force"] = np.zeros((n, 3))
+        s["torque"] = np.zeros((n, 3))
+        s["alive"] = np.ones(n, dtype=np.uint8)
+        s["xref"] = x.copy()
+        table = wall_table(walls, contact_pw)
+        s["wall_kind"], s["wall_f"], s["wall_law"] = table.kind, table.floats, table.law
+        s["wall_on"], s["wall_off"] = table.on, table.off
+        s["wall_active"] = ((table.on <= 0.0) & (0.0 < table.off)).astype(np.uint8)
+        s["whist"] = np.zeros((n, len(walls), 3))
+        s["pp_law"] = contact_pp.as_array()
+        s["gravity"] = np.asarray(gravity_m_s2, dtype=float).reshape(3)
+        lo, hi = removal_box_m if removal_box_m is not None else ((-np.inf,) * 3, (np.inf,) * 3)
+        s["box_lo"] = np.asarray(lo, dtype=float).reshape(3)
+        s["box_hi"] = np.asarray(hi, dtype=float).reshape(3)
+        s["counters"] = np.zeros(3, dtype=np.int64)
+        s["nbr"] = np.zeros((n, 1), dtype=np.int32)
+        s["nnb"] = np.zeros(n, dtype=np.int32)
+        s["hist"] = np.zeros((n, 1, 3))
+        s["wmask"] = np.zeros(n, dtype=np.int64)
+        self._s = s
+        self.dt = time_step(laws, numerics)
+        self.skin = numerics.skin_fraction * 2.0 * float(radius.max())
+        self.damp_rate = 0.0
+        self.density = float(density_kg_m3)
+        self.threads = int(numerics.threads)
+        self.set_viscous_damping(viscous_damping_time_s)
+        self._alloc_buffers()
+        # first list and set-up forces (LAMMPS "setup": no history update)
+        self._rebuild()
+        self._setup_forces()
+
+    # ---- internal -------------------------------------------------------------------------
+    def _alloc_buffers(self) -> None:
+        n = self._s["x"].shape[0]
+        self._fbuf = np.zeros((self.threads, n, 3))
+        self._tbuf = np.zeros((self.threads, n, 3))
+
+    def _rebuild(self) -> None:
+        s = self._s
+        s["nbr"], s["nnb"], s["hist"], s["wmask"], removed = k_step.rebuild(
+            s["x"], s["v"], s["w"], s["force"], s["torque"], s["radius"], s["alive"], s["xref"],
+            self.skin, s["nbr"], s["nnb"], s["hist"], s["whist"], s["wall_kind"], s["wall_f"],
+            s["box_lo"], s["box_hi"],
+        )  # fmt: skip
+        s["counters"][2] += removed
+
+    def _setup_forces(self) -> None:
+        s = self._s
+        k_step.setup_forces(
+            self.dt, s["x"], s["v"], s["w"], s["force"], s["torque"], s["radius"], s["mass"],
+            s["inv_mass"], s["inertia"], s["inv_inertia"], s["alive"], s["xref"], s["nbr"],
+            s["nnb"], s["hist"], s["wmask"], s["whist"], s["wall_kind"], s["wall_f"],
+            s["wall_law"], s["wall_active"], s["pp_law"], s["gravity"], self.damp_rate,
+            self._fbuf, self._tbuf,
+        )  # fmt: skip
+
+    # ---- public ---------------------------------------------------------------------------
+    @property
+    def n_particles(self) -> int:
+        """Particles still in the simulation."""
+        return int(self._s["alive"].sum())
+
+    @property
+    def step(self) -> int:
+        """Steps done since the start."""
+        return int(self._s["counters"][0])
+
+    @property
+    def time_s(self) -> float:
+        """Simulated time [s] (``step * dt``)."""
+        return self.step * self.dt
+
+    @property
+    def n_rebuilds(self) -> int:
+        """Neighbour-list rebuilds during :meth:`run` calls."""
+        return int(self._s["counters"][1])
+
+    @property
+    def n_removed(self) -> int:
+        """Particles removed for leaving the removal box."""
+        return int(self._s["counters"][2])
+
+    def array(self, name: str) -> np.ndarray:
+        """A read-only view of a state array (``x``, ``v``, ``w``, ``alive``, ``radius``, ...)."""
+        a = self._s[name].view()
+        a.flags.writeable = False
+        return a
+
+    def set_viscous_damping(self, time_s: float | None) -> None:
+        """Switch global viscous damping on (time constant ``time_s`` [s]) or off (None)."""
+        self.damp_rate = 0.0 if time_s is None else 1.0 / float(time_s)
+
+    def run(self, n_steps: int) -> None:
+        """Advance ``n_steps`` time steps."""
+        if n_steps <= 0:
+            return
+        s = self._s
+        if self.threads > 1:
+            numba.set_num_threads(self.threads)
+            driver = k_step.run_parallel
+        else:
+            driver = k_step.run_serial
+        s["nbr"], s["nnb"], s["hist"], s["wmask"] = driver(
+            int(n_steps), s["counters"], self.dt, self.skin, s["x"], s["v"], s["w"], s["force"],
+            s["torque"], s["radius"], s["mass"], s["inv_mass"], s["inertia"], s["inv_inertia"],
+            s["alive"], s["xref"], s["nbr"], s["nnb"], s["hist"], s["wmask"], s["whist"],
+            s["wall_kind"], s["wall_f"], s["wall_law"], s["wall_on"], s["wall_off"],
+            s["wall_active"], s["pp_law"], s["gravity"], self.damp_rate, s["box_lo"],
+            s["box_hi"], self._fbuf, self._tbuf,
+        )  # fmt: skip
+
+    def contacts(self) -> ContactCount:
+        """Touching pairs and wall contacts of the current state."""
+        s = self._s
+        p, w = k_step.count_contacts(
+            s["x"], s["radius"], s["alive"], s["nbr"], s["nnb"], s["wmask"], s["wall_kind"],
+            s["wall_f"], s["wall_active"],
+        )  # fmt: skip
+        return ContactCount(int(p), int(w), self.n_particles)
+
+    def kinetic_energy(self) -> tuple[float, float]:
+        """Translational and rotational kinetic energy of the live particles [J]."""
+        s = self._s
+        a = s["alive"].astype(bool)
+        et = 0.5 * float(np.sum(s["mass"][a] * np.sum(s["v"][a] ** 2, axis=1)))
+        er = 0.5 * float(np.sum(s["inertia"][a] * np.sum(s["w"][a] ** 2, axis=1)))
+        return et, er
+
+    def potential_energy(self) -> float:
+        """Gravitational potential energy ``-sum m g.x`` of the live particles [J]."""
+        s = self._s
+        a = s["alive"].astype(bool)
+        return -float(np.sum(s["mass"][a] * (s["x"][a] @ s["gravity"])))
+
+    # ---- checkpoint -------------------------------------------------------------------------
+    def save(self, path, *, provenance: dict | None = None) -> None:
+        """Write the full state (including contact histories and the list) to HDF5.
+
+        A simulation loaded from it continues bitwise identically to one that never stopped
+        (serial build; the parallel build's sums depend on the thread count only).
+        """
+        from .io import save_state
+
+        scalars = {k: getattr(self, k) for k in _SCALARS}
+        save_state(path, self._s, scalars, provenance or {})
+
+    @classmethod
+    def load(cls, path, *, threads: int | None = None) -> Simulation:
+        """Restore a simulation written by :meth:`save`."""
+        from .io import load_state
+
+        arrays, scalars = load_state(path, _STATE, _SCALARS)
+        sim = cls.__new__(cls)
+        sim._s = arrays
+        for k in _SCALARS:
+            setattr(sim, k, scalars[k])
+        sim.threads = int(threads if threads is not None else scalars["threads"])
+        sim.dt = float(sim.dt)
+        sim.skin = float(sim.skin)
+        sim.damp_rate = float(sim.damp_rate)
+        sim._alloc_buffers()
+        return sim
+
+
+def _vec_or_zero(a, n: int) -> np.ndarray:
+    if a is None:
+        return np.zeros((n, 3))
+    return np.array(a, dtype=float).reshape(n, 3)

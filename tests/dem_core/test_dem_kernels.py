@@ -1,0 +1,213 @@
+"""Each dem_core kernel against the NumPy reference in naive.py, on small random systems."""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import naive  # noqa: E402
+
+import dem_core as dc  # noqa: E402
+from dem_core._kernels import contact as kc  # noqa: E402
+from dem_core._kernels import neighbors as kn  # noqa: E402
+from dem_core._kernels import step as ks  # noqa: E402
+
+PP = dc.ContactParameters(
+    friction=0.4, collision_time_s=1e-3, restitution=0.6, stiffness_ratio=0.3, rolling_friction=0.1
+)
+PW = dc.ContactParameters(friction=0.7, collision_time_s=1.4e-3, restitution=0.5)
+
+
+def _walls():
+    """One wall of every kind, placed so that particles in [0, 0.1]^3 touch several."""
+    return [
+        dc.Plane(point_m=(0.0, 0.0, 0.0), normal=(0.0, 0.0, 1.0)),
+        dc.Plane(point_m=(0.1, 0.0, 0.0), normal=(-1.0, 0.2, 0.0)),
+        dc.ConvexPolygon(
+            vertices_m=((0.0, 0.05, 0.0), (0.05, 0.05, 0.0), (0.06, 0.05, 0.05), (0.0, 0.05, 0.06))
+        ),
+        dc.Box(lo_m=(0.02, 0.02, 0.02), hi_m=(0.04, 0.03, 0.05)),
+        dc.RevolvedSegment(
+            axis_point_m=(0.07, 0.07, 0.0), axis=(0.1, 0.0, 1.0), s0_m=0.01, rho0_m=0.012,
+            s1_m=0.08, rho1_m=0.004,
+        ),
+    ]  # fmt: skip
+
+
+def _random_system(rng, n=40, box=0.1):
+    radius = rng.uniform(0.004, 0.007, n)
+    x = rng.uniform(0.0, box, (n, 3))
+    # no centre inside the solid box of _walls() (no defined normal there)
+    inside = np.all((x > (0.02, 0.02, 0.02)) & (x < (0.04, 0.03, 0.05)), axis=1)
+    x[inside, 2] = 0.08
+    v = rng.normal(0.0, 0.3, (n, 3))
+    w = rng.normal(0.0, 30.0, (n, 3))
+    return radius, x, v, w
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_wall_geometry_matches_reference(seed):
+    rng = np.random.default_rng(seed)
+    walls = _walls()
+    table = dc.walls.wall_table(walls, PW)
+    pts = rng.uniform(-0.01, 0.11, (300, 3))
+    n_contacts = 0
+    for k in range(len(walls)):
+        for p in pts:
+            r = 0.012
+            d, nx, ny, nz = kc.wall_geometry(table.kind[k], table.floats, k, p[0], p[1], p[2], r)
+            dref, nref = naive.wall_overlap(int(table.kind[k]), table.floats[k], p, r)
+            if not np.all(np.isfinite(nref)):
+                continue  # centre inside the solid box: no defined normal
+            if dref > 0.0:
+                n_contacts += 1
+                assert d == pytest.approx(dref, abs=1e-12)
+                np.testing.assert_allclose([nx, ny, nz], nref, atol=1e-9)
+            else:
+                assert d <= 1e-12
+    assert n_contacts > 100  # the comparison really exercised contacts
+
+
+def test_neighbour_list_and_history_carry_over():
+    rng = np.random.default_rng(3)
+    radius, x, _, _ = _random_system(rng, n=120)
+    alive = np.ones(len(x), dtype=np.uint8)
+    alive[5] = 0
+    skin = 0.002
+    empty = (np.zeros((len(x), 1), np.int32), np.zeros(len(x), np.int32), np.zeros((len(x), 1, 3)))
+    nbr, nnb, hist = kn.build_half_list(x, radius, alive, skin, *empty)
+    got = {(i, int(nbr[i, k])) for i in range(len(x)) for k in range(nnb[i])}
+    ref = {p for p in naive.neighbour_pairs(x, radius, skin) if 5 not in p}
+    assert got == ref and len(ref) > 50
+    assert not np.any(hist)
+    # tag histories, move the particles a little, rebuild: every surviving pair keeps its tag
+    for i in range(len(x)):
+        for k in range(nnb[i]):
+            hist[i, k] = (i, nbr[i, k], 1.0)
+    x2 = x + rng.normal(0.0, 0.002, x.shape)
+    nbr2, nnb2, hist2 = kn.build_half_list(x2, radius, alive, skin, nbr, nnb, hist)
+    kept = 0
+    for i in range(len(x)):
+        for k in range(nnb2[i]):
+            j = nbr2[i, k]
+            if (i, j) in got:
+                assert tuple(hist2[i, k]) == (i, j, 1.0)
+                kept += 1
+            else:
+                assert not np.any(hist2[i, k])
+    assert kept > 20
+
+
+def _kernel_forces(x, v, w, radius, mass, hist_dict, whist_dict, table, dt, n_chunks=1):
+    n = len(x)
+    alive = np.ones(n, dtype=np.uint8)
+    skin = 0.001
+    empty = (np.zeros((n, 1), np.int32), np.zeros(n, np.int32), np.zeros((n, 1, 3)))
+    nbr, nnb, hist = kn.build_half_list(x, radius, alive, skin, *empty)
+    for i in range(n):
+        for k in range(nnb[i]):
+            hist[i, k] = hist_dict.get((i, int(nbr[i, k])), 0.0)
+    nw = len(table.kind)
+    whist = np.zeros((n, nw, 3))
+    for (i, k), h in whist_dict.items():
+        whist[i, k] = h
+    wmask = kn.wall_candidates(x, radius, alive, 0.5 * skin, table.kind, table.floats, whist)
+    fbuf = np.zeros((n_chunks, n, 3))
+    tbuf = np.zeros((n_chunks, n, 3))
+    bounds = ks.split_rows(nnb, n_chunks)
+    active = np.ones(nw, dtype=np.uint8)
+    for c in range(n_chunks):
+        ks.force_rows(bounds[c], bounds[c + 1], c, True, dt, x, v, w, radius, mass, nbr, nnb,
+                      hist, wmask, whist, table.kind, table.floats, table.law, active,
+                      PP.as_array(), fbuf, tbuf)  # fmt: skip
+    hist_out = {(i, int(nbr[i, k])): hist[i, k].copy() for i in range(n) for k in range(nnb[i])}
+    return fbuf.sum(axis=0), tbuf.sum(axis=0), hist_out, whist
+
+
+@pytest.mark.parametrize("n_chunks", [1, 3])
+def test_contact_forces_match_reference(n_chunks):
+    rng = np.random.default_rng(4)
+    radius, x, v, w = _random_system(rng, n=60)
+    mass = 2500.0 * 4.0 / 3.0 * math.pi * radius**3
+    dt = 1e-5
+    walls = _walls()
+    table = dc.walls.wall_table(walls, PW)
+    # prior histories, some large enough to hit the Coulomb cap
+    ref_pairs = [(i, j) for i in range(len(x)) for j in range(i + 1, len(x))
+                 if np.linalg.norm(x[i] - x[j]) < radius[i] + radius[j]]  # fmt: skip
+    hist = {p: rng.normal(0.0, 2e-5, 3) for p in ref_pairs}
+    wlist = [(int(table.kind[k]), table.floats[k], table.law[k]) for k in range(len(walls))]
+    whist = {}
+    for i in range(len(x)):
+        for k, (kind, row, _) in enumerate(wlist):
+            if naive.wall_overlap(kind, row, x[i], radius[i])[0] > 0:
+                whist[(i, k)] = rng.normal(0.0, 2e-5, 3)
+    assert len(ref_pairs) > 10 and len(whist) > 5
+    f_ref, t_ref, h_ref, wh_ref = naive.forces(x, v, w, radius, mass, PP.as_array(), hist,
+                                               wlist, whist, dt)  # fmt: skip
+    f, t, h, wh = _kernel_forces(x, v, w, radius, mass, hist, whist, table, dt, n_chunks)
+    scale = np.abs(f_ref).max()
+    np.testing.assert_allclose(f, f_ref, rtol=0, atol=1e-10 * scale)
+    np.testing.assert_allclose(t, t_ref, rtol=0, atol=1e-10 * np.abs(t_ref).max())
+    for p, href in h_ref.items():
+        np.testing.assert_allclose(h[p], href, rtol=1e-12, atol=1e-20)
+    for (i, k), href in wh_ref.items():
+        np.testing.assert_allclose(wh[i, k], href, rtol=1e-12, atol=1e-20)
+    # pairs in the list but not touching have their history cleared
+    for p, hv in h.items():
+        if p not in h_ref:
+            assert not np.any(hv)
+
+
+def test_time_loop_matches_reference_integrator():
+    """Simulation.run (lists, rebuilds, gate switching) against naive velocity Verlet."""
+    rng = np.random.default_rng(5)
+    n = 25
+    radius = rng.uniform(0.004, 0.006, n)
+    x = rng.uniform(0.01, 0.09, (n, 3))
+    v = rng.normal(0.0, 1.0, (n, 3))
+    w = rng.normal(0.0, 50.0, (n, 3))
+    walls = _walls()
+    walls[0] = dc.slide_gate(walls[0], 0.0031)
+    numerics = dc.Numerics(steps_per_collision=20, skin_fraction=0.1)
+    sim = dc.Simulation(radius_m=radius, density_kg_m3=2500.0, positions_m=x, velocities_m_s=v,
+                        angular_velocities_rad_s=w, contact_pp=PP, contact_pw=PW, walls=walls,
+                        numerics=numerics, gravity_m_s2=(0.0, 3.0, -9.81))  # fmt: skip
+    table = dc.walls.wall_table(walls, PW)
+    wlist = [(int(table.kind[k]), table.floats[k], table.law[k]) for k in range(len(walls))]
+    mass = sim.array("mass").copy()
+    state = {"x": x.copy(), "v": v.copy(), "w": w.copy(), "radius": radius, "mass": mass,
+             "inertia": sim.array("inertia").copy()}  # fmt: skip
+    f0, t0, _, _ = naive.forces(x, v, w, radius, mass, PP.as_array(), {}, wlist, {}, sim.dt)
+    state["force"] = f0 + mass[:, None] * np.array([0.0, 3.0, -9.81])
+    state["torque"] = t0
+    n_steps = 400
+    windows = [(wl.active_from_s, wl.active_until_s) for wl in walls]
+    naive.run(state, wlist, PP.as_array(), np.array([0.0, 3.0, -9.81]), sim.dt, n_steps, windows)
+    sim.run(n_steps)
+    assert sim.n_rebuilds > 2
+    np.testing.assert_allclose(sim.array("x"), state["x"], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(sim.array("v"), state["v"], rtol=0, atol=1e-6)
+    np.testing.assert_allclose(sim.array("w"), state["w"], rtol=0, atol=1e-4)
+
+
+def test_parallel_build_matches_serial():
+    rng = np.random.default_rng(6)
+    n = 300
+    x = np.stack(np.meshgrid(*[np.arange(0.005, 0.095, 0.0105)] * 3), -1).reshape(-1, 3)[:n]
+    x = x + rng.uniform(-5e-4, 5e-4, x.shape)
+    common = {"radius_m": np.full(n, 0.005), "density_kg_m3": 2500.0, "positions_m": x,
+              "velocities_m_s": rng.normal(0, 0.5, (n, 3)), "contact_pp": PP, "contact_pw": PW,
+              "walls": _walls()[:2]}  # fmt: skip
+    ser = dc.Simulation(**common, numerics=dc.Numerics(threads=1))
+    par = dc.Simulation(**common, numerics=dc.Numerics(threads=2))
+    ser.run(300)
+    par.run(300)
+    assert ser.contacts().pairs > 10
+    np.testing.assert_allclose(par.array("x"), ser.array("x"), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(par.array("v"), ser.array("v"), rtol=0, atol=1e-8)

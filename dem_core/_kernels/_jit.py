@@ -4,6 +4,10 @@
 ``error_model="numpy"`` drops the Python zero-division checks from the hot loops (a division by
 zero gives inf/nan like NumPy instead of raising); ``fastmath`` stays off because it gained
 0-3.5 % in the prototype (DEM_NOTES 2) and would break bitwise restart reproducibility.
+
+Caveat of ``cache=True``: numba invalidates a cached function when its own source file changes,
+not when a jitted callee in another file does. After editing a kernel, delete
+``dem_core/_kernels/__pycache__`` (otherwise callers may keep the old callee compiled in).
 """
 
 from __future__ import annotations

@@ -147,7 +147,7 @@ def build_half_list(x, radius, alive, skin, old_nbr, old_nnb, old_hist):
     for i in range(n):
         k = _scan_row(i, False, nbr, x, radius, skin, cell, count, order, n0, n1, n2)
         width = max(width, k)
-    nbr = np.empty((n, width), dtype=np.int32)
+    nbr = np.zeros((n, width), dtype=np.int32)  # unused slots defined: bitwise checkpoints
     hist = np.zeros((n, width, 3))
     for i in range(n):
         nnb[i] = _scan_row(i, True, nbr, x, radius, skin, cell, count, order, n0, n1, n2)

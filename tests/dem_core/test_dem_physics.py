@@ -1,0 +1,310 @@
+"""Physics validation of dem_core against closed-form theory (small systems, fast)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import dem_core as dc
+
+RHO = 2500.0
+G = 9.81
+
+
+def _mass(r):
+    return RHO * 4.0 / 3.0 * math.pi * r**3
+
+
+def test_mass_related_parameters_match_slab_silo_spec():
+    """SPEC slab_silo section 4: k_n, gamma_n (pair, wall), k_t from t_c = 2e-4 s, e = 0.5."""
+    m = RHO * math.pi * 0.006**3 / 6.0
+    pp = dc.ContactParameters(friction=0.5, collision_time_s=2e-4, restitution=0.5)
+    pw = dc.ContactParameters(friction=0.5, collision_time_s=math.sqrt(2) * 2e-4, restitution=0.5)
+    assert pp.normal_stiffness(m / 2) == pytest.approx(36580.122381622845, rel=1e-12)
+    assert pw.normal_stiffness(m) == pytest.approx(36580.122381622845, rel=1e-12)
+    assert pp.damping_rate() == pytest.approx(6931.471805599453, rel=1e-12)
+    assert pw.damping_rate() == pytest.approx(4901.290717342737, rel=1e-12)
+    assert pp.stiffness_ratio * pp.normal_stiffness(m / 2) == pytest.approx(10451.463537606527)
+
+
+def test_time_step_is_derived_and_a_larger_forced_step_is_refused():
+    law = dc.ContactParameters(friction=0.5, collision_time_s=2e-4, restitution=0.5)
+    assert dc.time_step([law], dc.Numerics()) == pytest.approx(2e-4 / 50)
+    assert dc.time_step([law], dc.Numerics(time_step_s=1e-5)) == 1e-5
+    with pytest.raises(dc.TimeStepError, match=r"exceeds the limit 1e-05 s"):
+        dc.time_step([law], dc.Numerics(time_step_s=1.1e-5))
+    with pytest.raises(dc.TimeStepError, match="below the minimum 20"):
+        dc.Numerics(steps_per_collision=19)
+    # a stiff tangential spring (kappa > 2/7) shortens the admissible step
+    stiff = dc.ContactParameters(friction=0.5, collision_time_s=2e-4, restitution=0.5,
+                                 stiffness_ratio=1.0)  # fmt: skip
+    assert dc.time_step([law, stiff], dc.Numerics()) == pytest.approx(2e-4 / math.sqrt(3.5) / 50)
+
+
+def _collide(sim, n_steps, gap):
+    """Steps with overlap > 0 (gap(sim) < 0) and the velocities before/after."""
+    in_contact = 0
+    touched = False
+    for _ in range(n_steps):
+        sim.run(1)
+        if gap(sim) < 0.0:
+            in_contact += 1
+            touched = True
+        elif touched:
+            break
+    return in_contact
+
+
+@pytest.mark.parametrize(("r1", "r2"), [(0.003, 0.003), (0.003, 0.005)])
+@pytest.mark.parametrize("e", [0.5, 0.9])
+def test_binary_collision_particle_particle(r1, r2, e):
+    t_c = 2e-4
+    law = dc.ContactParameters(friction=0.5, collision_time_s=t_c, restitution=e)
+    steps = 200
+    v0 = 0.5
+    sim = dc.Simulation(
+        radius_m=[r1, r2], density_kg_m3=RHO, contact_pp=law, contact_pw=law,
+        positions_m=[[0.0, 0.0, 0.0], [r1 + r2 + 1.3e-6, 0.0, 0.0]],
+        velocities_m_s=[[v0, 0.0, 0.0], [-v0, 0.0, 0.0]], gravity_m_s2=(0.0, 0.0, 0.0),
+        numerics=dc.Numerics(steps_per_collision=steps),
+    )  # fmt: skip
+
+    def gap(s):
+        x = s.array("x")
+        return float(np.linalg.norm(x[1] - x[0])) - (r1 + r2)
+
+    n_in = _collide(sim, 5 * steps, gap)
+    sim.run(2)
+    v = sim.array("v")
+    ratio = (v[1, 0] - v[0, 0]) / (2 * v0)
+    assert ratio == pytest.approx(e, rel=0.01)
+    assert n_in * sim.dt == pytest.approx(t_c, rel=0.02)
+    # momentum is conserved to round-off
+    p = _mass(r1) * v[0] + _mass(r2) * v[1]
+    p0 = np.array([(_mass(r1) - _mass(r2)) * v0, 0.0, 0.0])
+    assert np.abs(p - p0).max() < 1e-12 * _mass(r2) * v0
+
+
+def _wall_cases(r):
+    return {
+        "plane": (dc.Plane(point_m=(0, 0, 0), normal=(0, 0, 1)), (0.0, 0.0, r + 1e-6), (0, 0, -1)),
+        "rectangle": (
+            dc.rectangle((0, 0, 0), (1, 0, 0), (0, 1, 0), 0.05, 0.05),
+            (0.0, 0.0, r + 1e-6), (0, 0, -1),
+        ),
+        "box_edge": (dc.Box(lo_m=(-0.1, -0.1, -0.1), hi_m=(0.0, 0.1, 0.0)),
+                     (r / math.sqrt(2) + 1e-6, 0.0, r / math.sqrt(2) + 1e-6), (-1, 0, -1)),
+        "tube_inside": (
+            dc.cylinder((0, 0, -0.1), (0, 0, 1), 0.05, 0.2)[0],
+            (0.05 - r - 1e-6, 0.0, 0.0), (1, 0, 0),
+        ),
+        "cone_outside": (
+            dc.cone((0, 0, 0.05), (0, 0, -1), 0.05, 0.05),
+            (0.0, 0.0, 0.0), None,
+        ),
+    }  # fmt: skip
+
+
+@pytest.mark.parametrize("case", ["plane", "rectangle", "box_edge", "tube_inside", "cone_outside"])
+def test_binary_collision_particle_wall(case):
+    r = 0.003
+    t_c = 3e-4
+    e = 0.5
+    law = dc.ContactParameters(friction=0.5, collision_time_s=t_c, restitution=e)
+    wall, x0, direction = _wall_cases(r)[case]
+    x0 = np.array(x0, dtype=float)
+    if direction is None:
+        # cone with apex up, 45 degrees: approach along the outward surface normal
+        n_out = np.array([1.0, 0.0, 1.0]) / math.sqrt(2)
+        foot = np.array([0.02, 0.0, 0.03])  # on the cone surface (rho = 0.05 - z)
+        x0 = foot + (r + 1e-6) * n_out
+        direction = -n_out
+    d = np.asarray(direction, dtype=float)
+    d /= np.linalg.norm(d)
+    v0 = 0.5
+    sim = dc.Simulation(
+        radius_m=[r], density_kg_m3=RHO, positions_m=[x0], velocities_m_s=[v0 * d],
+        contact_pp=law, contact_pw=law, walls=[wall], gravity_m_s2=(0.0, 0.0, 0.0),
+        numerics=dc.Numerics(steps_per_collision=200),
+    )  # fmt: skip
+    n_in = _collide(sim, 2000, lambda s: -s.contacts().walls + 0.5)
+    sim.run(2)
+    v = sim.array("v")[0]
+    assert float(-(v @ d)) / v0 == pytest.approx(e, rel=0.01)
+    assert n_in * sim.dt == pytest.approx(t_c, rel=0.02)
+    # a normal impact leaves no tangential velocity or spin
+    assert np.linalg.norm(v - (v @ d) * d) < 1e-9
+    assert np.linalg.norm(sim.array("w")[0]) < 1e-6
+
+
+def _incline(tan_theta, mu, lock_rotation, t1=0.05, t2=0.1):
+    """Sphere on a plane with gravity tilted by theta; state at t1 and t2 [s].
+
+    Rates are taken between t1 and t2: at t = 0 gravity is switched on suddenly, and the
+    undamped tangential spring first stretches (about 0.1 ms of nearly free motion)."""
+    r = 0.003
+    th = math.atan(tan_theta)
+    law = dc.ContactParameters(friction=mu, collision_time_s=2e-4, restitution=0.5)
+    # start at the static overlap, so that the sphere does not bounce first
+    z0 = r - _mass(r) * G * math.cos(th) / law.normal_stiffness(_mass(r))
+    sim = dc.Simulation(
+        radius_m=[r], density_kg_m3=RHO, positions_m=[[0.0, 0.0, z0]], contact_pp=law,
+        contact_pw=law, walls=[dc.Plane(point_m=(0, 0, 0), normal=(0, 0, 1))],
+        gravity_m_s2=(G * math.sin(th), 0.0, -G * math.cos(th)), numerics=dc.Numerics(),
+    )  # fmt: skip
+    if lock_rotation:
+        sim._s["inv_inertia"][:] = 0.0  # a sphere that cannot turn: a sliding block
+    out = []
+    for t in (t1, t2):
+        sim.run(round(t / sim.dt) - sim.step)
+        out.append((sim.time_s, sim.array("x")[0, 0], sim.array("v")[0, 0], sim.array("w")[0, 1]))
+    return th, out
+
+
+@pytest.mark.parametrize(("tan_theta", "slides"), [(0.45, False), (0.55, True)])
+def test_incline_non_rotating_sphere_slides_at_tan_theta_equal_mu(tan_theta, slides):
+    mu = 0.5
+    th, ((t1, x1, v1, _), (t2, x2, v2, _)) = _incline(tan_theta, mu, lock_rotation=True)
+    if slides:
+        a = G * (math.sin(th) - mu * math.cos(th))
+        assert (v2 - v1) / (t2 - t1) == pytest.approx(a, rel=0.005)
+    else:
+        assert abs(x2 - x1) < 1e-7  # held by the tangential spring (elastic jitter only)
+        assert abs(v2) < 1e-3
+
+
+@pytest.mark.parametrize(("tan_theta", "slides"), [(1.6, False), (1.9, True)])
+def test_incline_free_sphere_rolls_below_and_slides_above_tan_theta_7_2_mu(tan_theta, slides):
+    """A free solid sphere needs friction 2/7 m g sin(theta) to roll without slip, so it slides
+    once tan(theta) > 7/2 mu (here 1.75)."""
+    mu = 0.5
+    r = 0.003
+    th, ((t1, _, v1, w1), (t2, _, v2, w2)) = _incline(tan_theta, mu, lock_rotation=False)
+    a = (v2 - v1) / (t2 - t1)
+    slip_rate = a - r * (w2 - w1) / (t2 - t1)
+    if slides:
+        assert a == pytest.approx(G * (math.sin(th) - mu * math.cos(th)), rel=0.005)
+        # friction mu m g cos spins the sphere up at 5/2 mu g cos / r; the rest is slip
+        assert slip_rate == pytest.approx(G * (math.sin(th) - 3.5 * mu * math.cos(th)), rel=0.01)
+    else:
+        assert a == pytest.approx(5.0 / 7.0 * G * math.sin(th), rel=0.005)
+        assert abs(slip_rate) < 1e-3 * a
+
+
+def test_rolling_resistance_stops_sphere_at_predicted_distance():
+    """Constant rolling torque mu_r r m g on a rolling sphere: a = -mu_r g / 1.4 (I = 0.4 m r^2),
+    stop distance s = v0^2 / (2 |a|) = 0.7 v0^2 / (mu_r g)."""
+    r = 0.003
+    mu_r = 0.05
+    v0 = 0.1
+    law = dc.ContactParameters(friction=0.5, collision_time_s=5e-4, restitution=0.5,
+                               rolling_friction=mu_r)  # fmt: skip
+    sim = dc.Simulation(
+        radius_m=[r], density_kg_m3=RHO, positions_m=[[0.0, 0.0, r - _mass(r) * G
+                                                       / law.normal_stiffness(_mass(r))]],
+        velocities_m_s=[[v0, 0.0, 0.0]], angular_velocities_rad_s=[[0.0, v0 / r, 0.0]],
+        contact_pp=law, contact_pw=law, walls=[dc.Plane(point_m=(0, 0, 0), normal=(0, 0, 1))],
+        numerics=dc.Numerics(steps_per_collision=20),
+    )  # fmt: skip
+    s_pred = 0.7 * v0**2 / (mu_r * G)
+    t_pred = v0 / (mu_r * G / 1.4)
+    chunk = 50
+    x_stop = None
+    for _ in range(round(1.5 * t_pred / sim.dt / chunk)):
+        sim.run(chunk)
+        if x_stop is None and sim.array("v")[0, 0] <= 0.0:
+            x_stop = sim.array("x")[0, 0]
+            t_stop = sim.time_s
+    assert x_stop is not None
+    assert x_stop == pytest.approx(s_pred, rel=0.01)
+    assert t_stop == pytest.approx(t_pred, rel=0.01)
+    # and it stays there (the torque chatters about w = 0 but does not drive it)
+    assert abs(sim.array("x")[0, 0] - x_stop) < 0.005 * s_pred
+
+
+def _energy(sim, law_pp, law_pw, walls_z):
+    x = sim.array("x")
+    r = sim.array("radius")
+    m = sim.array("mass")
+    et, er = sim.kinetic_energy()
+    e_el = 0.0
+    n = len(x)
+    for i in range(n):
+        d = np.linalg.norm(x[i + 1 :] - x[i], axis=1)
+        rs = r[i + 1 :] + r[i]
+        ov = np.clip(rs - d, 0.0, None)
+        mstar = m[i] * m[i + 1 :] / (m[i] + m[i + 1 :])
+        e_el += float(np.sum(0.5 * law_pp.normal_stiffness(1.0) * mstar * ov**2))
+    lo, hi = walls_z
+    for a in range(3):
+        for ov in (r - (x[:, a] - lo), r - (hi - x[:, a])):
+            ovp = np.clip(ov, 0.0, None)
+            e_el += float(np.sum(0.5 * law_pw.normal_stiffness(1.0) * m * ovp**2))
+    return et + er + e_el
+
+
+def test_energy_conserved_elastic_frictionless():
+    rng = np.random.default_rng(7)
+    n = 40
+    r = rng.uniform(0.003, 0.0045, n)
+    side = 0.05
+    x = np.stack(np.meshgrid(*[np.linspace(0.006, side - 0.006, 4)] * 3), -1).reshape(-1, 3)[:n]
+    law = dc.ContactParameters(friction=0.0, collision_time_s=2e-4, restitution=1.0)
+    walls = []
+    for a in range(3):
+        nrm = np.zeros(3)
+        nrm[a] = 1.0
+        walls.append(dc.Plane(point_m=(0, 0, 0), normal=tuple(nrm)))
+        p = np.zeros(3)
+        p[a] = side
+        walls.append(dc.Plane(point_m=tuple(p), normal=tuple(-nrm)))
+    sim = dc.Simulation(
+        radius_m=r, density_kg_m3=RHO, positions_m=x, velocities_m_s=rng.normal(0, 1.0, (n, 3)),
+        angular_velocities_rad_s=rng.normal(0, 100.0, (n, 3)), contact_pp=law, contact_pw=law,
+        walls=walls, gravity_m_s2=(0.0, 0.0, 0.0), numerics=dc.Numerics(),
+    )  # fmt: skip
+    e0 = _energy(sim, law, law, (0.0, side))
+    worst = 0.0
+    for _ in range(20):
+        sim.run(500)
+        worst = max(worst, abs(_energy(sim, law, law, (0.0, side)) / e0 - 1.0))
+    assert sim.step == 10000
+    assert sim.n_rebuilds > 10  # particles really moved and collided
+    assert worst < 1e-3
+
+
+def test_checkpoint_restart_is_bitwise(tmp_path):
+    rng = np.random.default_rng(8)
+    n = 150
+    x = np.stack(np.meshgrid(*[np.arange(0.004, 0.05, 0.0075)] * 3), -1).reshape(-1, 3)[:n]
+    x += rng.uniform(-5e-4, 5e-4, x.shape)
+    pp = dc.ContactParameters(friction=0.5, collision_time_s=2e-4, restitution=0.5,
+                              rolling_friction=0.05)  # fmt: skip
+    walls = [
+        dc.Plane(point_m=(0, 0, 0), normal=(1, 0, 0)),
+        dc.Plane(point_m=(0.05, 0, 0), normal=(-1, 0, 0)),
+        dc.Plane(point_m=(0, 0, 0), normal=(0, 1, 0)),
+        dc.Plane(point_m=(0, 0.05, 0), normal=(0, -1, 0)),
+        dc.slide_gate(dc.Plane(point_m=(0, 0, 0), normal=(0, 0, 1)), 0.0025),
+        dc.rectangle((0.01, 0.025, -0.003), (1, 0, 0), (0, 1, 0), 0.01, 0.025),
+    ]
+    kw = {"radius_m": np.full(n, 0.003), "density_kg_m3": RHO, "positions_m": x,
+          "velocities_m_s": rng.normal(0, 0.3, (n, 3)), "contact_pp": pp, "contact_pw": pp,
+          "walls": walls, "numerics": dc.Numerics(steps_per_collision=20),
+          "removal_box_m": ((-1, -1, -0.01), (1, 1, 1))}  # fmt: skip
+    full = dc.Simulation(**kw)
+    full.run(600)
+    part = dc.Simulation(**kw)
+    part.run(250)
+    path = tmp_path / "ck.h5"
+    part.save(path, provenance={"test": "restart"})
+    back = dc.Simulation.load(path)
+    del part
+    back.run(350)
+    assert full.n_rebuilds > 3 and full.contacts().pairs > 5
+    assert np.any(full.array("whist")) and np.any(full.array("hist"))
+    assert full.step == back.step
+    for name in ("x", "v", "w", "force", "torque", "hist", "whist", "nbr", "nnb", "alive"):
+        assert np.array_equal(full.array(name), back.array(name)), name

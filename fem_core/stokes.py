@@ -1,0 +1,402 @@
+"""Linear Stokes systems with variable viscosity and weak Navier-slip walls (Taylor-Hood P2/P1).
+
+One :class:`StokesSystem` is built per mesh and boundary set; every Picard iteration of the
+viscoplastic solver re-assembles only the viscosity-dependent blocks from precomputed
+element tensors. The weak form (Stokes with the symmetric gradient):
+
+    int 2 mu D(u):D(v) - p div v - q div u + c u.v  dx  +  (Nitsche terms on slip walls)
+        = int f.v dx.
+
+Slip walls (Navier 1823; weak imposition after Nitsche 1971 and, for slip, Urquiza, Garon &
+Farinas 2014, J. Comput. Phys. 256:748, doi:10.1016/j.jcp.2013.09.023): no penetration
+``u.n = 0`` is imposed with the symmetric Nitsche terms
+
+    - int (n.sigma(u,p).n)(v.n) - int (n.sigma(v,q).n)(u.n) + int gamma mu_pen / h (u.n)(v.n),
+
+and the tangential traction ``t.sigma.n = -(mu / beta) u.t`` enters as the Robin term
+``int (mu / beta)(u.t)(v.t)``. ``beta = inf`` is free slip; ``beta = 0`` (no slip) switches the
+tangential part to Nitsche as well. ``mu_pen`` is a fixed large viscosity (the largest of the
+current field), not the local one, so that rigid zones do not loosen the constraint.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from skfem import (
+    Basis,
+    BilinearForm,
+    ElementTriP1,
+    ElementTriP2,
+    ElementVector,
+    FacetBasis,
+    LinearForm,
+    MeshTri,
+)
+from skfem.helpers import dot, sym_grad
+
+#: Quadrature order: exact for P2 x P2 mass terms (degree 4) and the body force of smooth loads.
+INTORDER = 4
+#: Nitsche penalty constant gamma (-); 10 is safely above the inverse-inequality bound for P2.
+NITSCHE_GAMMA = 10.0
+
+VectorField = Callable[[np.ndarray], np.ndarray]
+
+
+@dataclass(frozen=True)
+class SlipWall:
+    """Navier slip with no penetration.
+
+    Parameters
+    ----------
+    slip_length_m : float
+        beta (m): 0 is no slip, ``inf`` is free slip.
+    """
+
+    slip_length_m: float
+
+    def __post_init__(self) -> None:
+        if not self.slip_length_m >= 0.0:
+            raise ValueError("slip_length_m must be >= 0 (inf for free slip)")
+
+
+@dataclass(frozen=True)
+class VelocityBC:
+    """Strong Dirichlet condition on velocity components.
+
+    Parameters
+    ----------
+    value : callable
+        ``value(x) -> (2, n)`` velocity (m/s) at points ``x`` of shape (2, n).
+    components : tuple of int
+        Which components are fixed (0 = x, 1 = z); the others stay natural (traction free).
+    """
+
+    value: VectorField
+    components: tuple[int, ...] = (0, 1)
+
+
+BoundaryCondition = SlipWall | VelocityBC
+"""Boundaries without a condition are traction free (``sigma n = 0``)."""
+
+
+class StokesSystem:
+    """Assembler and solver of one linear Stokes problem family on a fixed mesh.
+
+    Parameters
+    ----------
+    mesh : skfem.MeshTri
+        Mesh with named boundaries.
+    conditions : mapping of str to BoundaryCondition
+        Condition per boundary tag; untagged or unlisted boundaries are traction free.
+    body_force : callable
+        ``f(x) -> (2, ...)`` body force per volume (N/m^3) at quadrature points.
+    pin_pressure : bool
+        Add the constraint ``int p dx = 0`` (needed when no boundary is traction free).
+    """
+
+    def __init__(
+        self,
+        mesh: MeshTri,
+        conditions: Mapping[str, BoundaryCondition],
+        body_force: VectorField,
+        pin_pressure: bool = False,
+    ) -> None:
+        self.mesh = mesh
+        self.ub = Basis(mesh, ElementVector(ElementTriP2()), intorder=INTORDER)
+        self.pb = Basis(mesh, ElementTriP1(), quadrature=self.ub.quadrature)
+        self.nu, self.np_ = self.ub.N, self.pb.N
+        self.pin_pressure = pin_pressure
+        self.ndofs = self.nu + self.np_ + (1 if pin_pressure else 0)
+
+        missing = [tag for tag in conditions if tag not in mesh.boundaries]
+        if missing:
+            raise KeyError(f"boundary tags {missing} not in the mesh ({list(mesh.boundaries)})")
+
+        # Element tensors for the viscous and the mass block (see assemble()).
+        nbf = len(self.ub.basis)
+        dx = self.ub.dx  # (nelems, nqp) quadrature weights times Jacobian
+        self.sym = np.empty((nbf, 3) + dx.shape)  # strain components xx, zz, xz of each function
+        val = np.empty((nbf, 2) + dx.shape)
+        for i, (phi,) in enumerate(self.ub.basis):
+            g = phi.grad
+            self.sym[i, 0] = g[0, 0]
+            self.sym[i, 1] = g[1, 1]
+            self.sym[i, 2] = 0.5 * (g[0, 1] + g[1, 0])
+            val[i] = np.asarray(phi)
+        # D:D = e_xx^2 + e_zz^2 + 2 e_xz^2, times 2 for the 2 mu D:D form.
+        weight = np.array([2.0, 2.0, 4.0])[:, None, None] * dx[None]
+        ne, nq = dx.shape
+        self._tvis = np.ascontiguousarray(
+            (self.sym * np.sqrt(weight)[None]).transpose(2, 0, 1, 3).reshape(ne, nbf, 3 * nq)
+        )
+        self._tmass = np.ascontiguousarray(
+            (val * np.sqrt(dx)[None, None]).transpose(2, 0, 1, 3).reshape(ne, nbf, 2 * nq)
+        )
+        dofs = self.ub.element_dofs  # (nbf, nelems)
+        self._rows = np.broadcast_to(dofs.T[:, :, None], (ne, nbf, nbf)).ravel()
+        self._cols = np.broadcast_to(dofs.T[:, None, :], (ne, nbf, nbf)).ravel()
+
+        @BilinearForm
+        def divergence(u, q, w):
+            return -q * (u.grad[0, 0] + u.grad[1, 1])
+
+        self._b = divergence.assemble(self.ub, self.pb).tocsr()  # (np, nu)
+
+        @LinearForm
+        def load(v, w):
+            return dot(body_force(w.x), v)
+
+        self.rhs_u = load.assemble(self.ub)
+
+        # Slip walls: one facet-basis pair per tag (beta is constant per tag).
+        self.slip = {}
+        for tag, bc in conditions.items():
+            if isinstance(bc, SlipWall) and mesh.boundaries[tag].size:
+                fu = FacetBasis(
+                    mesh,
+                    ElementVector(ElementTriP2()),
+                    facets=mesh.boundaries[tag],
+                    intorder=INTORDER,
+                )
+                fp = FacetBasis(
+                    mesh, ElementTriP1(), facets=mesh.boundaries[tag], quadrature=fu.quadrature
+                )
+                self.slip[tag] = (bc.slip_length_m, fu, fp, self._coupling(fu, fp))
+
+        # Dirichlet dofs and values.
+        fixed, values = [], []
+        for tag, bc in conditions.items():
+            if isinstance(bc, VelocityBC):
+                d = self.ub.get_dofs(mesh.boundaries[tag])
+                for c in bc.components:
+                    idx = d.all([f"u^{c + 1}"])
+                    fixed.append(idx)
+                    values.append(np.asarray(bc.value(self.ub.doflocs[:, idx]))[c])
+        if fixed:
+            idx = np.concatenate(fixed)
+            val_ = np.concatenate(values)
+            # Later conditions win at shared corner dofs; keep one value per dof.
+            uniq, last = np.unique(idx[::-1], return_index=True)
+            self.fixed = uniq
+            self.fixed_values = val_[::-1][last]
+        else:
+            self.fixed = np.zeros(0, dtype=np.int64)
+            self.fixed_values = np.zeros(0)
+        self.free = np.setdiff1d(np.arange(self.ndofs), self.fixed)
+
+        if pin_pressure:
+
+            @LinearForm
+            def mean(q, w):
+                return q
+
+            self._pin = mean.assemble(self.pb)
+
+    @staticmethod
+    def _coupling(fu: FacetBasis, fp: FacetBasis) -> sp.csr_matrix:
+        """The pressure part of the Nitsche terms, ``int p (v.n) ds`` (rows u, columns p)."""
+
+        @BilinearForm
+        def pv(p, v, w):
+            return p * dot(v, w.n)
+
+        return pv.assemble(fp, fu).tocsr()
+
+    # ----------------------------------------------------------------------------------
+    def velocity_gradient(self, u: np.ndarray) -> np.ndarray:
+        """Strain-rate components ``(e_xx, e_zz, e_xz)`` at quadrature points, (3, ne, nq)."""
+        coef = u[self.ub.element_dofs]  # (nbf, ne)
+        return np.einsum("ie,iceq->ceq", coef, self.sym)
+
+    def facet_shear_rate(self, tag: str, u: np.ndarray) -> np.ndarray:
+        """Shear rate ``sqrt(2 D:D)`` (1/s) at the facet quadrature points of a slip tag."""
+        from fem_core.rheology import shear_rate
+
+        return shear_rate(self.slip[tag][1].interpolate(u).grad)
+
+    def assemble(
+        self,
+        mu: np.ndarray,
+        mu_facets: Mapping[str, np.ndarray],
+        friction: np.ndarray | None = None,
+        penalty_viscosity: float | None = None,
+    ) -> sp.csr_matrix:
+        """Assemble the full saddle-point matrix.
+
+        Parameters
+        ----------
+        mu : ndarray, shape (nelems, nqp)
+            Viscosity at the element quadrature points (Pa s).
+        mu_facets : mapping of str to ndarray, shape (nfacets, nqp_facet)
+            Viscosity at the facet quadrature points of each slip tag (Pa s).
+        friction : ndarray, shape (nelems, nqp), optional
+            Coefficient c of a linear drag ``c u`` (Pa s / m^2), e.g. the plate friction.
+        penalty_viscosity : float, optional
+            Fixed viscosity scaling the Nitsche penalty (Pa s); default the largest of ``mu``.
+            Keeping it fixed across a nonlinear iteration keeps the Newton Jacobian exact.
+        """
+        # The tensors' last axis runs over (component, quadrature point): tile mu to match.
+        tw = self._tvis * np.tile(mu, (1, 3))[:, None, :]
+        ke = np.matmul(tw, self._tvis.transpose(0, 2, 1))
+        if friction is not None:
+            tm = self._tmass * np.tile(friction, (1, 2))[:, None, :]
+            ke = ke + np.matmul(tm, self._tmass.transpose(0, 2, 1))
+        k = sp.coo_matrix((ke.ravel(), (self._rows, self._cols)), shape=(self.nu, self.nu)).tocsr()
+
+        mu_pen = float(mu.max()) if penalty_viscosity is None else float(penalty_viscosity)
+        cpl = sp.csr_matrix((self.nu, self.np_))
+        for tag, (beta, fu, _fp, pv) in self.slip.items():
+            k = k + self._nitsche(fu, mu_facets[tag], mu_pen, beta)
+            cpl = cpl + pv
+        bt = self._b.T + cpl  # -(p, div v) + int p v.n
+        blocks = [[k, bt], [bt.T, None]]
+        if self.pin_pressure:
+            pin = sp.csr_matrix(self._pin[None, :])
+            blocks = [
+                [k, bt, None],
+                [bt.T, None, pin.T],
+                [None, pin, None],
+            ]
+        return sp.bmat(blocks, format="csc")
+
+    def newton_term(self, tangent: np.ndarray, strain: np.ndarray) -> sp.csr_matrix:
+        """The shear-thinning part of the Newton Jacobian of ``int 2 mu(gamma_dot) D(u):D(v)``.
+
+        ``d/du [2 mu D(u)] = 2 mu D(du) + 4 (mu'(gd) gd) (N:D(du)) N`` with ``N = D(u) / gd``.
+
+        Parameters
+        ----------
+        tangent : ndarray, shape (nelems, nqp)
+            ``mu'(gamma_dot) * gamma_dot`` (Pa s), <= 0 for a shear-thinning law.
+        strain : ndarray, shape (3, nelems, nqp)
+            Strain-rate components ``(e_xx, e_zz, e_xz)`` of the current iterate (1/s).
+
+        Returns
+        -------
+        scipy.sparse.csr_matrix, shape (ndofs, ndofs)
+        """
+        gd = np.sqrt(2.0 * (strain[0] ** 2 + strain[1] ** 2 + 2.0 * strain[2] ** 2))
+        unit = strain / np.maximum(gd, 1e-300)[None]
+        weights = np.array([1.0, 1.0, 2.0])  # D:E = e_xx E_xx + e_zz E_zz + 2 e_xz E_xz
+        s = np.einsum("c,ceq,iceq->eiq", weights, unit, self.sym)  # (ne, nbf, nq)
+        coef = 4.0 * tangent * self.ub.dx
+        ke = np.matmul(s * coef[:, None, :], s.transpose(0, 2, 1))
+        k = sp.coo_matrix(
+            (ke.ravel(), (self._rows, self._cols)), shape=(self.ndofs, self.ndofs)
+        ).tocsr()
+        return k
+
+    def facet_newton_term(self, tag: str, u: np.ndarray, tangent: np.ndarray) -> sp.csr_matrix:
+        """Jacobian of the slip-wall terms through their dependence on the wall viscosity.
+
+        The Nitsche and Robin terms are linear in ``mu_f``; with ``mu_f = mu(gamma_dot(u))``
+        their derivative is ``(d mu_f / du)[du] * T(u; v)`` where ``T`` is the wall form with
+        unit viscosity and ``d mu_f = 2 (mu' gd / gd) (N : D(du))``, ``N = D(u) / gd``.
+
+        Parameters
+        ----------
+        tag : str
+            Slip tag.
+        u : ndarray
+            Current velocity coefficients (m/s).
+        tangent : ndarray, shape (nfacets, nqp)
+            ``mu'(gd) gd`` at the facet quadrature points (Pa s).
+        """
+        beta, fu, _fp, _ = self.slip[tag]
+        no_slip = beta == 0.0
+        robin = 0.0 if (np.isinf(beta) or no_slip) else 1.0 / beta
+        field = fu.interpolate(u)
+        g = field.grad
+        strain = 0.5 * (g + g.transpose(1, 0, 2, 3))
+        gd = np.sqrt(2.0 * np.einsum("ijfq,ijfq->fq", strain, strain))
+        safe = np.maximum(gd, 1e-300)
+        unit = strain / safe[None, None]
+        cprime = 2.0 * tangent / safe
+
+        @BilinearForm
+        def form(du, v, w):
+            n = w.n
+            t = np.array([-n[1], n[0]])
+            dmu = w["cp"] * np.einsum("ij...,ij...->...", w["nn"], sym_grad(du))
+            uu = w["uu"]
+            su = _mul(w["ss"], n)
+            out = -2.0 * (dot(su, n) * dot(v, n) + dot(_mul(sym_grad(v), n), n) * dot(uu, n))
+            if no_slip:
+                out = out - 2.0 * (
+                    dot(su, t) * dot(v, t) + dot(_mul(sym_grad(v), n), t) * dot(uu, t)
+                )
+            elif robin:
+                out = out + robin * dot(uu, t) * dot(v, t)
+            return dmu * out
+
+        k = form.assemble(fu, cp=cprime, nn=unit, uu=np.asarray(field), ss=strain).tocoo()
+        return sp.coo_matrix((k.data, (k.row, k.col)), shape=(self.ndofs, self.ndofs)).tocsr()
+
+    @staticmethod
+    def _nitsche(fu: FacetBasis, mu_f: np.ndarray, mu_pen: float, beta: float) -> sp.csr_matrix:
+        free_slip = np.isinf(beta)
+        no_slip = beta == 0.0
+        robin = 0.0 if (free_slip or no_slip) else 1.0 / beta
+
+        @BilinearForm
+        def form(u, v, w):
+            n = w.n
+            t = np.array([-n[1], n[0]])
+            mu_ = w["mu"]
+            un, vn = dot(u, n), dot(v, n)
+            su = 2.0 * mu_ * dot(_mul(sym_grad(u), n), n)
+            sv = 2.0 * mu_ * dot(_mul(sym_grad(v), n), n)
+            pen = NITSCHE_GAMMA * mu_pen / w.h
+            out = -su * vn - sv * un + pen * un * vn
+            ut, vt = dot(u, t), dot(v, t)
+            if no_slip:
+                tu = 2.0 * mu_ * dot(_mul(sym_grad(u), n), t)
+                tv = 2.0 * mu_ * dot(_mul(sym_grad(v), n), t)
+                out = out - tu * vt - tv * ut + pen * ut * vt
+            elif robin:
+                out = out + robin * mu_ * ut * vt
+            return out
+
+        return form.assemble(fu, mu=mu_f).tocsr()
+
+    def newton_step(
+        self, picard: sp.spmatrix, jacobian: sp.spmatrix, x: np.ndarray, rhs: np.ndarray
+    ) -> tuple[np.ndarray, float]:
+        """One Newton update ``x - J^-1 (A(x) x - b)`` on the free unknowns.
+
+        Returns the new iterate and the relative residual ``|A x - b| / |b|`` before the step.
+        """
+        res = (picard @ x - rhs)[self.free]
+        norm_b = max(float(np.linalg.norm(rhs[self.free])), 1e-300)
+        jff = jacobian.tocsc()[self.free][:, self.free]
+        lu = spla.splu(jff.tocsc(), permc_spec="COLAMD")
+        out = x.copy()
+        out[self.free] -= lu.solve(res)
+        return out, float(np.linalg.norm(res)) / norm_b
+
+    def solve(self, matrix: sp.spmatrix, rhs: np.ndarray) -> np.ndarray:
+        """Solve with the Dirichlet values condensed out (SuperLU, COLAMD ordering)."""
+        x = np.zeros(self.ndofs)
+        x[self.fixed] = self.fixed_values
+        a = matrix.tocsc()
+        b = rhs - a[:, self.fixed] @ self.fixed_values
+        aff = a[self.free][:, self.free]
+        lu = spla.splu(aff.tocsc(), permc_spec="COLAMD")
+        x[self.free] = lu.solve(b[self.free])
+        return x
+
+    def full_rhs(self) -> np.ndarray:
+        """Right-hand side of the whole system (body force only)."""
+        b = np.zeros(self.ndofs)
+        b[: self.nu] = self.rhs_u
+        return b
+
+
+def _mul(a, n):
+    """Matrix-vector product over the leading axes: ``(a n)_i = a_ij n_j``."""
+    return np.einsum("ij...,j...->i...", a, n)

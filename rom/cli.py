@@ -22,9 +22,11 @@ from rom.report import (
     files_table,
     findings_table,
 )
+from rom.store import StoreError
+from rom.sweep import SpecError
 
 #: Errors that mean "bad input": reported in one line with exit status 2.
-INPUT_ERRORS = (CaseError, CaseFormatError, MeasuredDataError)
+INPUT_ERRORS = (CaseError, CaseFormatError, MeasuredDataError, SpecError, StoreError)
 
 
 def _load_case(file: str | None) -> Case:
@@ -109,6 +111,46 @@ def correlations(folder: str, json_file: str | None) -> None:
     if json_file:
         _write_json(json_file, report.to_json())
         click.echo(f"wrote {json_file}")
+
+
+# -- dataset ---------------------------------------------------------------------------------
+@cli.group()
+def dataset() -> None:
+    """Generate and inspect sweep datasets (HDF5)."""
+
+
+@dataset.command("generate")
+@click.argument("spec", type=click.Path(dir_okay=False))
+@click.option("--out", required=True, type=click.Path(dir_okay=False), help="HDF5 file.")
+@click.option(
+    "--workers", default=2, show_default=True, type=click.IntRange(min=0),
+    help="Local Dask worker processes (0: solve in this process).",
+)  # fmt: skip
+@click.option("--scheduler", default=None, help="Address of an existing Dask scheduler.")
+@click.option("--retry-failed", is_flag=True, help="Recompute samples recorded as failed.")
+@click.option("--no-progress", is_flag=True, help="No progress bar.")
+def dataset_generate(
+    spec: str, out: str, workers: int, scheduler: str | None, retry_failed: bool,
+    no_progress: bool,
+) -> None:  # fmt: skip
+    """Run the sweep SPEC into --out; re-running resumes the missing samples."""
+    from rom.jobs import generate
+    from rom.sweep import load_spec
+
+    generate(
+        load_spec(spec), out, workers=workers, scheduler=scheduler, retry_failed=retry_failed,
+        progress=not no_progress, log=click.echo,
+    )  # fmt: skip
+
+
+@dataset.command("info")
+@click.argument("file", type=click.Path(dir_okay=False))
+def dataset_info(file: str) -> None:
+    """Counts, input and output ranges, failures and provenance of a dataset FILE."""
+    from rom.report import dataset_summary
+    from rom.store import load_dataset
+
+    click.echo(dataset_summary(load_dataset(file)))
 
 
 # -- main job --------------------------------------------------------------------------------

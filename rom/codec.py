@@ -50,6 +50,10 @@ def to_dict(obj: Any) -> Any:
         return out
     if isinstance(obj, tuple | list):
         return [to_dict(v) for v in obj]
+    if isinstance(obj, dict):
+        return {str(k): to_dict(v) for k, v in obj.items()}
+    if obj is None:
+        return None
     if isinstance(obj, float | int | str | bool):
         return obj
     raise TypeError(f"cannot serialise {type(obj).__name__}: {obj!r}")

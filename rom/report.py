@@ -9,6 +9,7 @@ from rom.baselines import BaselineReport
 from rom.case import Case, ShaftGeometry
 from rom.correlations import beverloo_circular, beverloo_slot
 from rom.measured import MeasuredData
+from rom.store import FAILED, MISSING, OK, Dataset
 
 M3S_TO_M3H = 3600.0
 M_TO_MM = 1e3
@@ -138,3 +139,49 @@ def baseline_table(report: BaselineReport) -> str:
     if skipped:
         text += "\n\nnot compared:\n  " + "\n  ".join(skipped)
     return text
+
+
+def dataset_summary(ds: Dataset) -> str:
+    """Counts, ranges, failures and provenance of a dataset."""
+    import numpy as np
+
+    a = ds.attrs
+    lines = [
+        f"dataset {a.get('spec_name')} (schema {a.get('schema')} v{a.get('schema_version')}), "
+        f"solver {a.get('solver')}",
+        f"samples: {ds.n_samples} total, {int((ds.status == OK).sum())} ok, "
+        f"{int((ds.status == FAILED).sum())} failed, "
+        f"{int((ds.status == MISSING).sum())} not computed",
+        "",
+    ]
+    rows = []
+    for name in ds.input_order:
+        v = ds.inputs[name]
+        if v.dtype == object:
+            rows.append((name, "categorical", ", ".join(sorted(set(v))), ""))
+        else:
+            rows.append((name, "input", float(np.min(v)), float(np.max(v))))
+    ok = ds.status == OK
+    for name, arr in ds.outputs.items():
+        unit = ds.output_attrs[name].get("unit", "")
+        if ok.any():
+            sel = arr[ok]
+            rows.append((f"{name} [{unit}]", f"output {arr.shape[1:] or 'scalar'}",
+                         float(np.nanmin(sel)), float(np.nanmax(sel))))  # fmt: skip
+        else:
+            rows.append((f"{name} [{unit}]", "output", "-", "-"))
+    lines.append(table(("name", "kind", "min", "max"), rows))
+    failed = ds.indices(FAILED)
+    if failed.size:
+        lines += ["", "failures:"]
+        lines += [f"  sample {i}: {ds.error[i]}" for i in failed[:20]]
+        if failed.size > 20:
+            lines.append(f"  ... and {failed.size - 20} more")
+    if ok.any():
+        lines += ["", f"wall time per ok sample: median {float(np.median(ds.wall_s[ok])):.3g} s, "
+                  f"total {float(np.sum(ds.wall_s[ok])):.4g} s"]  # fmt: skip
+    lines += ["", "provenance:"]
+    for k in ("spec_hash", "base_case_hash", "numerics_json", "code_version", "git_commit",
+              "created_utc", "host"):  # fmt: skip
+        lines.append(f"  {k}: {a.get(k)}")
+    return "\n".join(lines)

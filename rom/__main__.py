@@ -1,0 +1,7 @@
+"""``python -m rom`` runs the shaftrom command line."""
+
+import sys
+
+from rom.cli import main
+
+sys.exit(main())

@@ -1,0 +1,132 @@
+"""Solvers a dataset job can run, behind one small interface.
+
+A solver turns a :class:`rom.case.Case` (plus solver numerics, plus a seed) into named output
+arrays on fixed grids. It declares its outputs up front so that a dataset file can be laid out
+before the first sample finishes. Solvers must be importable by name in worker processes, so
+they are module-level singletons registered in :data:`SOLVERS`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from rom.case import Case, CaseError, ShaftGeometry
+from rom.correlations import (
+    BEVERLOO_C,
+    BEVERLOO_K,
+    BEVERLOO_SLOT_C,
+    bed_reynolds_bfi,
+    beverloo_circular,
+    beverloo_slot,
+    ergun_pressure_gradient,
+)
+
+
+@dataclass(frozen=True)
+class OutputSpec:
+    """One output of a solver: name, per-sample shape, SI unit and meaning."""
+
+    name: str
+    shape: tuple[int, ...]
+    unit: str
+    description: str
+
+
+@dataclass(frozen=True)
+class SolveOutput:
+    """What one solve returns: arrays by output name, and provenance strings."""
+
+    values: dict[str, np.ndarray]
+    provenance: dict[str, str] = field(default_factory=dict)
+
+
+class Solver(Protocol):
+    """The interface of a dataset solver (see the module docstring)."""
+
+    name: str
+
+    def check_numerics(self, numerics: dict[str, object]) -> None:
+        """Raise ValueError naming the key when the numerics are not valid for this solver."""
+
+    def outputs(self, case: Case, numerics: dict[str, object]) -> tuple[OutputSpec, ...]:
+        """The outputs every sample of this case family produces."""
+
+    def grids(self, case: Case, numerics: dict[str, object]) -> dict[str, np.ndarray]:
+        """Fixed grids the outputs live on (e.g. the profile x grid), by name."""
+
+    def solve(self, case: Case, numerics: dict[str, object], seed: int) -> SolveOutput:
+        """Solve one sample."""
+
+
+def _check_keys(name: str, numerics: dict[str, object], allowed: dict[str, type]) -> None:
+    for k, v in numerics.items():
+        if k not in allowed:
+            raise ValueError(
+                f"{name}: unknown numerics key {k!r}; "
+                f"allowed: {', '.join(sorted(allowed)) or 'none'}"
+            )
+        if isinstance(v, bool) or not isinstance(v, allowed[k]):
+            raise ValueError(f"{name}: numerics.{k} = {v!r} must be {allowed[k].__name__}")
+
+
+class ClosedFormSolver:
+    """Closed-form discharge (Beverloo) and packed-bed pressure drop (Ergun) of a case.
+
+    For the tube the orifice is circular; for the shaft the outlet is a slot of the slide-opening
+    width over the shaft depth. An imposed discharge rate of the operating point is reported
+    as given. The superficial gas velocity is the gas flow over the cross-section.
+    """
+
+    name = "closed_form"
+    _allowed: dict[str, type] = {"beverloo_c": float, "beverloo_k": float}
+
+    def check_numerics(self, numerics: dict[str, object]) -> None:
+        _check_keys(self.name, numerics, self._allowed)
+
+    def outputs(self, case: Case, numerics: dict[str, object]) -> tuple[OutputSpec, ...]:
+        return (
+            OutputSpec("discharge_m3_s", (), "m3/s", "bulk volume discharge"),
+            OutputSpec("dp_per_m_Pa_m", (), "Pa/m", "Ergun pressure drop per metre of bed"),
+            OutputSpec("bed_reynolds", (), "-", "BFI bed Reynolds number"),
+        )
+
+    def grids(self, case: Case, numerics: dict[str, object]) -> dict[str, np.ndarray]:
+        return {}
+
+    def solve(self, case: Case, numerics: dict[str, object], seed: int) -> SolveOutput:
+        m, op, g = case.material, case.operating, case.geometry
+        k = float(numerics.get("beverloo_k", BEVERLOO_K))  # type: ignore[arg-type]
+        if isinstance(g, ShaftGeometry):
+            area = g.width_m * g.depth_m
+            c = float(numerics.get("beverloo_c", BEVERLOO_SLOT_C))  # type: ignore[arg-type]
+            bev = float(beverloo_slot(op.slide_opening_m, g.depth_m, m.d50_m, 1.0, c=c, k=k))
+        else:
+            area = g.cross_section_m2
+            c = float(numerics.get("beverloo_c", BEVERLOO_C))  # type: ignore[arg-type]
+            bev = float(beverloo_circular(op.slide_opening_m, m.d50_m, 1.0, c=c, k=k))
+        q = op.discharge_rate_m3_s if op.discharge_rate_m3_s is not None else bev
+        if m.bulk_porosity is None:
+            raise CaseError(f"material {m.name}: bulk porosity not known; Ergun needs it")
+        u0 = op.gas_flow_m3_s / area
+        rho, mu = op.gas_density_kg_m3, op.gas_viscosity_Pa_s
+        dp = float(ergun_pressure_gradient(u0, m.effective_diameter_m, m.bulk_porosity, rho, mu))
+        re = float(bed_reynolds_bfi(u0, m.sauter_diameter_m, m.bulk_porosity, rho, mu))
+        vals = {"discharge_m3_s": q, "dp_per_m_Pa_m": dp, "bed_reynolds": re}
+        if not all(math.isfinite(v) for v in vals.values()):
+            raise ArithmeticError(f"non-finite closed-form output {vals}")
+        return SolveOutput({k: np.asarray(v, dtype=float) for k, v in vals.items()})
+
+
+#: Registered solvers by name.
+SOLVERS: dict[str, Solver] = {"closed_form": ClosedFormSolver()}
+
+
+def get_solver(name: str) -> Solver:
+    """The registered solver ``name`` (ValueError listing the registered ones otherwise)."""
+    if name not in SOLVERS:
+        raise ValueError(f"solver {name!r} is not one of {', '.join(SOLVERS)}")
+    return SOLVERS[name]

@@ -1,0 +1,212 @@
+"""Sweep specs, the HDF5 store and the dataset runner: validation, resume, SIGKILL safety."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import h5py
+import numpy as np
+import pytest
+
+from rom import jobs
+from rom.solvers import get_solver
+from rom.store import FAILED, MISSING, OK, load_dataset
+from rom.sweep import SpecError, parse_spec
+
+SPEC = """
+name = "t"
+solver = "closed_form"
+case = "tube"
+material = "wood_12"
+samples = {n}
+seed = 3
+sampler = "{sampler}"
+[parameters.slide_opening_m]
+range = [0.085, 0.14]
+[parameters.gas_flow_m3_s]
+range = [0.0, 0.12]
+"""
+
+
+def spec(n=16, sampler="sobol", extra=""):
+    return parse_spec(SPEC.format(n=n, sampler=sampler) + extra)
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        (SPEC.format(n=8, sampler="sobol") + "colour = 1\n", r"unknown key\(s\) colour; allowed:"),
+        (
+            SPEC.format(n=8, sampler="sobol") + "[parameters.spin_rate]\nrange = [0, 1]\n",
+            "parameters.spin_rate: unknown parameter; allowed: material, d50_m",
+        ),
+        (
+            SPEC.format(n=8, sampler="sobol")
+            + "[parameters.bulk_porosity]\nrange = [0.45, 0.40]\n",
+            r"range = \[0.45, 0.4\] is empty: high must exceed low",
+        ),
+        (SPEC.format(n=8, sampler="grid"), "the grid sampler needs points = n"),
+        (SPEC.format(n=8, sampler="halton"), "sampler = 'halton' is not one of sobol, lhs, grid"),
+        (SPEC.format(n=0, sampler="sobol"), "samples = 0: a positive integer is needed"),
+        (
+            SPEC.format(n=8, sampler="sobol").replace("closed_form", "cfd"),
+            "solver = 'cfd' is not one of",
+        ),
+        (
+            SPEC.format(n=8, sampler="sobol").replace("0.085", "0.06"),
+            r"sample \d+ \(slide_opening_m=0.0\d+.*below the arching limit 80 mm of wood_12",
+        ),
+        (
+            SPEC.format(n=8, sampler="sobol") + "[numerics]\nmesh = 3\n",
+            "unknown numerics key 'mesh'",
+        ),
+        (
+            SPEC.format(n=8, sampler="sobol") + "[parameters.material]\nvalues = [1, 2]\n",
+            "material.values must be material names",
+        ),
+        (
+            SPEC.format(n=8, sampler="sobol") + "[fixed]\nslide_opening_m = 0.1\n",
+            "slide_opening_m is both varied and fixed",
+        ),
+    ],
+)
+def test_spec_validation_errors(text, message):
+    with pytest.raises(SpecError, match=message):
+        parse_spec(text)
+
+
+def test_design_is_deterministic_and_grid_is_a_product():
+    a, b = spec().design(), spec().design()
+    assert a == b
+    c = parse_spec(SPEC.format(n=16, sampler="sobol").replace("seed = 3", "seed = 4")).design()
+    assert a != c
+    g = parse_spec(
+        SPEC.format(n=1, sampler="grid").replace("samples = 1\n", "")
+        .replace("range = [0.085, 0.14]", "range = [0.085, 0.14]\npoints = 3")
+        .replace("range = [0.0, 0.12]", "values = [0.0, 0.05]")
+    )  # fmt: skip
+    assert g.samples == 6 and len({tuple(p.values()) for p in g.design()}) == 6
+
+
+def test_schema_round_trip_and_values(tmp_path):
+    s = spec()
+    ds = jobs.generate(s, tmp_path / "d.h5", workers=0, progress=False, log=lambda m: None)
+    back = load_dataset(tmp_path / "d.h5")
+    assert back.n_samples == 16 and (back.status == OK).all()
+    for name in ds.outputs:
+        np.testing.assert_array_equal(back.outputs[name], ds.outputs[name])
+    assert back.input_order == ["slide_opening_m", "gas_flow_m3_s"]
+    assert back.attrs["spec_hash"] == s.hash and back.attrs["base_case_hash"] == s.case.hash
+    for key in ("code_version", "git_commit", "created_utc", "host", "spec_toml", "numerics_json"):
+        assert key in back.attrs
+    # every stored sample equals a direct solve of its case
+    cases = s.cases()
+    solver = get_solver("closed_form")
+    for i in (0, 7, 15):
+        direct = solver.solve(cases[i], {}, 0).values
+        assert back.case_hash[i] == cases[i].hash
+        for name, v in direct.items():
+            assert back.outputs[name][i] == pytest.approx(float(v), rel=1e-15)
+    # plain h5py reads it too
+    with h5py.File(tmp_path / "d.h5") as f:
+        assert f.attrs["schema"] == "shaftrom.dataset"
+        assert f["outputs/discharge_m3_s"].attrs["unit"] == "m3/s"
+
+
+def test_failed_sample_recorded_and_sweep_goes_on(tmp_path):
+    # wood_15 has no measured porosity, so Ergun cannot run for it: those samples fail
+    text = SPEC.format(n=16, sampler="sobol").replace("0.085", "0.095")
+    s = parse_spec(text + '[parameters.material]\nvalues = ["wood_12", "wood_15"]\n')
+    ds = jobs.generate(s, tmp_path / "d.h5", workers=0, progress=False, log=lambda m: None)
+    mats = ds.inputs["material"]
+    assert set(mats) == {"wood_12", "wood_15"}
+    assert (ds.status[mats == "wood_12"] == OK).all()
+    assert (ds.status[mats == "wood_15"] == FAILED).all()
+    assert all("bulk porosity not known" in e for e in ds.error[mats == "wood_15"])
+    assert np.isnan(ds.outputs["dp_per_m_Pa_m"][mats == "wood_15"]).all()
+
+
+def test_resume_computes_only_the_rest(tmp_path, monkeypatch):
+    s = spec(n=16)
+    calls: list[int] = []
+    real = jobs.solve_sample
+
+    def interrupted(index, *a, **k):
+        if len(calls) == 6:
+            raise KeyboardInterrupt  # the user pressed Ctrl-C during sample 7
+        calls.append(index)
+        return real(index, *a, **k)
+
+    monkeypatch.setattr(jobs, "solve_sample", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        jobs.generate(s, tmp_path / "d.h5", workers=0, progress=False, log=lambda m: None)
+    part = load_dataset(tmp_path / "d.h5")
+    assert sorted(part.indices(OK)) == sorted(calls) and len(calls) == 6
+    calls.clear()
+    monkeypatch.setattr(
+        jobs, "solve_sample", lambda index, *a, **k: (calls.append(index), real(index, *a, **k))[1]
+    )
+    full = jobs.generate(s, tmp_path / "d.h5", workers=0, progress=False, log=lambda m: None)
+    assert sorted(calls) == sorted(set(range(16)) - set(part.indices(OK)))
+    assert (full.status == OK).all()
+    # a third run has nothing to do
+    calls.clear()
+    jobs.generate(s, tmp_path / "d.h5", workers=0, progress=False, log=lambda m: None)
+    assert calls == []
+    # another spec must not write into this file
+    with pytest.raises(Exception, match="made by another spec"):
+        jobs.generate(spec(n=32), tmp_path / "d.h5", workers=0, progress=False, log=lambda m: None)
+
+
+@pytest.mark.parametrize("workers", [0, 2])
+def test_sigkill_loses_no_finished_sample(tmp_path, workers):
+    n = 600
+    spec_file = tmp_path / "spec.toml"
+    spec_file.write_text(SPEC.format(n=n, sampler="lhs"))
+    out = tmp_path / "d.h5"
+    cmd = [sys.executable, "-m", "rom", "dataset", "generate", str(spec_file), "--out", str(out),
+           "--workers", str(workers), "--no-progress"]  # fmt: skip
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
+    )
+    seen = 0
+    deadline = time.monotonic() + 120
+    try:
+        while time.monotonic() < deadline and proc.poll() is None:
+            try:
+                with h5py.File(out, "r") as f:
+                    seen = int((f["samples/status"][...] == OK).sum())
+            except (OSError, KeyError):
+                pass  # not created yet
+            if seen >= 50:
+                break
+            time.sleep(0.05)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    assert seen >= 50, "the job should have committed samples before the kill"
+    ds = load_dataset(out)  # readable after SIGKILL
+    ok = ds.status == OK
+    assert ok.sum() >= seen  # nothing committed before the kill is lost
+    assert ok.sum() < n, "killed before the end"
+    assert np.isfinite(ds.outputs["discharge_m3_s"][ok]).all()
+    assert np.isnan(ds.outputs["discharge_m3_s"][ds.status == MISSING]).all()
+    # resuming finishes the rest, and the result equals an uninterrupted serial run
+    subprocess.run(
+        [*cmd[:-3], "--workers", "0", "--no-progress"], check=True, capture_output=True, timeout=300
+    )
+    done = load_dataset(out)
+    assert (done.status == OK).all()
+    assert not list(tmp_path.glob(".d.h5.*.tmp"))
+    ref = jobs.generate(
+        parse_spec(SPEC.format(n=n, sampler="lhs")),
+        tmp_path / "ref.h5",
+        workers=0,
+        progress=False,
+        log=lambda m: None,
+    )
+    np.testing.assert_array_equal(done.outputs["dp_per_m_Pa_m"], ref.outputs["dp_per_m_Pa_m"])

@@ -377,17 +377,16 @@ def solve_viscoplastic(
                 return x, p_y, p_yf, True, k + 1
         return x, p_y, p_yf, False, max_its
 
-    x, p_yield, p_yield_f, ok, k = newton(
-        x,
-        m_cur,
-        p_yield,
-        p_yield_f,
-        num.tolerance if (m_cur == m_final and not feedback_on) else num.stage_tolerance,
-        num.stage_iterations,
-        False,
+    first_tol = num.tolerance if (m_cur == m_final and not feedback_on) else num.stage_tolerance
+    x_try, _, _, ok, k = newton(
+        x, m_cur, p_yield, p_yield_f, first_tol, num.stage_iterations, False
     )
-    if not ok:
-        raise ConvergenceError(f"Newton failed at the first stage m_p={m_cur:g} s", history)
+    if ok:
+        x = x_try
+    else:
+        # Newton is not yet in its basin: keep the damped Picard going to the stage tolerance.
+        x, k_p = picard(x, m_cur, first_tol, first=False)
+        k += k_p
     stage_log.append((m_cur, False, its + k))
 
     # Adaptive continuation in m_p: a failed stage is retried with a smaller step.

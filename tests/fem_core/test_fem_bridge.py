@@ -30,3 +30,30 @@ def test_full_gap_opening_has_no_gate_wall() -> None:
     ((a, b),) = domain.segments(OUTLET)
     assert b[0] - a[0] == pytest.approx(geo.hopper_outlet_width_m)
     assert len(set(domain.vertices)) == len(domain.vertices)
+
+
+@pytest.mark.slow
+def test_default_demonstrator_solid_and_gas_solve(tmp_path) -> None:
+    import numpy as np
+
+    from fem_core import GasNumerics, MeshOptions, SolidNumerics, solve_gas, solve_solid
+    from fem_core.post import VelocityEvaluator, boundary_flux, level_flux
+
+    inputs = fem_inputs(demonstrator_case())
+    numerics = SolidNumerics(mesh=MeshOptions(0.1), cache_dir=str(tmp_path))
+    result = solve_solid(inputs.domain, inputs.solid, numerics)
+    q = inputs.solid.outlet_flux_m2_s
+    assert boundary_flux(result, OUTLET) == pytest.approx(q, rel=1e-10)
+    ev = VelocityEvaluator(result)
+    hw = inputs.half_width_m
+    errors = [abs(level_flux(ev, z, -hw, hw) / q - 1.0) for _, z in inputs.levels]
+    assert max(errors) < 0.02  # coarse mesh; the line quadrature crosses the internals
+    assert np.isfinite(result.pressure).all()
+    gas = solve_gas(
+        inputs.domain,
+        inputs.bed,
+        inputs.gas,
+        0.1,
+        GasNumerics(MeshOptions(0.1), cache_dir=str(tmp_path)),
+    )
+    assert abs(gas.outflow - gas.inflow) < 1e-8 * gas.inflow

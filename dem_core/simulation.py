@@ -22,7 +22,7 @@ from .walls import wall_table
 # arrays that make up the dynamic state (saved by checkpoints, restored bitwise)
 _STATE = (
     "x", "v", "w", "force", "torque", "radius", "mass", "inv_mass", "inertia", "inv_inertia",
-    "alive", "xref", "nbr", "nnb", "hist", "wmask", "whist", "wall_kind", "wall_f", "wall_law",
+    "alive", "xref", "row", "nbr", "hist", "wmask", "whist", "wall_kind", "wall_f", "wall_law",
     "wall_on", "wall_off", "wall_active", "pp_law", "gravity", "box_lo", "box_hi", "counters",
 )  # fmt: skip
 _SCALARS = ("dt", "skin", "damp_rate", "density", "threads")
@@ -121,9 +121,9 @@ class Simulation:
         s["box_lo"] = np.asarray(lo, dtype=float).reshape(3)
         s["box_hi"] = np.asarray(hi, dtype=float).reshape(3)
         s["counters"] = np.zeros(3, dtype=np.int64)
-        s["nbr"] = np.zeros((n, 1), dtype=np.int32)
-        s["nnb"] = np.zeros(n, dtype=np.int32)
-        s["hist"] = np.zeros((n, 1, 3))
+        s["row"] = np.zeros(n + 1, dtype=np.int64)
+        s["nbr"] = np.zeros(0, dtype=np.int32)
+        s["hist"] = np.zeros((0, 3))
         s["wmask"] = np.zeros(n, dtype=np.int64)
         self._s = s
         self.dt = time_step(laws, numerics)
@@ -145,9 +145,9 @@ class Simulation:
 
     def _rebuild(self) -> None:
         s = self._s
-        s["nbr"], s["nnb"], s["hist"], s["wmask"], removed = k_step.rebuild(
+        s["row"], s["nbr"], s["hist"], s["wmask"], removed = k_step.rebuild(
             s["x"], s["v"], s["w"], s["force"], s["torque"], s["radius"], s["alive"], s["xref"],
-            self.skin, s["nbr"], s["nnb"], s["hist"], s["whist"], s["wall_kind"], s["wall_f"],
+            self.skin, s["row"], s["nbr"], s["hist"], s["whist"], s["wall_kind"], s["wall_f"],
             s["box_lo"], s["box_hi"],
         )  # fmt: skip
         s["counters"][2] += removed
@@ -156,8 +156,8 @@ class Simulation:
         s = self._s
         k_step.setup_forces(
             self.dt, s["x"], s["v"], s["w"], s["force"], s["torque"], s["radius"], s["mass"],
-            s["inv_mass"], s["inertia"], s["inv_inertia"], s["alive"], s["xref"], s["nbr"],
-            s["nnb"], s["hist"], s["wmask"], s["whist"], s["wall_kind"], s["wall_f"],
+            s["inv_mass"], s["inertia"], s["inv_inertia"], s["alive"], s["xref"], s["row"],
+            s["nbr"], s["hist"], s["wmask"], s["whist"], s["wall_kind"], s["wall_f"],
             s["wall_law"], s["wall_active"], s["pp_law"], s["gravity"], self.damp_rate,
             self._fbuf, self._tbuf,
         )  # fmt: skip
@@ -208,10 +208,10 @@ class Simulation:
             driver = k_step.run_parallel
         else:
             driver = k_step.run_serial
-        s["nbr"], s["nnb"], s["hist"], s["wmask"] = driver(
+        s["row"], s["nbr"], s["hist"], s["wmask"] = driver(
             int(n_steps), s["counters"], self.dt, self.skin, s["x"], s["v"], s["w"], s["force"],
             s["torque"], s["radius"], s["mass"], s["inv_mass"], s["inertia"], s["inv_inertia"],
-            s["alive"], s["xref"], s["nbr"], s["nnb"], s["hist"], s["wmask"], s["whist"],
+            s["alive"], s["xref"], s["row"], s["nbr"], s["hist"], s["wmask"], s["whist"],
             s["wall_kind"], s["wall_f"], s["wall_law"], s["wall_on"], s["wall_off"],
             s["wall_active"], s["pp_law"], s["gravity"], self.damp_rate, s["box_lo"],
             s["box_hi"], self._fbuf, self._tbuf,
@@ -221,7 +221,7 @@ class Simulation:
         """Touching pairs and wall contacts of the current state."""
         s = self._s
         p, w = k_step.count_contacts(
-            s["x"], s["radius"], s["alive"], s["nbr"], s["nnb"], s["wmask"], s["wall_kind"],
+            s["x"], s["radius"], s["alive"], s["row"], s["nbr"], s["wmask"], s["wall_kind"],
             s["wall_f"], s["wall_active"],
         )  # fmt: skip
         return ContactCount(int(p), int(w), self.n_particles)

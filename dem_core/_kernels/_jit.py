@@ -31,3 +31,8 @@ def jit(fn):
 def jit_parallel(fn):
     """Compile ``fn`` with ``parallel=True`` (``prange`` loops) and the project's flags."""
     return numba.njit(parallel=True, **JIT_OPTIONS)(fn)
+
+
+def jit_inline(fn):
+    """Like :func:`jit`, and inlined into its callers at the numba IR level (hot helpers)."""
+    return numba.njit(inline="always", **JIT_OPTIONS)(fn)

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 
-from ._jit import jit
+from ._jit import jit, jit_inline
 
 LAW_SIZE = 5
 KN, GN, KAPPA, MU, MUR = 0, 1, 2, 3, 4
@@ -36,9 +36,9 @@ WALL_FLOATS = 32
 MAX_POLYGON_VERTICES = 8
 
 
-@jit
+@jit_inline
 def contact_force(
-    nx, ny, nz, delta, vx, vy, vz, wsx, wsy, wsz, wrx, wry, wrz, m_eff, r_eff, law, hx, hy, hz, dt
+    nx, ny, nz, delta, vx, vy, vz, wsx, wsy, wsz, wrx, wry, wrz, m_eff, ri, rj, law, hx, hy, hz, dt
 ):
     """Force on body i and the updated history of one contact.
 
@@ -54,8 +54,11 @@ def contact_force(
         ``r_i w_i + r_j w_j`` [m/s] (lever arms are the full radii), for the slip velocity.
     wrx, wry, wrz : float
         Relative angular velocity ``w_i - w_j`` [rad/s], for rolling resistance.
-    m_eff, r_eff : float
-        Reduced mass [kg] and reduced radius [m] of the pair.
+    m_eff : float
+        Reduced mass [kg] of the pair.
+    ri, rj : float
+        Radii [m]; ``rj = 0`` for a wall. The reduced radius ``R* = ri rj / (ri + rj)`` (wall:
+        ``ri``) is only formed when rolling resistance is on (it costs a division).
     law : ndarray, shape (LAW_SIZE,)
         ``[kn_coef (1/s^2), gn_coef (1/s), kappa, mu, mu_r]``.
     hx, hy, hz : float
@@ -115,6 +118,7 @@ def contact_force(
         pz = wrz - wn * nz
         p2 = px * px + py * py + pz * pz
         if p2 > 0.0:
+            r_eff = ri if rj == 0.0 else ri * rj / (ri + rj)
             s = -mur * r_eff * abs(fn) / math.sqrt(p2)
             rx = s * px
             ry = s * py

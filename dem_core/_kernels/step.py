@@ -14,8 +14,9 @@ the same code with one chunk and no ``prange``.
 State layout shared by all functions (N particles, W list width, n_walls walls):
 ``x, v, w, force, torque`` (N, 3) [m, m/s, rad/s, N, N m]; ``radius, mass, inv_mass,
 inertia, inv_inertia`` (N,) [m, kg, 1/kg, kg m^2, 1/(kg m^2)]; ``alive`` (N,) uint8;
-``xref`` (N, 3) positions at the last rebuild [m]; ``nbr`` (N, W) int32, ``nnb`` (N,) int32,
-``hist`` (N, W, 3) [m]; ``wmask`` (N,) int64 candidate walls; ``whist`` (N, n_walls, 3) [m];
+``xref`` (N, 3) positions at the last rebuild [m]; ``row`` (N + 1,) int64 row offsets,
+``nbr`` (M,) int32 partners, ``hist`` (M, 3) [m] (the half list); ``wmask`` (N,) int64
+candidate walls; ``whist`` (N, n_walls, 3) [m];
 ``wall_kind`` (n_walls,) int64, ``wall_f`` (n_walls, WALL_FLOATS) [m], ``wall_law``
 (n_walls, LAW_SIZE), ``wall_on``, ``wall_off`` (n_walls,) [s], ``wall_active`` (n_walls,) uint8;
 ``pp_law`` (LAW_SIZE,); ``gravity`` (3,) [m/s^2]; ``box_lo``, ``box_hi`` (3,) [m]: particles
@@ -44,8 +45,8 @@ def force_rows(
     w,
     radius,
     mass,
+    row,
     nbr,
-    nnb,
     hist,
     wmask,
     whist,
@@ -81,8 +82,8 @@ def force_rows(
         tx = 0.0
         ty = 0.0
         tz = 0.0
-        for k in range(nnb[i]):
-            j = nbr[i, k]
+        for k in range(row[i], row[i + 1]):
+            j = nbr[k]
             dx = xi0 - x[j, 0]
             dy = xi1 - x[j, 1]
             dz = xi2 - x[j, 2]
@@ -91,9 +92,9 @@ def force_rows(
             rs = ri + rj
             if d2 >= rs * rs:
                 if update:
-                    hist[i, k, 0] = 0.0
-                    hist[i, k, 1] = 0.0
-                    hist[i, k, 2] = 0.0
+                    hist[k, 0] = 0.0
+                    hist[k, 1] = 0.0
+                    hist[k, 2] = 0.0
                 continue
             dist = np.sqrt(d2)
             inv = 1.0 / dist
@@ -113,17 +114,18 @@ def force_rows(
                 wi1 - w[j, 1],
                 wi2 - w[j, 2],
                 mi * mj / (mi + mj),
-                ri * rj / rs,
+                ri,
+                rj,
                 pp_law,
-                hist[i, k, 0],
-                hist[i, k, 1],
-                hist[i, k, 2],
+                hist[k, 0],
+                hist[k, 1],
+                hist[k, 2],
                 dt,
             )
             if update:
-                hist[i, k, 0] = res[9]
-                hist[i, k, 1] = res[10]
-                hist[i, k, 2] = res[11]
+                hist[k, 0] = res[9]
+                hist[k, 1] = res[10]
+                hist[k, 2] = res[11]
             fx += res[0]
             fy += res[1]
             fz += res[2]
@@ -164,6 +166,7 @@ def force_rows(
                     wi2,
                     mi,
                     ri,
+                    0.0,
                     wall_law[wl],
                     whist[i, wl, 0],
                     whist[i, wl, 1],
@@ -215,10 +218,12 @@ def kick_rows(
 ):
     """Particle pass over ``i0 <= i < i1``.
 
-    ``reduce``: sum and zero the chunk buffers into ``force``, ``torque`` (plus gravity and the
-    global viscous damping ``-damp_rate m v``, ``-damp_rate I w``); ``second``: second half
-    kick; ``first``: first half kick of the next step and drift. Returns 1 if a particle moved
-    farther than half the skin since the last rebuild (``half_skin2`` is its square), else 0.
+    ``reduce``: sum and zero the chunk buffers (plus gravity and the global viscous damping
+    ``-damp_rate m v``, ``-damp_rate I w``), stored in ``force``, ``torque`` only if not
+    ``first`` (the state at the end of a run); without ``reduce`` the stored values are used;
+    ``second``: second half kick; ``first``: first half kick of the next step and drift.
+    Returns 1 if a particle moved farther than half the skin since the last rebuild
+    (``half_skin2`` is its square), else 0.
     """
     nc = fbuf.shape[0]
     h = 0.5 * dt
@@ -247,22 +252,47 @@ def kick_rows(
                 tbuf[cc, i, 1] = 0.0
                 tbuf[cc, i, 2] = 0.0
             mi = mass[i]
-            force[i, 0] = fx + mi * gravity[0] - damp_rate * mi * v[i, 0]
-            force[i, 1] = fy + mi * gravity[1] - damp_rate * mi * v[i, 1]
-            force[i, 2] = fz + mi * gravity[2] - damp_rate * mi * v[i, 2]
             ii = inertia[i]
-            torque[i, 0] = tx - damp_rate * ii * w[i, 0]
-            torque[i, 1] = ty - damp_rate * ii * w[i, 1]
-            torque[i, 2] = tz - damp_rate * ii * w[i, 2]
+            fx += mi * gravity[0] - damp_rate * mi * v[i, 0]
+            fy += mi * gravity[1] - damp_rate * mi * v[i, 1]
+            fz += mi * gravity[2] - damp_rate * mi * v[i, 2]
+            tx -= damp_rate * ii * w[i, 0]
+            ty -= damp_rate * ii * w[i, 1]
+            tz -= damp_rate * ii * w[i, 2]
+            if not first:
+                # only kept when a run ends here: saves memory traffic in the fused pass
+                force[i, 0] = fx
+                force[i, 1] = fy
+                force[i, 2] = fz
+                torque[i, 0] = tx
+                torque[i, 1] = ty
+                torque[i, 2] = tz
+        else:
+            fx = force[i, 0]
+            fy = force[i, 1]
+            fz = force[i, 2]
+            tx = torque[i, 0]
+            ty = torque[i, 1]
+            tz = torque[i, 2]
+        im = inv_mass[i]
+        ij = inv_inertia[i]
         if second:
-            for a in range(3):
-                v[i, a] += h * force[i, a] * inv_mass[i]
-                w[i, a] += h * torque[i, a] * inv_inertia[i]
+            v[i, 0] += h * fx * im
+            v[i, 1] += h * fy * im
+            v[i, 2] += h * fz * im
+            w[i, 0] += h * tx * ij
+            w[i, 1] += h * ty * ij
+            w[i, 2] += h * tz * ij
         if first:
-            for a in range(3):
-                v[i, a] += h * force[i, a] * inv_mass[i]
-                w[i, a] += h * torque[i, a] * inv_inertia[i]
-                x[i, a] += dt * v[i, a]
+            v[i, 0] += h * fx * im
+            v[i, 1] += h * fy * im
+            v[i, 2] += h * fz * im
+            w[i, 0] += h * tx * ij
+            w[i, 1] += h * ty * ij
+            w[i, 2] += h * tz * ij
+            x[i, 0] += dt * v[i, 0]
+            x[i, 1] += dt * v[i, 1]
+            x[i, 2] += dt * v[i, 2]
             d0 = x[i, 0] - xref[i, 0]
             d1 = x[i, 1] - xref[i, 1]
             d2 = x[i, 2] - xref[i, 2]
@@ -272,18 +302,16 @@ def kick_rows(
 
 
 @jit
-def split_rows(nnb, n_chunks):
+def split_rows(row, n_chunks):
     """Row boundaries, shape (n_chunks + 1,), that give each chunk about equal pair work."""
-    n = nnb.shape[0]
+    n = row.shape[0] - 1
     bounds = np.empty(n_chunks + 1, dtype=np.int64)
-    total = 0
-    for i in range(n):
-        total += nnb[i] + 1
+    total = row[n] + n
     bounds[0] = 0
     acc = 0
     c = 1
     for i in range(n):
-        acc += nnb[i] + 1
+        acc += row[i + 1] - row[i] + 1
         while c < n_chunks and acc * n_chunks >= c * total:
             bounds[c] = i + 1
             c += 1
@@ -305,8 +333,8 @@ def rebuild(
     alive,
     xref,
     skin,
+    row,
     nbr,
-    nnb,
     hist,
     whist,
     wall_kind,
@@ -316,7 +344,7 @@ def rebuild(
 ):
     """Remove particles outside the box, rebuild the lists, reset the reference positions.
 
-    Returns ``(nbr, nnb, hist, wmask, n_removed)``.
+    Returns ``(row, nbr, hist, wmask, n_removed)``.
     """
     n = x.shape[0]
     removed = 0
@@ -335,12 +363,12 @@ def rebuild(
                 w[i, a] = 0.0
                 force[i, a] = 0.0
                 torque[i, a] = 0.0
-    nbr, nnb, hist = build_half_list(x, radius, alive, skin, nbr, nnb, hist)
+    row, nbr, hist = build_half_list(x, radius, alive, skin, row, nbr, hist)
     wmask = wall_candidates(x, radius, alive, 0.5 * skin, wall_kind, wall_f, whist)
     for i in range(n):
         for a in range(3):
             xref[i, a] = x[i, a]
-    return nbr, nnb, hist, wmask, removed
+    return row, nbr, hist, wmask, removed
 
 
 @jit
@@ -378,8 +406,8 @@ def _make_driver(parallel):
         inv_inertia,
         alive,
         xref,
+        row,
         nbr,
-        nnb,
         hist,
         wmask,
         whist,
@@ -399,7 +427,7 @@ def _make_driver(parallel):
     ):
         """Advance ``n_steps``; ``counters`` (int64, 3): step, rebuilds, removed (updated).
 
-        Returns the (possibly reallocated) ``nbr, nnb, hist`` and ``wmask``.
+        Returns the (possibly reallocated) ``row, nbr, hist`` and ``wmask``.
         """
         n = x.shape[0]
         nc = fbuf.shape[0]
@@ -407,7 +435,7 @@ def _make_driver(parallel):
         pbounds = np.empty(nc + 1, dtype=np.int64)
         for c in range(nc + 1):
             pbounds[c] = (n * c) // nc
-        rbounds = split_rows(nnb, nc)
+        rbounds = split_rows(row, nc)
         moved = np.zeros(nc, dtype=np.int64)
         for c in loop(nc):
             moved[c] = kick_rows(
@@ -438,7 +466,7 @@ def _make_driver(parallel):
             counters[0] += 1
             t = counters[0] * dt
             if moved.sum() > 0:
-                nbr, nnb, hist, wmask, removed = rebuild(
+                row, nbr, hist, wmask, removed = rebuild(
                     x,
                     v,
                     w,
@@ -448,8 +476,8 @@ def _make_driver(parallel):
                     alive,
                     xref,
                     skin,
+                    row,
                     nbr,
-                    nnb,
                     hist,
                     whist,
                     wall_kind,
@@ -459,7 +487,7 @@ def _make_driver(parallel):
                 )
                 counters[1] += 1
                 counters[2] += removed
-                rbounds = split_rows(nnb, nc)
+                rbounds = split_rows(row, nc)
             update_walls(t, wall_on, wall_off, wall_active, whist)
             for c in loop(nc):
                 force_rows(
@@ -473,8 +501,8 @@ def _make_driver(parallel):
                     w,
                     radius,
                     mass,
+                    row,
                     nbr,
-                    nnb,
                     hist,
                     wmask,
                     whist,
@@ -512,7 +540,7 @@ def _make_driver(parallel):
                     fbuf,
                     tbuf,
                 )
-        return nbr, nnb, hist, wmask
+        return row, nbr, hist, wmask
 
     run.__name__ = "run_parallel" if parallel else "run_serial"
     run.__qualname__ = run.__name__
@@ -538,8 +566,8 @@ def setup_forces(
     inv_inertia,
     alive,
     xref,
+    row,
     nbr,
-    nnb,
     hist,
     wmask,
     whist,
@@ -566,8 +594,8 @@ def setup_forces(
         w,
         radius,
         mass,
+        row,
         nbr,
-        nnb,
         hist,
         wmask,
         whist,
@@ -606,7 +634,7 @@ def setup_forces(
 
 
 @jit
-def count_contacts(x, radius, alive, nbr, nnb, wmask, wall_kind, wall_f, wall_active):
+def count_contacts(x, radius, alive, row, nbr, wmask, wall_kind, wall_f, wall_active):
     """Numbers of touching pairs (centre distance < r_i + r_j) and of wall contacts."""
     n = x.shape[0]
     npair = 0
@@ -614,8 +642,8 @@ def count_contacts(x, radius, alive, nbr, nnb, wmask, wall_kind, wall_f, wall_ac
     for i in range(n):
         if not alive[i]:
             continue
-        for k in range(nnb[i]):
-            j = nbr[i, k]
+        for k in range(row[i], row[i + 1]):
+            j = nbr[k]
             d2 = 0.0
             for a in range(3):
                 d2 += (x[i, a] - x[j, a]) ** 2

@@ -73,33 +73,43 @@ def test_wall_geometry_matches_reference(seed):
     assert n_contacts > 100  # the comparison really exercised contacts
 
 
+def _empty_list(n):
+    return np.zeros(n + 1, np.int64), np.zeros(0, np.int32), np.zeros((0, 3))
+
+
+def _pairs(row, nbr):
+    """``{(i, j): slot}`` of a CSR half list."""
+    return {(i, int(nbr[p])): p for i in range(len(row) - 1) for p in range(row[i], row[i + 1])}
+
+
 def test_neighbour_list_and_history_carry_over():
     rng = np.random.default_rng(3)
     radius, x, _, _ = _random_system(rng, n=120)
     alive = np.ones(len(x), dtype=np.uint8)
     alive[5] = 0
     skin = 0.002
-    empty = (np.zeros((len(x), 1), np.int32), np.zeros(len(x), np.int32), np.zeros((len(x), 1, 3)))
-    nbr, nnb, hist = kn.build_half_list(x, radius, alive, skin, *empty)
-    got = {(i, int(nbr[i, k])) for i in range(len(x)) for k in range(nnb[i])}
+    row, nbr, hist = kn.build_half_list(x, radius, alive, skin, *_empty_list(len(x)))
+    got = _pairs(row, nbr)
     ref = {p for p in naive.neighbour_pairs(x, radius, skin) if 5 not in p}
-    assert got == ref and len(ref) > 50
+    assert set(got) == ref and len(ref) > 50
+    assert len(got) == len(nbr)  # no duplicates
     assert not np.any(hist)
+    # rows are sorted by distance (touching pairs first)
+    for i in range(len(x)):
+        d = [np.linalg.norm(x[i] - x[j]) for j in nbr[row[i] : row[i + 1]]]
+        assert d == sorted(d)
     # tag histories, move the particles a little, rebuild: every surviving pair keeps its tag
-    for i in range(len(x)):
-        for k in range(nnb[i]):
-            hist[i, k] = (i, nbr[i, k], 1.0)
+    for (i, j), p in got.items():
+        hist[p] = (i, j, 1.0)
     x2 = x + rng.normal(0.0, 0.002, x.shape)
-    nbr2, nnb2, hist2 = kn.build_half_list(x2, radius, alive, skin, nbr, nnb, hist)
+    row2, nbr2, hist2 = kn.build_half_list(x2, radius, alive, skin, row, nbr, hist)
     kept = 0
-    for i in range(len(x)):
-        for k in range(nnb2[i]):
-            j = nbr2[i, k]
-            if (i, j) in got:
-                assert tuple(hist2[i, k]) == (i, j, 1.0)
-                kept += 1
-            else:
-                assert not np.any(hist2[i, k])
+    for (i, j), p in _pairs(row2, nbr2).items():
+        if (i, j) in got:
+            assert tuple(hist2[p]) == (i, j, 1.0)
+            kept += 1
+        else:
+            assert not np.any(hist2[p])
     assert kept > 20
 
 
@@ -107,11 +117,10 @@ def _kernel_forces(x, v, w, radius, mass, hist_dict, whist_dict, table, dt, n_ch
     n = len(x)
     alive = np.ones(n, dtype=np.uint8)
     skin = 0.001
-    empty = (np.zeros((n, 1), np.int32), np.zeros(n, np.int32), np.zeros((n, 1, 3)))
-    nbr, nnb, hist = kn.build_half_list(x, radius, alive, skin, *empty)
-    for i in range(n):
-        for k in range(nnb[i]):
-            hist[i, k] = hist_dict.get((i, int(nbr[i, k])), 0.0)
+    row, nbr, hist = kn.build_half_list(x, radius, alive, skin, *_empty_list(n))
+    slots = _pairs(row, nbr)
+    for key, p in slots.items():
+        hist[p] = hist_dict.get(key, 0.0)
     nw = len(table.kind)
     whist = np.zeros((n, nw, 3))
     for (i, k), h in whist_dict.items():
@@ -119,13 +128,13 @@ def _kernel_forces(x, v, w, radius, mass, hist_dict, whist_dict, table, dt, n_ch
     wmask = kn.wall_candidates(x, radius, alive, 0.5 * skin, table.kind, table.floats, whist)
     fbuf = np.zeros((n_chunks, n, 3))
     tbuf = np.zeros((n_chunks, n, 3))
-    bounds = ks.split_rows(nnb, n_chunks)
+    bounds = ks.split_rows(row, n_chunks)
     active = np.ones(nw, dtype=np.uint8)
     for c in range(n_chunks):
-        ks.force_rows(bounds[c], bounds[c + 1], c, True, dt, x, v, w, radius, mass, nbr, nnb,
+        ks.force_rows(bounds[c], bounds[c + 1], c, True, dt, x, v, w, radius, mass, row, nbr,
                       hist, wmask, whist, table.kind, table.floats, table.law, active,
                       PP.as_array(), fbuf, tbuf)  # fmt: skip
-    hist_out = {(i, int(nbr[i, k])): hist[i, k].copy() for i in range(n) for k in range(nnb[i])}
+    hist_out = {key: hist[p].copy() for key, p in slots.items()}
     return fbuf.sum(axis=0), tbuf.sum(axis=0), hist_out, whist
 
 

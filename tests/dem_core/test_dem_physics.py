@@ -306,5 +306,5 @@ def test_checkpoint_restart_is_bitwise(tmp_path):
     assert full.n_rebuilds > 3 and full.contacts().pairs > 5
     assert np.any(full.array("whist")) and np.any(full.array("hist"))
     assert full.step == back.step
-    for name in ("x", "v", "w", "force", "torque", "hist", "whist", "nbr", "nnb", "alive"):
+    for name in ("x", "v", "w", "force", "torque", "hist", "whist", "row", "nbr", "alive"):
         assert np.array_equal(full.array(name), back.array(name)), name

@@ -121,8 +121,53 @@ class ClosedFormSolver:
         return SolveOutput({k: np.asarray(v, dtype=float) for k, v in vals.items()})
 
 
+class KinematicSolver:
+    """Kinematic-model descent profiles on the evaluation levels (:mod:`rom.kinematic`).
+
+    Shaft cases with an imposed discharge only. Numerics: ``b_over_d`` (kinematic constant in
+    particle diameters) and ``nx`` (points of the folded profile grid from the axis to the wall).
+    """
+
+    name = "kinematic"
+    _allowed: dict[str, type] = {"b_over_d": float, "nx": int}
+
+    def check_numerics(self, numerics: dict[str, object]) -> None:
+        _check_keys(self.name, numerics, self._allowed)
+        nx = numerics.get("nx", 25)
+        if isinstance(nx, int) and nx < 3:
+            raise ValueError(f"kinematic: numerics.nx = {nx} must be >= 3")
+
+    def _x(self, case: Case, numerics: dict[str, object]) -> np.ndarray:
+        if not isinstance(case.geometry, ShaftGeometry):
+            raise CaseError("the kinematic solver needs a shaft case")
+        return np.linspace(0.0, 0.5 * case.geometry.width_m, int(numerics.get("nx", 25)))  # type: ignore[arg-type]
+
+    def outputs(self, case: Case, numerics: dict[str, object]) -> tuple[OutputSpec, ...]:
+        n_levels = len(case.geometry.evaluation_levels)  # type: ignore[union-attr]
+        nx = len(self._x(case, numerics))
+        return (
+            OutputSpec("profiles_m_s", (n_levels, nx), "m/s",
+                       "downward velocity per evaluation level on grid x_m (folded); NaN outside"),
+            OutputSpec("discharge_m3_s", (), "m3/s", "bulk volume discharge (imposed)"),
+        )  # fmt: skip
+
+    def grids(self, case: Case, numerics: dict[str, object]) -> dict[str, np.ndarray]:
+        g = case.geometry
+        return {"x_m": self._x(case, numerics),
+                "level_z_m": np.array([lv.z_m for lv in g.evaluation_levels])}  # type: ignore[union-attr]  # fmt: skip
+
+    def solve(self, case: Case, numerics: dict[str, object], seed: int) -> SolveOutput:
+        from rom.kinematic import DEFAULT_B_OVER_D, shaft_profiles
+
+        b = float(numerics.get("b_over_d", DEFAULT_B_OVER_D))  # type: ignore[arg-type]
+        prof, _ = shaft_profiles(case, self._x(case, numerics), b_over_d=b)
+        q = case.operating.discharge_rate_m3_s
+        return SolveOutput({"profiles_m_s": prof, "discharge_m3_s": np.asarray(q, dtype=float)},
+                           {"b_over_d": str(b)})  # fmt: skip
+
+
 #: Registered solvers by name.
-SOLVERS: dict[str, Solver] = {"closed_form": ClosedFormSolver()}
+SOLVERS: dict[str, Solver] = {"closed_form": ClosedFormSolver(), "kinematic": KinematicSolver()}
 
 
 def get_solver(name: str) -> Solver:

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 import tomllib
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -255,7 +256,13 @@ class SweepSpec:
         if self.sampler == "sobol":
             eng = qmc.Sobol(d, scramble=True, seed=self.seed)
             m = int(math.log2(self.samples))
-            u = eng.random_base2(m) if 2**m == self.samples else eng.random(self.samples)
+            if 2**m == self.samples:
+                u = eng.random_base2(m)
+            else:
+                # a count that is not a power of 2 loses Sobol' balance; it is the user's choice
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", UserWarning)
+                    u = eng.random(self.samples)
         else:
             u = qmc.LatinHypercube(d, seed=self.seed).random(self.samples)
         cols = [p.from_unit(u[:, j]) for j, p in enumerate(self.parameters)]

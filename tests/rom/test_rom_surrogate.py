@@ -1,0 +1,124 @@
+"""Surrogates: a tiny model trained end to end in seconds; persistence, purity, domain guard."""
+
+from __future__ import annotations
+
+import json
+import warnings
+
+import numpy as np
+import pytest
+
+from rom import jobs
+from rom.store import OK
+from rom.surrogate import (
+    OutOfDomainWarning,
+    Surrogate,
+    SurrogateError,
+    TrainConfig,
+    dataset_inputs,
+    rel_l2,
+    train,
+)
+from rom.sweep import parse_spec
+
+SPEC = """
+name = "tiny"
+solver = "kinematic"
+case = "demonstrator"
+samples = 48
+seed = 5
+sampler = "sobol"
+[parameters.slide_opening_m]
+range = [0.08, 0.14]
+[parameters.discharge_rate_m3_s]
+range = [0.002, 0.005]
+[numerics]
+nx = 13
+"""
+
+FAST = TrainConfig(
+    members=5, width=32, depth=2, max_epochs=600, patience=80, lr=1e-2, cv_folds=2, seed=1
+)
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    path = tmp_path_factory.mktemp("ds") / "tiny.h5"
+    ds = jobs.generate(parse_spec(SPEC), path, workers=0, progress=False, log=lambda m: None)
+    assert (ds.status == OK).all()
+    model = train(ds, config=FAST, design="auto", dataset_hash="test")
+    return ds, model
+
+
+def test_trains_and_predicts_held_out_points(tiny):
+    ds, model = tiny
+    fit = set(model.meta["training"]["fit_rows"])
+    held = np.array([i for i in range(ds.n_samples) if i not in fit])
+    p = model.predict(dataset_inputs(ds, held), warn=False)
+    err = rel_l2(p.mean["profiles_m_s"], ds.outputs["profiles_m_s"][held])
+    # a 2-parameter family of smooth profiles: a tiny ensemble gets within a few per cent
+    assert np.median(err) < 0.05
+    assert np.median(rel_l2(p.mean["discharge_m3_s"], ds.outputs["discharge_m3_s"][held])) < 0.05
+    # both profile designs were compared by cross-validation and the better one kept
+    sc = model.meta["scores"]["profiles_m_s"]
+    assert set(sc["cv_median_rel_l2"]) == {"pod", "direct"}
+    assert sc["design"] == min(sc["cv_median_rel_l2"], key=sc["cv_median_rel_l2"].get)
+    # NaN where the level lies outside the hopper wall, in the data and the prediction alike
+    assert np.array_equal(
+        np.isnan(p.mean["profiles_m_s"][0]), np.isnan(ds.outputs["profiles_m_s"][held[0]])
+    )
+    assert np.all(p.lower["discharge_m3_s"] <= p.mean["discharge_m3_s"])
+    assert np.all(p.mean["discharge_m3_s"] <= p.upper["discharge_m3_s"])
+
+
+def test_save_load_round_trip_and_purity(tiny, tmp_path):
+    ds, model = tiny
+    rows = np.arange(10)
+    x = dataset_inputs(ds, rows)
+    a = model.predict(x, warn=False)
+    b = model.predict(x, warn=False)  # pure: same answer, model unchanged
+    for k in a.mean:
+        np.testing.assert_array_equal(a.mean[k], b.mean[k])
+    folder = model.save(tmp_path / "m")
+    meta = json.loads((folder / "model.json").read_text())
+    assert meta["training"]["dataset_hash"] == "test"
+    assert set(meta["inputs"]["numeric"]) == {"slide_opening_m", "discharge_rate_m3_s"}
+    assert meta["outputs"]["profiles_m_s"]["unit"] == "m/s"
+    back = Surrogate.load(folder)
+    c = back.predict(x, warn=False)
+    for k in a.mean:
+        np.testing.assert_allclose(c.mean[k], a.mean[k], rtol=1e-12, equal_nan=True)
+        np.testing.assert_allclose(c.upper[k], a.upper[k], rtol=1e-12, equal_nan=True)
+    with pytest.raises(SurrogateError, match="not a saved surrogate"):
+        Surrogate.load(tmp_path / "nothing")
+
+
+def test_out_of_domain_is_flagged_and_warned(tiny):
+    _, model = tiny
+    x = {"slide_opening_m": np.array([0.10, 0.30]), "discharge_rate_m3_s": np.array([0.003, 0.003])}
+    with pytest.warns(OutOfDomainWarning, match="1 of 2 inputs lie outside the training domain"):
+        p = model.predict(x)
+    assert p.in_domain.tolist() == [True, False]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        model.predict({k: v[:1] for k, v in x.items()})  # inside: no warning
+    with pytest.raises(SurrogateError, match="inputs missing: discharge_rate_m3_s"):
+        model.predict({"slide_opening_m": np.array([0.1])})
+
+
+def test_reproducible_training(tiny):
+    ds, model = tiny
+    again = train(ds, outputs=("discharge_m3_s",), config=FAST, dataset_hash="test")
+    x = dataset_inputs(ds, np.arange(5))
+    np.testing.assert_array_equal(again.predict(x, warn=False).mean["discharge_m3_s"],
+                                  model.predict(x, warn=False).mean["discharge_m3_s"])  # fmt: skip
+
+
+def test_bad_requests(tiny):
+    ds, _ = tiny
+    with pytest.raises(SurrogateError, match="not in the dataset"):
+        train(ds, outputs=("temperature",), config=FAST)
+    with pytest.raises(SurrogateError, match="at least 10"):
+        train(ds, rows=np.arange(5), config=FAST)
+    with pytest.raises(SurrogateError, match="at least 2"):
+        TrainConfig(members=1)

@@ -107,8 +107,9 @@ def descent_profile(
     both = np.concatenate([x, -x])
     uz = evaluator(np.vstack([both, np.full_like(both, z_m)]))[1]
     halves = -np.vstack([uz[: x.size], uz[x.size :]])
-    with np.errstate(all="ignore"):
-        folded = np.where(np.all(np.isnan(halves), axis=0), np.nan, np.nanmedian(halves, axis=0))
+    # The median of two values is their mean; a half inside a hole (NaN) leaves the other.
+    right, left = halves
+    folded = np.where(np.isnan(right), left, np.where(np.isnan(left), right, 0.5 * (left + right)))
     return DescentProfile(name=name, z_m=float(z_m), x_m=x, v_m_s=folded)
 
 

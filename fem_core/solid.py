@@ -20,10 +20,18 @@ viscosity ``mu = mu_p + tau_y (1 - exp(-m_p gamma_dot)) / gamma_dot``,
   e.g. Jop, Forterre & Pouliquen 2006 Nature 441:727 (doi:10.1038/nature04801) with a Coulomb
   wall), linearised by Picard.
 
-Iteration (the robust path of the prototype, FEM_NOTES pitfalls 1-2): Picard on the viscosity,
-relaxed in log-viscosity; continuation in m_p from ``m_start`` to the material's value with the
-yield stress from the lithostatic pressure; then the solved pressure is fed back into the yield
-stress (relaxed, clipped at zero) until velocity and pressure stop changing.
+Iteration (FEM_NOTES pitfalls 1-2): Picard on the viscosity, i.e. the fixed point
+``log mu -> log mu_app(u(mu))``, relaxed in log-viscosity and accelerated by Anderson mixing
+(Anderson 1965, J. ACM 12:547, doi:10.1145/321296.321305; for Picard iterations of flow problems
+see Pollock, Rebholz & Xiao 2019, SIAM J. Numer. Anal. 57:615, doi:10.1137/18M1206151).
+Continuation in m_p from ``m_start`` to the material's value with the yield stress from the
+lithostatic pressure; then, optionally, the solved pressure is fed back into the yield stress
+(clipped at zero, part of the accelerated fixed point) until velocity and pressure stop changing.
+
+An exact Newton linearisation is available in :mod:`fem_core.stokes` (``newton_term``,
+``facet_newton_term``, verified against finite differences) but is not used: on the
+demonstrator at m_p = 1000 s its basin of attraction is too small (steps diverge from
+velocity changes of 1e-3), while accelerated Picard converges in 30-40 iterations.
 """
 
 from __future__ import annotations
@@ -117,50 +125,44 @@ class SolidNumerics:
     max_iterations : int
         Limit on all Picard iterations together.
     relaxation : float
-        Weight of the new viscosity in the log-viscosity update, in (0, 1].
+        Weight of the new viscosity in the log-viscosity update (Anderson damping), in (0, 1].
+    anderson_depth : int
+        Number of previous iterates in the Anderson mixing (0: plain relaxed Picard).
     m_start_s : float
         First m_p of the continuation (s).
     m_factor : float
-        Largest growth of m_p per continuation stage (-), > 1; a stage that fails is retried
-        with the square root of the factor.
+        Growth of m_p per continuation stage (-), > 1.
     pressure_feedback : bool
         Feed the solved pressure back into the yield stress after the continuation.
-    pressure_relaxation : float
-        Weight of the new pressure in the yield-pressure update, in (0, 1].
     friction_velocity_floor : float
         Regularisation of ``|u|`` in the plate friction, as a fraction of the mean surface
         descent (-).
-    newton_switch : float
-        The first stage runs damped Picard until the change per iteration drops below this (-);
-        every later iteration is a Newton step (exact shear-thinning Jacobian of the domain
-        term; wall viscosity and yield pressure lagged).
-    stage_iterations : int
-        Newton steps allowed per continuation stage before the m_p step is shortened.
-    newton_fallback : float
-        A Newton step changing the velocity by more than this (relative) is rejected and
-        Picard resumes (-).
+    reuse_factorisation : bool
+        Precondition GMRES with the previous LU factorisation and refactorise only when it
+        stalls (see :meth:`fem_core.stokes.StokesSystem.solve`).
     cache_dir : str or None
         Mesh cache folder (None: the default of :func:`fem_core.mesh.default_cache_dir`).
     """
 
-    mesh: MeshOptions = field(default_factory=MeshOptions)
+    # 0.07 m: about 8 000 unknowns on the demonstrator, the speed target of issue 3.
+    mesh: MeshOptions = field(default_factory=lambda: MeshOptions(size_m=0.07))
     tolerance: float = 1e-4
     stage_tolerance: float = 1e-2
     max_iterations: int = 200
     relaxation: float = 0.7
-    m_start_s: float = 10.0
-    m_factor: float = 2.0
+    anderson_depth: int = 5
+    m_start_s: float = 100.0
+    m_factor: float = 10.0
     pressure_feedback: bool = False
-    pressure_relaxation: float = 0.5
     friction_velocity_floor: float = 0.05
-    newton_switch: float = 0.05
-    newton_fallback: float = 0.5
-    stage_iterations: int = 8
+    reuse_factorisation: bool = True
     cache_dir: str | None = None
 
     def __post_init__(self) -> None:
-        if not 0.0 < self.relaxation <= 1.0 or not 0.0 < self.pressure_relaxation <= 1.0:
-            raise ValueError("relaxation factors must lie in (0, 1]")
+        if not 0.0 < self.relaxation <= 1.0:
+            raise ValueError("relaxation must lie in (0, 1]")
+        if self.anderson_depth < 0:
+            raise ValueError("anderson_depth must be >= 0")
         if not self.m_factor > 1.0 or not self.m_start_s > 0.0:
             raise ValueError("need m_start_s > 0 and m_factor > 1")
         if not 0.0 < self.tolerance <= self.stage_tolerance:
@@ -264,181 +266,129 @@ def solve_viscoplastic(
     m_final = rheology.papanastasiou_m_s
     feedback_on = num.pressure_feedback and rheology.friction_angle_rad > 0.0
     floor = num.friction_velocity_floor * velocity_scale_m_s
+    # Largest yield pressure: scales the Nitsche penalty and the pressure part of the state.
+    p_scale = max(float(np.abs(p_yield).max()), rheology.cohesion_Pa, 1e-300)
+    tags = list(system.slip)
+    fps = {t: system.slip[t][2] for t in tags}
     history: list[float] = []
     stage_log: list[tuple[float, bool, int]] = []
-    t_iter = [0.0]
+    t_iter = 0.0
 
-    def budget_left(m_p: float, feedback: bool) -> None:
-        if len(history) >= num.max_iterations:
-            raise ConvergenceError(
-                f"viscoplastic iteration did not reach {num.tolerance:g} in "
-                f"{num.max_iterations} iterations (m_p={m_p:g} s, pressure feedback={feedback}; "
-                f"last change {history[-1]:.3g})",
-                history,
+    def pack(mu, mu_f, p_y=None, p_yf=None) -> np.ndarray:
+        parts = [np.log(mu).ravel()] + [np.log(mu_f[t]).ravel() for t in tags]
+        if p_y is not None:
+            parts += [p_y.ravel() / p_scale] + [p_yf[t].ravel() / p_scale for t in tags]
+        return np.concatenate(parts)
+
+    def unpack(y: np.ndarray, with_p: bool):
+        shapes = [p_yield.shape] + [p_yield_f[t].shape for t in tags]
+        sizes = [int(np.prod(sh)) for sh in shapes]
+        cut = np.cumsum([0] + sizes * (2 if with_p else 1))
+        blocks = [
+            y[cut[i] : cut[i + 1]].reshape(shapes[i % len(shapes)]) for i in range(len(cut) - 1)
+        ]
+        mu = np.exp(blocks[0])
+        mu_f = {t: np.exp(blocks[1 + i]) for i, t in enumerate(tags)}
+        if not with_p:
+            return mu, mu_f, p_yield, p_yield_f
+        n = len(shapes)
+        p_y = blocks[n] * p_scale
+        p_yf = {t: blocks[n + 1 + i] * p_scale for i, t in enumerate(tags)}
+        return mu, mu_f, p_y, p_yf
+
+    x = np.zeros(system.ndofs)
+    have_x = False
+    m_list = []
+    m = min(num.m_start_s, m_final)
+    while m < m_final:
+        m_list.append((m, False))
+        m *= num.m_factor
+    m_list.append((m_final, False))
+    if feedback_on:
+        m_list.append((m_final, True))
+
+    zero = np.zeros_like(p_yield)
+    mu0 = rheology.apparent_viscosity(zero, p_yield, m_list[0][0])
+    mu0_f = {
+        t: rheology.apparent_viscosity(np.zeros_like(v), v, m_list[0][0])
+        for t, v in p_yield_f.items()
+    }
+    y = pack(mu0, mu0_f)
+
+    for s_index, (m_p, feedback) in enumerate(m_list):
+        tol = num.tolerance if s_index == len(m_list) - 1 else num.stage_tolerance
+        if feedback:
+            # The yield pressure joins the accelerated state, scaled to O(1).
+            y = np.concatenate(
+                [y, p_yield.ravel() / p_scale] + [p_yield_f[t].ravel() / p_scale for t in tags]
             )
-
-    def friction_of(x: np.ndarray, p_y: np.ndarray) -> np.ndarray | None:
-        if plate_friction is None or plate_friction.coefficient == 0.0:
-            return None
-        speed = np.sqrt(np.sum(np.asarray(system.ub.interpolate(x[: system.nu])) ** 2, axis=0))
-        return (
-            2.0
-            * plate_friction.coefficient
-            * p_y
-            / (plate_friction.gap_m * np.maximum(speed, floor))
-        )
-
-    def viscosities(u, p_y, p_yf, m_p):
-        strain = system.velocity_gradient(u)
-        gd = _shear_rate_from_strain(strain)
-        mu = rheology.apparent_viscosity(gd, p_y, m_p)
-        mu_f = {
-            t: rheology.apparent_viscosity(system.facet_shear_rate(t, u), p_yf[t], m_p)
-            for t in system.slip
-        }
-        return strain, gd, mu, mu_f
-
-    # Largest yield pressure: scales the Nitsche penalty and the feedback change.
-    p_scale = max(float(np.abs(p_yield).max()), rheology.cohesion_Pa, 1e-300)
-
-    def picard(x, m_p, tol, first):
-        """Damped Picard in log-viscosity; returns (x, iterations)."""
-        if first:
-            zero = np.zeros_like(p_yield)
-            log_mu = np.log(rheology.apparent_viscosity(zero, p_yield, m_p))
-            log_mu_f = {
-                t: np.log(rheology.apparent_viscosity(np.zeros_like(p), p, m_p))
-                for t, p in p_yield_f.items()
-            }
         else:
-            _, _, mu, mu_f = viscosities(x[: system.nu], p_yield, p_yield_f, m_p)
-            log_mu, log_mu_f = np.log(mu), {t: np.log(v) for t, v in mu_f.items()}
-        its = 0
+            # A new m_p changes the target viscosity: restart from the current field.
+            mu_c, mu_fc, _, _ = unpack(y, False)
+            if have_x:
+                u = x[: system.nu]
+                gd = _shear_rate_from_strain(system.velocity_gradient(u))
+                mu_c = rheology.apparent_viscosity(gd, p_yield, m_p)
+                mu_fc = {
+                    t: rheology.apparent_viscosity(system.facet_shear_rate(t, u), p_yield_f[t], m_p)
+                    for t in tags
+                }
+            y = pack(mu_c, mu_fc)
+        ys: list[np.ndarray] = []
+        fs: list[np.ndarray] = []
+        it_stage = 0
         while True:
-            budget_left(m_p, False)
+            if len(history) >= num.max_iterations:
+                raise ConvergenceError(
+                    f"viscoplastic Picard iteration did not reach {num.tolerance:g} in "
+                    f"{num.max_iterations} iterations (m_p={m_p:g} s, pressure feedback="
+                    f"{feedback}; last change {history[-1]:.3g})",
+                    history,
+                )
             ti = time.perf_counter()
+            mu, mu_f, p_y, p_yf = unpack(y, feedback)
+            friction = None
+            if plate_friction is not None and plate_friction.coefficient > 0.0 and have_x:
+                speed = np.sqrt(
+                    np.sum(np.asarray(system.ub.interpolate(x[: system.nu])) ** 2, axis=0)
+                )
+                friction = (
+                    2.0
+                    * plate_friction.coefficient
+                    * p_y
+                    / (plate_friction.gap_m * np.maximum(speed, floor))
+                )
             matrix = system.assemble(
-                np.exp(log_mu),
-                {t: np.exp(v) for t, v in log_mu_f.items()},
-                friction_of(x, p_yield),
-                penalty_viscosity=rheology.max_viscosity(p_scale, m_p),
+                mu, mu_f, friction, penalty_viscosity=rheology.max_viscosity(p_scale, m_p)
             )
-            x_new = system.solve(matrix, rhs)
-            change = 1.0 if first and its == 0 else _rel_change(x_new[: system.nu], x[: system.nu])
-            x = x_new
-            _, _, mu, mu_f = viscosities(x[: system.nu], p_yield, p_yield_f, m_p)
-            w = num.relaxation
-            log_mu = (1.0 - w) * log_mu + w * np.log(mu)
-            log_mu_f = {t: (1.0 - w) * log_mu_f[t] + w * np.log(mu_f[t]) for t in log_mu_f}
-            t_iter[0] += time.perf_counter() - ti
-            history.append(change)
-            its += 1
-            if its >= 2 and change < tol:
-                return x, its
-
-    # Stage 0: damped Picard at m_start from the zero-shear-rate viscosity, then Newton.
-    m_cur = min(num.m_start_s, m_final)
-    x, its = picard(np.zeros(system.ndofs), m_cur, num.newton_switch, first=True)
-
-    def newton(x, m_p, p_y, p_yf, tol, max_its, feedback):
-        """Newton iterations; returns (x, p_y, p_yf, converged, iterations)."""
-        for k in range(max_its):
-            budget_left(m_p, feedback)
-            ti = time.perf_counter()
-            u = x[: system.nu]
-            strain, gd, mu, mu_f = viscosities(u, p_y, p_yf, m_p)
-            mu_pen = rheology.max_viscosity(p_scale, m_p)
-            picard = system.assemble(mu, mu_f, friction_of(x, p_y), penalty_viscosity=mu_pen)
-            jac = picard + system.newton_term(rheology.tangent(gd, p_y, m_p), strain)
-            for t in system.slip:
-                tan_f = rheology.tangent(system.facet_shear_rate(t, u), p_yf[t], m_p)
-                jac = jac + system.facet_newton_term(t, u, tan_f)
-            x_new, _ = system.newton_step(picard, jac, x, rhs)
-            change = _rel_change(x_new[: system.nu], u)
-            if not np.isfinite(change) or change > num.newton_fallback:
-                history.append(float(change) if np.isfinite(change) else float("inf"))
-                t_iter[0] += time.perf_counter() - ti
-                return x, p_y, p_yf, False, k + 1
-            x = x_new
+            x_new = system.solve(matrix, rhs, reuse=num.reuse_factorisation, rtol=1e-6)
+            u = x_new[: system.nu]
+            change = _rel_change(u, x[: system.nu]) if have_x else 1.0
+            x, have_x = x_new, True
+            gd = _shear_rate_from_strain(system.velocity_gradient(u))
             if feedback:
                 p = x[system.nu : system.nu + system.np_]
                 p_new = np.maximum(np.asarray(system.pb.interpolate(p)), 0.0)
-                change = max(change, float(np.abs(p_new - p_y).max()) / p_scale)
-                p_y = p_y + num.pressure_relaxation * (p_new - p_y)
-                p_yf = {
-                    t: p_yf[t]
-                    + num.pressure_relaxation
-                    * (np.maximum(np.asarray(fp.interpolate(p)), 0.0) - p_yf[t])
-                    for t, (_, _, fp, _) in system.slip.items()
-                }
-            t_iter[0] += time.perf_counter() - ti
+                p_new_f = {t: np.maximum(np.asarray(fps[t].interpolate(p)), 0.0) for t in tags}
+                dp_rel = float(np.linalg.norm(p_new - p_y) / max(np.linalg.norm(p_new), 1e-300))
+                change = max(change, dp_rel)
+            else:
+                p_new, p_new_f = p_y, p_yf
+            mu_t = rheology.apparent_viscosity(gd, p_new, m_p)
+            mu_tf = {
+                t: rheology.apparent_viscosity(system.facet_shear_rate(t, u), p_new_f[t], m_p)
+                for t in tags
+            }
+            g = pack(mu_t, mu_tf, *((p_new, p_new_f) if feedback else ()))
+            y = _anderson_update(y, g, ys, fs, num.anderson_depth, num.relaxation)
+            t_iter += time.perf_counter() - ti
             history.append(float(change))
-            if change < tol:
-                return x, p_y, p_yf, True, k + 1
-        return x, p_y, p_yf, False, max_its
-
-    first_tol = num.tolerance if (m_cur == m_final and not feedback_on) else num.stage_tolerance
-    x_try, _, _, ok, k = newton(
-        x, m_cur, p_yield, p_yield_f, first_tol, num.stage_iterations, False
-    )
-    if ok:
-        x = x_try
-    else:
-        # Newton is not yet in its basin: keep the damped Picard going to the stage tolerance.
-        x, k_p = picard(x, m_cur, first_tol, first=False)
-        k += k_p
-    stage_log.append((m_cur, False, its + k))
-
-    # Adaptive continuation in m_p: a failed stage is retried with a smaller step.
-    factor = num.m_factor
-    while m_cur < m_final:
-        m_next = min(m_cur * factor, m_final)
-        final = m_next == m_final and not feedback_on
-        x_try, _, _, ok, k = newton(
-            x,
-            m_next,
-            p_yield,
-            p_yield_f,
-            num.tolerance if final else num.stage_tolerance,
-            num.stage_iterations,
-            False,
-        )
-        if ok:
-            x, m_cur = x_try, m_next
-            stage_log.append((m_cur, False, k))
-            factor = min(factor * 1.5, num.m_factor)
-        else:
-            factor = np.sqrt(factor)
-            if factor < _MIN_M_FACTOR:
-                # Newton keeps failing: take the step with damped Picard, which is slow but
-                # robust, then let Newton finish it.
-                x, k_p = picard(x, m_next, num.newton_switch, first=False)
-                x, _, _, ok, k = newton(
-                    x,
-                    m_next,
-                    p_yield,
-                    p_yield_f,
-                    num.tolerance if final else num.stage_tolerance,
-                    num.stage_iterations,
-                    False,
-                )
-                if not ok:
-                    raise ConvergenceError(
-                        f"m_p continuation stalled at {m_cur:g} s (target {m_final:g} s)", history
-                    )
-                m_cur = m_next
-                stage_log.append((m_cur, False, k_p + k))
-                factor = num.m_factor
-
-    if feedback_on:
-        x, p_yield, p_yield_f, ok, k = newton(
-            x, m_final, p_yield, p_yield_f, num.tolerance, num.max_iterations, True
-        )
-        if not ok:
-            raise ConvergenceError(
-                f"pressure-feedback iteration did not reach {num.tolerance:g}", history
-            )
-        stage_log.append((m_final, True, k))
+            it_stage += 1
+            if it_stage >= 2 and change < tol:
+                break
+        if feedback:
+            _, _, p_yield, p_yield_f = unpack(y, True)
+        stage_log.append((float(m_p), feedback, it_stage))
 
     wall = time.perf_counter() - t0
     return SolidResult(
@@ -451,13 +401,42 @@ def solve_viscoplastic(
         stages=tuple(stage_log),
         dofs=system.ndofs,
         wall_s=wall,
-        seconds_per_iteration=t_iter[0] / max(len(history), 1),
+        seconds_per_iteration=t_iter / max(len(history), 1),
         numerics=num,
     )
 
 
-#: Smallest continuation factor before the m_p continuation gives up (-).
-_MIN_M_FACTOR = 1.05
+def _anderson_update(
+    y: np.ndarray,
+    g: np.ndarray,
+    ys: list[np.ndarray],
+    fs: list[np.ndarray],
+    depth: int,
+    damping: float,
+) -> np.ndarray:
+    """One step of Anderson mixing for the fixed point ``y = g(y)`` (type II, damped).
+
+    ``ys`` and ``fs`` hold the previous iterates and residuals ``g - y`` and are updated in
+    place. With ``depth = 0`` this is relaxed Picard ``y + damping (g - y)``.
+    """
+    f = g - y
+    ys.append(y.copy())
+    fs.append(f.copy())
+    if len(ys) > depth + 1:
+        ys.pop(0)
+        fs.pop(0)
+    step = y + damping * f
+    if depth == 0 or len(fs) < 2:
+        return step
+    d_f = np.array([fs[i + 1] - fs[i] for i in range(len(fs) - 1)]).T
+    d_y = np.array([ys[i + 1] - ys[i] for i in range(len(ys) - 1)]).T
+    gamma = np.linalg.lstsq(d_f, f, rcond=None)[0]
+    out = step - (d_y + damping * d_f) @ gamma
+    if not np.all(np.isfinite(out)):
+        ys.clear()
+        fs.clear()
+        return step
+    return out
 
 
 def _rel_change(new: np.ndarray, old: np.ndarray) -> float:

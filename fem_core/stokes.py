@@ -44,6 +44,9 @@ INTORDER = 4
 #: Nitsche penalty constant gamma (-); 10 is safely above the inverse-inequality bound for P2.
 NITSCHE_GAMMA = 10.0
 
+#: GMRES iterations allowed with a reused factorisation before the matrix is refactorised.
+REUSE_MAX_ITERATIONS = 20
+
 VectorField = Callable[[np.ndarray], np.ndarray]
 
 
@@ -155,6 +158,7 @@ class StokesSystem:
 
         # Slip walls: one facet-basis pair per tag (beta is constant per tag).
         self.slip = {}
+        self._facet: dict[str, _FacetTensors] = {}
         for tag, bc in conditions.items():
             if isinstance(bc, SlipWall) and mesh.boundaries[tag].size:
                 fu = FacetBasis(
@@ -167,6 +171,11 @@ class StokesSystem:
                     mesh, ElementTriP1(), facets=mesh.boundaries[tag], quadrature=fu.quadrature
                 )
                 self.slip[tag] = (bc.slip_length_m, fu, fp, self._coupling(fu, fp))
+                self._facet[tag] = _FacetTensors(fu)
+
+        self._bt_total = self._b.T.tocsr()
+        for _beta, _fu, _fp, pv in self.slip.values():
+            self._bt_total = self._bt_total + pv
 
         # Dirichlet dofs and values.
         fixed, values = [], []
@@ -188,6 +197,10 @@ class StokesSystem:
             self.fixed = np.zeros(0, dtype=np.int64)
             self.fixed_values = np.zeros(0)
         self.free = np.setdiff1d(np.arange(self.ndofs), self.fixed)
+        self._lu: spla.SuperLU | None = None
+        self._last: np.ndarray | None = None
+        self.factorisations = 0
+        self.krylov_iterations = 0
 
         if pin_pressure:
 
@@ -246,14 +259,18 @@ class StokesSystem:
         if friction is not None:
             tm = self._tmass * np.tile(friction, (1, 2))[:, None, :]
             ke = ke + np.matmul(tm, self._tmass.transpose(0, 2, 1))
-        k = sp.coo_matrix((ke.ravel(), (self._rows, self._cols)), shape=(self.nu, self.nu)).tocsr()
-
         mu_pen = float(mu.max()) if penalty_viscosity is None else float(penalty_viscosity)
-        cpl = sp.csr_matrix((self.nu, self.np_))
-        for tag, (beta, fu, _fp, pv) in self.slip.items():
-            k = k + self._nitsche(fu, mu_facets[tag], mu_pen, beta)
-            cpl = cpl + pv
-        bt = self._b.T + cpl  # -(p, div v) + int p v.n
+        data, rows, cols = [ke.ravel()], [self._rows], [self._cols]
+        for tag, (beta, _fu, _fp, _pv) in self.slip.items():
+            ft = self._facet[tag]
+            data.append(ft.nitsche(mu_facets[tag], mu_pen, beta).ravel())
+            rows.append(ft.rows)
+            cols.append(ft.cols)
+        k = sp.coo_matrix(
+            (np.concatenate(data), (np.concatenate(rows), np.concatenate(cols))),
+            shape=(self.nu, self.nu),
+        ).tocsr()
+        bt = self._bt_total  # -(p, div v) + int p v.n
         blocks = [[k, bt], [bt.T, None]]
         if self.pin_pressure:
             pin = sp.csr_matrix(self._pin[None, :])
@@ -308,6 +325,15 @@ class StokesSystem:
             ``mu'(gd) gd`` at the facet quadrature points (Pa s).
         """
         beta, fu, _fp, _ = self.slip[tag]
+        ft = self._facet[tag]
+        ke = ft.newton(u, tangent, beta)
+        return sp.coo_matrix(
+            (ke.ravel(), (ft.rows, ft.cols)), shape=(self.ndofs, self.ndofs)
+        ).tocsr()
+
+    def facet_newton_reference(self, tag: str, u: np.ndarray, tangent: np.ndarray) -> sp.csr_matrix:
+        """Plain scikit-fem form of :meth:`facet_newton_term` (slow; the tests' reference)."""
+        beta, fu, _fp, _ = self.slip[tag]
         no_slip = beta == 0.0
         robin = 0.0 if (np.isinf(beta) or no_slip) else 1.0 / beta
         field = fu.interpolate(u)
@@ -338,7 +364,10 @@ class StokesSystem:
         return sp.coo_matrix((k.data, (k.row, k.col)), shape=(self.ndofs, self.ndofs)).tocsr()
 
     @staticmethod
-    def _nitsche(fu: FacetBasis, mu_f: np.ndarray, mu_pen: float, beta: float) -> sp.csr_matrix:
+    def nitsche_reference(
+        fu: FacetBasis, mu_f: np.ndarray, mu_pen: float, beta: float
+    ) -> sp.csr_matrix:
+        """Plain scikit-fem form of the slip-wall terms (slow; the tests' reference)."""
         free_slip = np.isinf(beta)
         no_slip = beta == 0.0
         robin = 0.0 if (free_slip or no_slip) else 1.0 / beta
@@ -379,22 +408,155 @@ class StokesSystem:
         out[self.free] -= lu.solve(res)
         return out, float(np.linalg.norm(res)) / norm_b
 
-    def solve(self, matrix: sp.spmatrix, rhs: np.ndarray) -> np.ndarray:
-        """Solve with the Dirichlet values condensed out (SuperLU, COLAMD ordering)."""
+    def solve_increment(self, matrix: sp.spmatrix, rhs_free: np.ndarray) -> np.ndarray:
+        """Solve ``A_ff dx_f = r_f`` for an increment that leaves the Dirichlet values fixed."""
+        a = matrix.tocsc()[self.free][:, self.free]
+        out = np.zeros(self.ndofs)
+        out[self.free] = spla.splu(a.tocsc(), permc_spec="COLAMD").solve(rhs_free)
+        return out
+
+    def solve(
+        self, matrix: sp.spmatrix, rhs: np.ndarray, reuse: bool = False, rtol: float = 1e-10
+    ) -> np.ndarray:
+        """Solve with the Dirichlet values condensed out (SuperLU, COLAMD ordering).
+
+        With ``reuse`` the last factorisation preconditions GMRES on the new matrix (a Picard
+        sequence changes the matrix little from one iteration to the next); the matrix is
+        refactorised only when GMRES needs more than :data:`REUSE_MAX_ITERATIONS` iterations to
+        reach the relative residual ``rtol``. ``self.factorisations`` and
+        ``self.krylov_iterations`` count the work.
+        """
         x = np.zeros(self.ndofs)
         x[self.fixed] = self.fixed_values
         a = matrix.tocsc()
-        b = rhs - a[:, self.fixed] @ self.fixed_values
-        aff = a[self.free][:, self.free]
-        lu = spla.splu(aff.tocsc(), permc_spec="COLAMD")
-        x[self.free] = lu.solve(b[self.free])
+        b = (rhs - a[:, self.fixed] @ self.fixed_values)[self.free]
+        aff = a[self.free][:, self.free].tocsc()
+        if reuse and self._lu is not None and self._lu.shape == aff.shape:
+            sol = self._krylov(aff, b, rtol)
+            if sol is not None:
+                x[self.free] = sol
+                self._last = sol
+                return x
+        self._lu = spla.splu(aff, permc_spec="COLAMD")
+        self.factorisations += 1
+        sol = self._lu.solve(b)
+        self._last = sol
+        x[self.free] = sol
         return x
+
+    def _krylov(self, aff: sp.csc_matrix, b: np.ndarray, rtol: float) -> np.ndarray | None:
+        """Right-preconditioned GMRES with the stored LU; None if it does not converge."""
+        lu = self._lu
+        # Solve A M^-1 z = b, x = M^-1 z, so the residual GMRES sees is the true one.
+        op = spla.LinearOperator(aff.shape, matvec=lambda z: aff @ lu.solve(z), dtype=float)
+        z0 = aff @ self._last if self._last is not None else None
+        count = [0]
+
+        def tick(_):
+            count[0] += 1
+
+        z, info = spla.gmres(
+            op,
+            b,
+            x0=z0,
+            rtol=rtol,
+            atol=0.0,
+            restart=REUSE_MAX_ITERATIONS,
+            maxiter=1,
+            callback=tick,
+            callback_type="pr_norm",
+        )
+        self.krylov_iterations += count[0]
+        if info != 0:
+            return None
+        return lu.solve(z)
 
     def full_rhs(self) -> np.ndarray:
         """Right-hand side of the whole system (body force only)."""
         b = np.zeros(self.ndofs)
         b[: self.nu] = self.rhs_u
         return b
+
+
+class _FacetTensors:
+    """Precomputed facet quantities of one slip tag for fast assembly of the wall terms.
+
+    Per facet quadrature point and local basis function ``i`` (the 12 P2 vector functions of
+    the adjacent element): ``vn = phi.n``, ``vt = phi.t``, ``snn = n.D(phi).n``,
+    ``snt = t.D(phi).n``; the local matrices are then batched outer products.
+    """
+
+    def __init__(self, fu: FacetBasis) -> None:
+        n = np.asarray(fu.normals)  # (2, nf, nq)
+        t = np.array([-n[1], n[0]])
+        self.dx = np.asarray(fu.dx)  # (nf, nq)
+        self.h = _facet_h(fu)
+        nb = len(fu.basis)
+        shape = (nb,) + self.dx.shape
+        self.vn, self.vt = np.empty(shape), np.empty(shape)
+        self.snn, self.snt = np.empty(shape), np.empty(shape)
+        self.sym = np.empty((nb, 2, 2) + self.dx.shape)
+        for i, (phi,) in enumerate(fu.basis):
+            v = np.asarray(phi)
+            g = phi.grad
+            d = 0.5 * (g + g.transpose(1, 0, 2, 3))
+            self.sym[i] = d
+            dn = np.einsum("ijfq,jfq->ifq", d, n)
+            self.vn[i] = np.sum(v * n, axis=0)
+            self.vt[i] = np.sum(v * t, axis=0)
+            self.snn[i] = np.sum(dn * n, axis=0)
+            self.snt[i] = np.sum(dn * t, axis=0)
+        self.n, self.t = n, t
+        self.fu = fu
+        dofs = fu.element_dofs  # (nb, nf)
+        nf = dofs.shape[1]
+        self.rows = np.broadcast_to(dofs.T[:, :, None], (nf, nb, nb)).ravel()
+        self.cols = np.broadcast_to(dofs.T[:, None, :], (nf, nb, nb)).ravel()
+
+    def nitsche(self, mu_f: np.ndarray, mu_pen: float, beta: float) -> np.ndarray:
+        """Local matrices (nf, 12, 12) of the Nitsche and Robin wall terms (rows test)."""
+        pen = NITSCHE_GAMMA * mu_pen / self.h
+        w = self.dx
+        two_mu = 2.0 * mu_f * w
+        ke = -np.einsum("fq,ifq,jfq->fij", two_mu, self.vn, self.snn)
+        ke = ke + ke.transpose(0, 2, 1)
+        ke += np.einsum("fq,ifq,jfq->fij", pen * w, self.vn, self.vn)
+        if beta == 0.0:
+            kt = -np.einsum("fq,ifq,jfq->fij", two_mu, self.vt, self.snt)
+            ke += kt + kt.transpose(0, 2, 1)
+            ke += np.einsum("fq,ifq,jfq->fij", pen * w, self.vt, self.vt)
+        elif not np.isinf(beta):
+            ke += np.einsum("fq,ifq,jfq->fij", mu_f * w / beta, self.vt, self.vt)
+        return ke
+
+    def newton(self, u: np.ndarray, tangent: np.ndarray, beta: float) -> np.ndarray:
+        """Local matrices (nf, 12, 12) of the wall-viscosity part of the Jacobian."""
+        coef = u[self.fu.element_dofs]  # (nb, nf)
+        uu = np.einsum("if,idfq->dfq", coef, np.array([np.asarray(p) for (p,) in self.fu.basis]))
+        strain = np.einsum("if,iabfq->abfq", coef, self.sym)
+        gd = np.sqrt(2.0 * np.einsum("abfq,abfq->fq", strain, strain))
+        safe = np.maximum(gd, 1e-300)
+        unit = strain / safe[None, None]
+        cprime = 2.0 * tangent / safe
+        # d mu_f for each trial function j: cprime * (N : D(phi_j)).
+        dmu = cprime[None] * np.einsum("abfq,jabfq->jfq", unit, self.sym)
+        dn = np.einsum("abfq,bfq->afq", strain, self.n)
+        snn_u = np.sum(dn * self.n, axis=0)
+        snt_u = np.sum(dn * self.t, axis=0)
+        un = np.sum(uu * self.n, axis=0)
+        ut = np.sum(uu * self.t, axis=0)
+        # Wall form with unit viscosity, as a function of the test function i.
+        form = -2.0 * (snn_u[None] * self.vn + self.snn * un[None])
+        if beta == 0.0:
+            form += -2.0 * (snt_u[None] * self.vt + self.snt * ut[None])
+        elif not np.isinf(beta):
+            form += ut[None] * self.vt / beta
+        return np.einsum("fq,ifq,jfq->fij", self.dx, form, dmu)
+
+
+def _facet_h(fu: FacetBasis) -> np.ndarray:
+    """Facet length h at the facet quadrature points (m), as scikit-fem's ``w.h``."""
+    return np.asarray(fu.default_parameters()["h"])
 
 
 def _mul(a, n):

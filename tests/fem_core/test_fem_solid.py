@@ -96,3 +96,20 @@ def test_rtd_stagnant_zone_and_export(solved, tmp_path) -> None:
     back = meshio.read(path)
     assert back.point_data["velocity_m_s"].shape == (result.mesh.p.shape[1], 3)
     assert result.dofs > 0 and result.seconds_per_iteration > 0.0
+
+
+def test_pressure_feedback_converges_at_small_m(tmp_path) -> None:
+    params = SolidParams(
+        rheology=BinghamPapanastasiou(np.radians(30.0), 10.0, 10.0),
+        bulk_density_kg_m3=600.0,
+        outlet_flux_m2_s=1.22e-3 / 0.3,
+        slip_length_m=0.02,
+    )
+    numerics = SolidNumerics(
+        mesh=MeshOptions(0.1), cache_dir=str(tmp_path), pressure_feedback=True, m_start_s=10.0
+    )
+    result = solve_solid(shaft(), params, numerics)
+    assert result.stages[-1][1] is True
+    # The solved pressure above the outlet is far below lithostatic (Staron et al. 2012).
+    p_outlet = result.system.pb.probes(np.array([[0.0], [0.02]])) @ result.pressure
+    assert p_outlet[0] < 0.5 * 600.0 * 9.81 * FILL

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 from skfem import Functional
 
-from fem_core.mesh import channel_mesh
+from fem_core.mesh import MeshOptions, channel_mesh
 from fem_core.stokes import SlipWall, StokesSystem, VelocityBC
 
 LENGTH, WIDTH, MU, FORCE = 1.0, 0.5, 2.0, 3.0
@@ -59,3 +60,77 @@ def test_slip_length_changes_the_wall_velocity() -> None:
     # Sanity of the analytic reference: no slip vanishes at the wall, slip does not.
     assert exact_profile(np.array([0.5 * WIDTH]), 0.0)[0] == pytest.approx(0.0, abs=1e-12)
     assert exact_profile(np.array([0.5 * WIDTH]), 0.05)[0] > 0.0
+
+
+def _demo_system():
+    from fem_core.domain import CircleHole, Domain2D
+    from fem_core.mesh import build_mesh
+    from fem_core.solid import outlet_profile
+
+    domain = Domain2D(
+        vertices=((-0.1, 0), (0.1, 0), (0.5, 0.5), (0.5, 1), (-0.5, 1), (-0.5, 0.5)),
+        segment_tags=("outlet", "wall", "side", "top", "noslip", "wall"),
+        circles=(CircleHole(0.0, 0.6, 0.1),),
+    )
+    mesh = build_mesh(domain, MeshOptions(0.12), use_cache=False)
+    conditions = {
+        "outlet": VelocityBC(outlet_profile(-0.1, 0.1, 1.0)),
+        "wall": SlipWall(0.05),
+        "noslip": SlipWall(0.0),
+        "internal": SlipWall(np.inf),
+        "side": SlipWall(0.3),
+    }
+    return StokesSystem(mesh, conditions, lambda x: np.array([0 * x[0], -1 + 0 * x[0]]))
+
+
+def test_fast_wall_assembly_matches_plain_forms() -> None:
+    system = _demo_system()
+    rng = np.random.default_rng(1)
+    u = rng.normal(size=system.nu)
+    for tag, (beta, fu, _fp, _pv) in system.slip.items():
+        mu_f = np.exp(rng.normal(size=fu.dx.shape))
+        ft = system._facet[tag]
+        fast = sp.coo_matrix(
+            (ft.nitsche(mu_f, 7.0, beta).ravel(), (ft.rows, ft.cols)), shape=(system.nu,) * 2
+        ).tocsr()
+        plain = system.nitsche_reference(fu, mu_f, 7.0, beta)
+        assert abs(fast - plain).max() < 1e-12 * abs(plain).max()
+        tangent = -np.abs(rng.normal(size=fu.dx.shape))
+        n_fast = system.facet_newton_term(tag, u, tangent)
+        n_plain = system.facet_newton_reference(tag, u, tangent)
+        assert abs(n_fast - n_plain).max() < 1e-12 * abs(n_plain).max()
+
+
+def test_newton_jacobian_matches_finite_differences() -> None:
+    from fem_core.rheology import BinghamPapanastasiou
+    from fem_core.solid import _shear_rate_from_strain
+
+    system = _demo_system()
+    law = BinghamPapanastasiou(0.5, 1.0, 10.0, cohesion_Pa=3.0)
+    p_el = np.full(system.ub.dx.shape, 2.0)
+    p_f = {t: np.full(v[1].dx.shape, 2.0) for t, v in system.slip.items()}
+    rng = np.random.default_rng(2)
+
+    def residual(x):
+        u = x[: system.nu]
+        gd = _shear_rate_from_strain(system.velocity_gradient(u))
+        mu_f = {
+            t: law.apparent_viscosity(system.facet_shear_rate(t, u), p_f[t]) for t in system.slip
+        }
+        return system.assemble(law.apparent_viscosity(gd, p_el), mu_f, penalty_viscosity=50.0) @ x
+
+    x = rng.normal(size=system.ndofs)
+    u = x[: system.nu]
+    strain = system.velocity_gradient(u)
+    gd = _shear_rate_from_strain(strain)
+    mu_f = {t: law.apparent_viscosity(system.facet_shear_rate(t, u), p_f[t]) for t in system.slip}
+    jac = system.assemble(law.apparent_viscosity(gd, p_el), mu_f, penalty_viscosity=50.0)
+    jac = jac + system.newton_term(law.tangent(gd, p_el), strain)
+    for t in system.slip:
+        jac = jac + system.facet_newton_term(
+            t, u, law.tangent(system.facet_shear_rate(t, u), p_f[t])
+        )
+    d = rng.normal(size=system.ndofs)
+    eps = 1e-6  # central differences: truncation O(eps^2), round-off O(1e-16 / eps)
+    fd = (residual(x + eps * d) - residual(x - eps * d)) / (2 * eps)
+    assert np.linalg.norm(fd - jac @ d) < 1e-7 * np.linalg.norm(fd)

@@ -1,0 +1,57 @@
+"""Quasi-2D plate friction against the closed-form Janssen-type pressure of a plug column."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from skfem import MeshTri
+
+from fem_core.rheology import BinghamPapanastasiou
+from fem_core.solid import PlateFriction, SolidNumerics, solve_viscoplastic
+from fem_core.stokes import SlipWall, VelocityBC
+
+WIDTH, HEIGHT, RHO, G = 0.3, 1.0, 1000.0, 9.81
+MU_W, GAP, DESCENT = 0.3, 0.3, 0.01
+
+
+def janssen_2d(depth: np.ndarray) -> np.ndarray:
+    """Plug descending between free-slip walls with plate friction 2 mu_w p / W opposing it:
+    dp/dd = rho g - 2 mu_w p / W, p(0) = 0, so p = rho g W / (2 mu_w) (1 - exp(-2 mu_w d / W))
+    (the quasi-2D form of Janssen 1895, Z. Ver. Dtsch. Ing. 39:1045, with K = 1)."""
+    return RHO * G * GAP / (2 * MU_W) * (1.0 - np.exp(-2.0 * MU_W * depth / GAP))
+
+
+def test_plate_friction_gives_janssen_pressure() -> None:
+    mesh = MeshTri.init_tensor(
+        np.linspace(-WIDTH / 2, WIDTH / 2, 5), np.linspace(0.0, HEIGHT, 21)
+    ).with_boundaries(
+        {
+            "bottom": lambda x: x[1] < 1e-9,
+            "top": lambda x: x[1] > HEIGHT - 1e-9,
+            "wall": lambda x: np.abs(np.abs(x[0]) - WIDTH / 2) < 1e-9,
+        }
+    )
+    conditions = {
+        "bottom": VelocityBC(lambda x: np.array([0 * x[0], -DESCENT + 0 * x[0]])),
+        "wall": SlipWall(np.inf),
+    }
+    result = solve_viscoplastic(
+        mesh,
+        conditions,
+        BinghamPapanastasiou(np.radians(30.0), 10.0, 10.0),
+        lambda x: np.array([0 * x[0], -RHO * G + 0 * x[0]]),
+        lambda x: RHO * G * (HEIGHT - x[1]),
+        SolidNumerics(pressure_feedback=True, m_start_s=10.0),
+        plate_friction=PlateFriction(MU_W, GAP),
+        velocity_scale_m_s=DESCENT,
+    )
+    z = np.array([0.0, 0.25, 0.5])
+    p = result.system.pb.probes(np.vstack([0 * z, z])) @ result.pressure
+    np.testing.assert_allclose(p, janssen_2d(HEIGHT - z), rtol=2e-3)
+    # Far below the lithostatic value: the plates carry part of the weight.
+    assert p[0] < 0.5 * RHO * G * HEIGHT
+    assert result.stages[-1][1] is True
+
+
+def test_without_friction_pressure_is_lithostatic() -> None:
+    assert janssen_2d(np.array([1e-6]))[0] == pytest.approx(RHO * G * 1e-6, rel=1e-5)

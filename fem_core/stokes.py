@@ -393,28 +393,6 @@ class StokesSystem:
 
         return form.assemble(fu, mu=mu_f).tocsr()
 
-    def newton_step(
-        self, picard: sp.spmatrix, jacobian: sp.spmatrix, x: np.ndarray, rhs: np.ndarray
-    ) -> tuple[np.ndarray, float]:
-        """One Newton update ``x - J^-1 (A(x) x - b)`` on the free unknowns.
-
-        Returns the new iterate and the relative residual ``|A x - b| / |b|`` before the step.
-        """
-        res = (picard @ x - rhs)[self.free]
-        norm_b = max(float(np.linalg.norm(rhs[self.free])), 1e-300)
-        jff = jacobian.tocsc()[self.free][:, self.free]
-        lu = spla.splu(jff.tocsc(), permc_spec="COLAMD")
-        out = x.copy()
-        out[self.free] -= lu.solve(res)
-        return out, float(np.linalg.norm(res)) / norm_b
-
-    def solve_increment(self, matrix: sp.spmatrix, rhs_free: np.ndarray) -> np.ndarray:
-        """Solve ``A_ff dx_f = r_f`` for an increment that leaves the Dirichlet values fixed."""
-        a = matrix.tocsc()[self.free][:, self.free]
-        out = np.zeros(self.ndofs)
-        out[self.free] = spla.splu(a.tocsc(), permc_spec="COLAMD").solve(rhs_free)
-        return out
-
     def solve(
         self, matrix: sp.spmatrix, rhs: np.ndarray, reuse: bool = False, rtol: float = 1e-10
     ) -> np.ndarray:

@@ -1,0 +1,49 @@
+"""The ``fem solve`` command: outputs and bad options (exit 2)."""
+
+from __future__ import annotations
+
+import json
+
+import h5py
+import pytest
+from click.testing import CliRunner
+
+from rom.cli_fem import fem
+
+
+@pytest.fixture(autouse=True)
+def _mesh_cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("SHAFTROM_MESH_CACHE", str(tmp_path / "meshes"))
+
+
+def test_solve_writes_summary_and_h5(tmp_path) -> None:
+    out = tmp_path / "run"
+    res = CliRunner().invoke(
+        fem, ["solve", "--mesh-size", "0.1", "--gas-flow", "1200", "--out", str(out)]
+    )
+    assert res.exit_code == 0, res.output
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ("profiles", "discharge_m3_s", "continuity_error", "rtd_mean_s", "rtd_cv",
+                "dp_Pa", "iterations", "dofs", "wall_s"):  # fmt: skip
+        assert key in summary
+    assert summary["continuity_error"] < 0.02
+    assert set(summary["profiles"]) == set(summary["dp_Pa"])
+    with h5py.File(out / "result.h5") as h5:
+        assert h5["solid/velocity_m_s"].shape[1] == 2
+        assert "gas" in h5
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["--opening", "-0.1"],
+        ["--opening", "0.5"],
+        ["--material", "no_such_material"],
+        ["--gas-flow", "-5"],
+        ["--mesh-size", "0"],
+    ],
+)
+def test_bad_options_exit_2(tmp_path, args) -> None:
+    res = CliRunner().invoke(fem, ["solve", *args, "--out", str(tmp_path / "x")])
+    assert res.exit_code == 2, res.output
+    assert "Error" in res.output

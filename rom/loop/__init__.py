@@ -1,0 +1,62 @@
+"""The measured-data loop (issue 8): baseline, residual structure, effects, refit, held-out check.
+
+``run_measured(data)`` runs the loop for every quantity with rows in a measured-data folder:
+
+- :mod:`rom.loop.models`: observations and baseline models per quantity;
+- :mod:`rom.loop.effects`: the effects library (model extensions with a rationale, a reference
+  and a category);
+- :mod:`rom.loop.engine`: calibrate, residual structure, trace, add, refit, held-out check;
+- :mod:`rom.loop.report`: markdown, JSON and residual plots;
+- :mod:`rom.loop.synthetic`: measured-like folders with hidden effects, for the tests.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from rom.loop.effects import CATEGORIES, Effect, effects_for, library
+from rom.loop.engine import LoopResult, LoopSettings, run_loop
+from rom.loop.models import (
+    QUANTITIES,
+    LoopError,
+    available_quantities,
+    baseline_model,
+    observations,
+)
+from rom.measured import MeasuredData
+
+
+def run_measured(
+    data: MeasuredData,
+    quantities: Sequence[str] | None = None,
+    settings: LoopSettings | None = None,
+) -> dict[str, LoopResult]:
+    """Run the loop on each quantity of ``data`` (default: every quantity with rows).
+
+    Raises
+    ------
+    LoopError
+        A requested quantity is unknown or has no usable rows.
+    """
+    wanted = tuple(quantities) if quantities else available_quantities(data)
+    if not wanted:
+        raise LoopError(f"{data.folder}: no rows for any loop quantity ({', '.join(QUANTITIES)})")
+    out = {}
+    for q in wanted:
+        obs = observations(data, q)
+        out[q] = run_loop(obs, baseline_model(q), effects_for(q), settings)
+    return out
+
+
+__all__ = [
+    "CATEGORIES",
+    "Effect",
+    "LoopError",
+    "LoopResult",
+    "LoopSettings",
+    "QUANTITIES",
+    "effects_for",
+    "library",
+    "run_loop",
+    "run_measured",
+]

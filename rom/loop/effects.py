@@ -1,0 +1,312 @@
+"""The effects library: model extensions the loop may add to a baseline.
+
+An :class:`Effect` is one physical mechanism that the baseline of a quantity lacks, with one or
+two parameters, a rationale and a reference, and a category from :data:`CATEGORIES`. It acts
+on the terms of a model (:mod:`rom.loop.models`): a modified diameter, porosity, Beverloo
+constant or a multiplier. At its parameters' ``initial`` values every effect is switched off,
+so the baseline is the effect's null model. An effect only exists for quantities where it is
+meaningful, and says when the data cannot identify it (``applicable``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from rom.loop.models import BedTerms, Observations, OrificeTerms, Parameter, Terms
+
+#: Effect categories (issue 8).
+CATEGORIES = (
+    "wall_channelling",
+    "size_distribution",
+    "particle_shape",
+    "wall_friction",
+    "front_back_friction",
+    "gas_counterflow",
+    "particle_wear",
+)
+
+#: Smallest relative spread of a descriptor for an effect driven by it to be identifiable [-].
+MIN_DESCRIPTOR_SPREAD = 1e-3
+#: Lower limit of the counterflow correction ``1 - beta G / (rho_b g)``: the law describes a
+#: slowed discharge, not the fluidised state where it would reach zero.
+MIN_GAS_FACTOR = 0.01
+
+
+@dataclass(frozen=True)
+class Effect:
+    """A candidate model extension.
+
+    Attributes
+    ----------
+    name : str
+        Identifier.
+    category : str
+        One of :data:`CATEGORIES`.
+    quantity : str
+        The quantity it extends.
+    parameters : tuple of Parameter
+        One or two; ``initial`` switches the effect off.
+    apply : callable
+        ``apply(terms, obs, phi) -> terms``.
+    descriptor : str
+        The descriptor of the residual structure it is expected to trace.
+    rationale, reference : str
+        Why the effect exists and where its law comes from.
+    """
+
+    name: str
+    category: str
+    quantity: str
+    parameters: tuple[Parameter, ...]
+    apply: Callable[[Terms, Observations, np.ndarray], Terms]
+    descriptor: str
+    rationale: str
+    reference: str
+
+    def __post_init__(self) -> None:
+        if self.category not in CATEGORIES:
+            raise ValueError(f"effect {self.name}: category {self.category!r} not in {CATEGORIES}")
+        if not 1 <= len(self.parameters) <= 2:
+            raise ValueError(f"effect {self.name}: one or two parameters, not more")
+
+    def applicable(self, obs: Observations) -> str | None:
+        """None if the data can identify the effect, else the reason why not.
+
+        The effect's descriptor must be known for every point and vary over them.
+        """
+        if obs.quantity != self.quantity:
+            return f"not an effect on {obs.quantity}"
+        x = obs.descriptors.get(self.descriptor)
+        if x is None or not np.all(np.isfinite(x)):
+            return f"{self.descriptor} not given for every point"
+        spread = float(np.ptp(x)) / max(float(np.max(np.abs(x))), 1e-300)
+        if spread < MIN_DESCRIPTOR_SPREAD:
+            return f"{self.descriptor} does not vary over the points"
+        return None
+
+
+# --------------------------------------------------------------------------------------------
+# Pressure drop
+# --------------------------------------------------------------------------------------------
+
+
+def apply_wall_layer(terms: Terms, obs: Observations, phi: np.ndarray) -> Terms:
+    """Wall channelling: a wall layer half a diameter thick, porosity ``eps + delta``.
+
+    Rationale: a random packing is more open within about half a particle diameter of a flat
+    wall (porosity 1 at the wall itself), so gas bypasses the core through that layer; the
+    pressure drop of a tube with D/d of 20-25 lies below Ergun's (reference README section 6,
+    the wood spheres). Law: the parallel-flow two-region model of Cohen & Metzner, AIChE J. 27
+    (1981) 705, doi:10.1002/aic.690270502, evaluated by
+    :func:`rom.loop.models.wall_layer_pressure_gradient`; radial porosity profiles, e.g.
+    de Klerk, AIChE J. 49 (2003) 2022, doi:10.1002/aic.690490812, place the mean porosity of
+    the first half diameter near 0.5-0.6.
+
+    Parameters
+    ----------
+    phi : numpy.ndarray, shape (1,)
+        ``delta``, porosity excess of the wall layer over the core [-], >= 0.
+    """
+    assert isinstance(terms, BedTerms)
+    return replace(terms, wall_excess=terms.wall_excess + float(phi[0]))
+
+
+def apply_sauter_diameter(terms: Terms, obs: Observations, phi: np.ndarray) -> Terms:
+    """Size distribution: Ergun's diameter moves from d50 towards the Sauter diameter.
+
+    ``d = d50 (d32 / d50)^a`` (``a = 1``: the Sauter diameter). Rationale: the viscous and
+    inertial resistance of a bed scale with the particles' specific surface, whose mean is
+    that of the Sauter (surface-volume) diameter, not the median of the mass distribution;
+    for a broad distribution d32 lies clearly below d50 (Carman, Trans. Inst. Chem. Eng. 15
+    (1937) 150; Macdonald et al., Ind. Eng. Chem. Fundam. 18 (1979) 199,
+    doi:10.1021/i160071a001). d32 is the measured one or that of the log-normal through d10,
+    d50, d90 (:class:`rom.case.QuantilePSD`).
+
+    Parameters
+    ----------
+    phi : numpy.ndarray, shape (1,)
+        Exponent ``a`` [-].
+    """
+    assert isinstance(terms, BedTerms)
+    ratio = obs.inputs["d32"] / obs.inputs["d50"]
+    return replace(terms, d_eff=terms.d_eff * ratio ** float(phi[0]))
+
+
+def apply_shape_resistance(terms: Terms, obs: Observations, phi: np.ndarray) -> Terms:
+    """Particle shape: resistance beyond the equivalent diameter, ``dp x sphericity^(-a)``.
+
+    Rationale: the equivalent diameter ``sphericity x d`` accounts for the larger surface of a
+    non-spherical particle, but not for the more tortuous pores and the form drag of angular
+    shapes; measured Ergun constants of non-spherical packings rise as the sphericity falls
+    (Nemec & Levec, Chem. Eng. Sci. 60 (2005) 6947, doi:10.1016/j.ces.2005.05.068).
+
+    Parameters
+    ----------
+    phi : numpy.ndarray, shape (1,)
+        Exponent ``a`` [-].
+    """
+    assert isinstance(terms, BedTerms)
+    return replace(terms, factor=terms.factor * obs.inputs["sphericity"] ** (-float(phi[0])))
+
+
+def apply_wear_bed(terms: Terms, obs: Observations, phi: np.ndarray) -> Terms:
+    """Particle wear: the diameter drifts with the trial index, ``d exp(-w t)``.
+
+    Rationale: abrasion of pellets in repeated trials shifts the size distribution to smaller
+    sizes (DR pellets after about 30 trials: MaxH2DR D2.3 (2024), reference README section 3);
+    the size loss per impact or per pass is about constant for a given material and load
+    (Ghadiri & Zhang, Chem. Eng. Sci. 57 (2002) 3659, doi:10.1016/S0009-2509(02)00240-3),
+    hence an exponential drift with the trial index. Smaller particles raise the pressure drop
+    at a given flow through Ergun's ``1/d`` and ``1/d^2``.
+
+    Parameters
+    ----------
+    phi : numpy.ndarray, shape (1,)
+        Relative size loss per trial ``w`` [-].
+    """
+    assert isinstance(terms, BedTerms)
+    return replace(terms, d_eff=terms.d_eff * np.exp(-float(phi[0]) * obs.inputs["trial_index"]))
+
+
+# --------------------------------------------------------------------------------------------
+# Discharge
+# --------------------------------------------------------------------------------------------
+
+
+def apply_gas_counterflow(terms: Terms, obs: Observations, phi: np.ndarray) -> Terms:
+    """Gas counterflow: an upward gas pressure gradient slows the discharge.
+
+    ``W = W_Beverloo sqrt(1 - beta G / (rho_b g))`` with ``G`` the Ergun gradient of the
+    counter-flowing gas in the bed. Rationale: the gas pressure gradient at the orifice acts
+    like a reduction of gravity in the free-fall arch, ``W ~ sqrt(g + (dp/dz)/rho_b)``; the
+    gradient at the orifice is proportional to, not equal to, the gradient in the bed, hence
+    ``beta`` (Crewdson, Ormond & Nedderman, Powder Technol. 16 (1977) 197,
+    doi:10.1016/0032-5910(77)87007-7; Nedderman, Statics and Kinematics of Granular Materials,
+    CUP 1992, ch. 10).
+
+    Parameters
+    ----------
+    phi : numpy.ndarray, shape (1,)
+        ``beta`` [-].
+    """
+    assert isinstance(terms, OrificeTerms)
+    load = obs.inputs["gas_load"]
+    factor = np.sqrt(np.maximum(1.0 - float(phi[0]) * load, MIN_GAS_FACTOR))
+    return replace(terms, factor=terms.factor * factor)
+
+
+def apply_shape_annulus(terms: Terms, obs: Observations, phi: np.ndarray) -> Terms:
+    """Particle shape: a wider empty annulus for angular particles, ``k (1 + a (1 - psi))``.
+
+    Rationale: Beverloo's ``k d`` is the band at the orifice edge where particles cannot pack
+    as in the bulk; for angular, interlocking particles it is wider (k from about 1.4 for
+    spheres to above 2 for sands; Beverloo et al., Chem. Eng. Sci. 15 (1961) 260,
+    doi:10.1016/0009-2509(61)85030-6; Nedderman 1992, ch. 10).
+
+    Parameters
+    ----------
+    phi : numpy.ndarray, shape (1,)
+        ``a`` [-].
+    """
+    assert isinstance(terms, OrificeTerms)
+    return replace(terms, k=terms.k * (1.0 + float(phi[0]) * (1.0 - obs.inputs["sphericity"])))
+
+
+def apply_wear_orifice(terms: Terms, obs: Observations, phi: np.ndarray) -> Terms:
+    """Particle wear: the diameter drifts with the trial index, ``d exp(-w t)``.
+
+    Rationale: abrasion in repeated trials shrinks the particles (MaxH2DR D2.3 (2024); Ghadiri
+    & Zhang, Chem. Eng. Sci. 57 (2002) 3659, doi:10.1016/S0009-2509(02)00240-3; see
+    :func:`apply_wear_bed`); in Beverloo's law smaller particles narrow the empty annulus
+    ``k d`` and raise the discharge.
+
+    Parameters
+    ----------
+    phi : numpy.ndarray, shape (1,)
+        Relative size loss per trial ``w`` [-].
+    """
+    assert isinstance(terms, OrificeTerms)
+    return replace(terms, d=terms.d * np.exp(-float(phi[0]) * obs.inputs["trial_index"]))
+
+
+def _first_line(f: Callable[..., object]) -> str:
+    return (f.__doc__ or "").strip().splitlines()[0]
+
+
+def _reference(f: Callable[..., object]) -> str:
+    doc = " ".join((f.__doc__ or "").split())
+    start = doc.find("Rationale:")
+    end = doc.find("Parameters ---")
+    return doc[start + len("Rationale:") : end].strip() if start >= 0 else ""
+
+
+def _effect(
+    name: str,
+    category: str,
+    quantity: str,
+    params: tuple[Parameter, ...],
+    apply: Callable[[Terms, Observations, np.ndarray], Terms],
+    descriptor: str,
+) -> Effect:
+    return Effect(
+        name=name,
+        category=category,
+        quantity=quantity,
+        parameters=params,
+        apply=apply,
+        descriptor=descriptor,
+        rationale=_first_line(apply),
+        reference=_reference(apply),
+    )
+
+
+def library() -> tuple[Effect, ...]:
+    """All effects, for every quantity."""
+    return (
+        _effect(
+            "wall_layer_porosity", "wall_channelling", "pressure_drop",
+            (Parameter("wall_porosity_excess", 0.0, 0.0, 0.45),),
+            apply_wall_layer, "d_over_D",
+        ),
+        _effect(
+            "sauter_diameter", "size_distribution", "pressure_drop",
+            (Parameter("sauter_exponent", 0.0, 0.0, 3.0),),
+            apply_sauter_diameter, "size_spread",
+        ),
+        _effect(
+            "shape_resistance", "particle_shape", "pressure_drop",
+            (Parameter("sphericity_exponent", 0.0, 0.0, 10.0),),
+            apply_shape_resistance, "sphericity",
+        ),
+        _effect(
+            "wear_size_drift", "particle_wear", "pressure_drop",
+            (Parameter("size_loss_per_trial", 0.0, 0.0, 0.05),),
+            apply_wear_bed, "trial_index",
+        ),
+        _effect(
+            "counterflow_gradient", "gas_counterflow", "discharge",
+            (Parameter("orifice_gradient_ratio", 0.0, 0.0, 5.0),),
+            apply_gas_counterflow, "gas_load",
+        ),
+        _effect(
+            "shape_annulus", "particle_shape", "discharge",
+            (Parameter("annulus_shape_coefficient", 0.0, 0.0, 20.0),),
+            apply_shape_annulus, "sphericity",
+        ),
+        _effect(
+            "wear_size_drift", "particle_wear", "discharge",
+            (Parameter("size_loss_per_trial", 0.0, 0.0, 0.05),),
+            apply_wear_orifice, "trial_index",
+        ),
+    )  # fmt: skip
+
+
+def effects_for(quantity: str) -> tuple[Effect, ...]:
+    """The effects that extend ``quantity``."""
+    return tuple(e for e in library() if e.quantity == quantity)
+
+
+__all__ = ["CATEGORIES", "Effect", "effects_for", "library"]

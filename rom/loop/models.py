@@ -1,0 +1,656 @@
+"""Baseline models of the measured-data loop: observations, calibration parameters, terms.
+
+A quantity of the loop (``pressure_drop``, ``discharge``) is three things:
+
+- :class:`Observations`: the measured points of one kind as arrays in SI units, the inputs a model
+  needs per point, the candidate descriptors of the residual structure, the measurement noise
+  where the file gives it, and condition groups for the held-out check;
+- a baseline :class:`QuantityModel`: the toolkit's closed form with only those parameters free that
+  were not measured or are known to be uncertain (reference README section 7: a measured
+  property is used as given);
+- *terms*: the intermediate physical quantities of the model (equivalent diameter, porosity,
+  Beverloo constants, ...). Effects (:mod:`rom.loop.effects`) act on the terms, never on the
+  observations, so an effect is a model extension and not a correction of the data.
+
+Inside, everything is SI; the loop fits the logarithm of the measured value, since the
+measurement errors of pressure drops and mass flows are relative.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from rom.baselines import bed_porosity
+from rom.case import G, Material
+from rom.correlations import (
+    ERGUN_A,
+    ERGUN_B,
+    bed_reynolds_bfi,
+    ergun_pressure_gradient,
+)
+from rom.gas import air_density, air_viscosity
+from rom.measured import MeasuredData
+
+#: Quantities the loop knows.
+QUANTITIES = ("pressure_drop", "discharge")
+
+#: State of the air in the discharge runs, which tube_discharge.csv does not record [K], [Pa].
+#: Used only for the gas pressure gradient of the counterflow effect; 20 degC and 1 atm.
+DISCHARGE_AIR_TEMPERATURE_K = 293.15
+DISCHARGE_AIR_PRESSURE_PA = 101325.0
+
+#: Porosity bounds of a calibrated bed porosity [-] (random packings lie within about 0.26-0.7).
+POROSITY_BOUNDS = (0.26, 0.70)
+#: Beverloo constants: start values (Nedderman 1992) and fit bounds [-].
+BEVERLOO_C0, BEVERLOO_C_BOUNDS = 0.58, (0.1, 2.0)
+BEVERLOO_K0, BEVERLOO_K_BOUNDS = 1.5, (0.0, 4.0)
+#: Smallest free orifice width kept in Beverloo's law, as a fraction of the orifice [-]: keeps
+#: the law defined while a fit explores large k (the point then carries a large residual).
+MIN_FREE_ORIFICE_FRACTION = 1e-3
+
+
+class LoopError(ValueError):
+    """The loop cannot run on the given data (no rows for a quantity, unknown quantity)."""
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """A free parameter: calibration parameter of a baseline or parameter of an effect.
+
+    Attributes
+    ----------
+    name : str
+        Identifier, unique within a model (``porosity[wood_15]``, ``beverloo_c``).
+    initial : float
+        Start value of the fit; for an effect, the value that switches the effect off.
+    lower, upper : float
+        Bounds of the fit (``lower <= initial <= upper``).
+    unit : str
+        SI unit (``"-"`` for dimensionless).
+    material : str or None
+        The material this parameter belongs to; a held-out point whose material has no
+        training point cannot be predicted by such a parameter.
+    """
+
+    name: str
+    initial: float
+    lower: float
+    upper: float
+    unit: str = "-"
+    material: str | None = None
+
+    def __post_init__(self) -> None:
+        if not self.lower <= self.initial <= self.upper:
+            raise ValueError(
+                f"parameter {self.name}: initial {self.initial} outside [{self.lower}, "
+                f"{self.upper}]"
+            )
+
+
+@dataclass(frozen=True)
+class Observations:
+    """Measured points of one quantity as arrays (SI).
+
+    Attributes
+    ----------
+    quantity : str
+        ``pressure_drop`` or ``discharge``.
+    case_ids, materials, groups : tuple of str, length n
+        Row identifiers, material names and condition groups (points of one group are held out
+        together).
+    measured : numpy.ndarray, shape (n,)
+        Measured values in ``unit``.
+    unit : str
+        SI unit of ``measured``.
+    rel_noise : numpy.ndarray or None, shape (n,)
+        Relative standard deviation of each measured value [-]; None when the file gives none.
+    inputs : dict of str to numpy.ndarray, shape (n,) each
+        Model inputs per point (SI; NaN where not measured).
+    descriptors : dict of str to numpy.ndarray, shape (n,) each
+        Candidate descriptors of the residual structure (NaN where not known).
+    skipped : tuple of (case_id, reason)
+        Rows of the file that the model cannot address.
+    notes : tuple of str
+        How missing inputs were obtained (estimates, assumptions).
+    """
+
+    quantity: str
+    case_ids: tuple[str, ...]
+    materials: tuple[str, ...]
+    groups: tuple[str, ...]
+    measured: np.ndarray
+    unit: str
+    rel_noise: np.ndarray | None
+    inputs: dict[str, np.ndarray]
+    descriptors: dict[str, np.ndarray]
+    skipped: tuple[tuple[str, str], ...] = ()
+    notes: tuple[str, ...] = ()
+
+    @property
+    def n(self) -> int:
+        """Number of points."""
+        return len(self.case_ids)
+
+    def subset(self, index: np.ndarray) -> Observations:
+        """The points ``index`` (integer array) as new observations."""
+        idx = np.asarray(index, dtype=int)
+        pick = lambda t: tuple(t[i] for i in idx)  # noqa: E731
+        return Observations(
+            quantity=self.quantity,
+            case_ids=pick(self.case_ids),
+            materials=pick(self.materials),
+            groups=pick(self.groups),
+            measured=self.measured[idx],
+            unit=self.unit,
+            rel_noise=None if self.rel_noise is None else self.rel_noise[idx],
+            inputs={k: v[idx] for k, v in self.inputs.items()},
+            descriptors={k: v[idx] for k, v in self.descriptors.items()},
+            skipped=self.skipped,
+            notes=self.notes,
+        )
+
+
+# --------------------------------------------------------------------------------------------
+# Terms
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class BedTerms:
+    """Intermediate quantities of the packed-bed pressure drop, per point (arrays, SI).
+
+    Attributes
+    ----------
+    d_eff : numpy.ndarray
+        Equivalent particle diameter in Ergun's law [m].
+    eps : numpy.ndarray
+        Bed (core) porosity [-].
+    wall_excess : numpy.ndarray
+        Porosity excess of a wall layer over the core [-] (0: no wall layer).
+    wall_thickness : numpy.ndarray
+        Thickness of the wall layer in equivalent particle diameters [-].
+    factor : numpy.ndarray
+        Multiplier of the pressure gradient [-].
+    """
+
+    d_eff: np.ndarray
+    eps: np.ndarray
+    wall_excess: np.ndarray
+    wall_thickness: np.ndarray
+    factor: np.ndarray
+
+
+@dataclass(frozen=True)
+class OrificeTerms:
+    """Intermediate quantities of Beverloo's discharge law, per point (arrays, SI).
+
+    Attributes
+    ----------
+    d : numpy.ndarray
+        Particle diameter in the empty annulus ``k d`` [m].
+    c, k : numpy.ndarray
+        Discharge and empty-annulus constants [-].
+    rho_b : numpy.ndarray
+        Flowing bulk density [kg/m^3].
+    factor : numpy.ndarray
+        Multiplier of the mass flow [-] (e.g. the gas counterflow correction).
+    """
+
+    d: np.ndarray
+    c: np.ndarray
+    k: np.ndarray
+    rho_b: np.ndarray
+    factor: np.ndarray
+
+
+Terms = BedTerms | OrificeTerms
+
+
+class QuantityModel(Protocol):
+    """A baseline model of one quantity: calibration parameters, terms and evaluation."""
+
+    quantity: str
+
+    def parameters(self, obs: Observations) -> tuple[Parameter, ...]:
+        """Free calibration parameters for these observations."""
+        ...
+
+    def terms(self, obs: Observations, theta: np.ndarray) -> Terms:
+        """The model's terms at calibration parameters ``theta``."""
+        ...
+
+    def evaluate(self, obs: Observations, terms: Terms) -> np.ndarray:
+        """Predicted values, shape (n,), in ``obs.unit``."""
+        ...
+
+
+# --------------------------------------------------------------------------------------------
+# Pressure drop
+# --------------------------------------------------------------------------------------------
+
+
+def wall_layer_pressure_gradient(
+    u0: np.ndarray,
+    d: np.ndarray,
+    eps_core: np.ndarray,
+    eps_wall: np.ndarray,
+    container_diameter: np.ndarray,
+    rho: np.ndarray,
+    mu: np.ndarray,
+    *,
+    thickness: np.ndarray | float = 0.5,
+    iterations: int = 60,
+) -> np.ndarray:
+    """Ergun pressure gradient of a tube with a more open wall layer, parallel flow.
+
+    The bed is split into a core of porosity ``eps_core`` and an annulus of thickness ``t d``
+    along the wall with porosity ``eps_wall`` (``t = 0.5``: the first half diameter, where the
+    porosity rises towards 1 at the wall). Both carry the same pressure gradient ``G``; the
+    superficial velocities from Ergun's law in each region add up, by area, to ``u0``:
+    ``(1 - f_w) u(G; eps_core) + f_w u(G; eps_wall) = u0`` with ``f_w = 1 - (1 - 2 t d/D)^2``.
+    This is the multi-region (channelling) model of Cohen & Metzner, AIChE J. 27 (1981) 705,
+    doi:10.1002/aic.690270502, with the Ergun law in each region (Ergun, Chem. Eng. Prog. 48
+    (1952) 89). The extra wall friction of the tube surface is not included.
+
+    Parameters
+    ----------
+    u0 : numpy.ndarray, shape (n,)
+        Superficial gas velocity [m/s], >= 0.
+    d : numpy.ndarray, shape (n,)
+        Equivalent particle diameter [m].
+    eps_core, eps_wall : numpy.ndarray, shape (n,)
+        Core and wall-layer porosity [-].
+    container_diameter : numpy.ndarray, shape (n,)
+        Tube diameter D [m].
+    rho, mu : numpy.ndarray, shape (n,)
+        Gas density [kg/m^3] and viscosity [Pa s].
+    thickness : numpy.ndarray or float
+        Layer thickness ``t`` in particle diameters [-].
+    iterations : int
+        Bisection steps on ``ln G`` (60 give machine precision for any plausible bracket).
+
+    Returns
+    -------
+    numpy.ndarray, shape (n,)
+        Pressure gradient [Pa/m].
+    """
+    f_w = 1.0 - (1.0 - np.clip(2.0 * thickness * d / container_diameter, 0.0, 1.0)) ** 2
+
+    def flow(g: np.ndarray) -> np.ndarray:
+        u_c = _ergun_velocity(g, d, eps_core, rho, mu)
+        u_w = _ergun_velocity(g, d, eps_wall, rho, mu)
+        return (1.0 - f_w) * u_c + f_w * u_w
+
+    g_a = _ergun_gradient(u0, d, eps_core, rho, mu)
+    g_b = _ergun_gradient(u0, d, eps_wall, rho, mu)
+    lo = np.log(np.maximum(np.minimum(g_a, g_b), 1e-300))
+    hi = np.log(np.maximum(np.maximum(g_a, g_b), 1e-300))
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        too_much = flow(np.exp(mid)) > u0
+        hi = np.where(too_much, mid, hi)
+        lo = np.where(too_much, lo, mid)
+    return np.exp(0.5 * (lo + hi))
+
+
+def _ergun_gradient(u0, d, eps, rho, mu):  # type: ignore[no-untyped-def]
+    """Elementwise Ergun law (arrays for every argument); see ergun_pressure_gradient."""
+    viscous = ERGUN_A * mu * (1.0 - eps) ** 2 / (d**2 * eps**3)
+    inertial = ERGUN_B * rho * (1.0 - eps) / (d * eps**3)
+    return viscous * u0 + inertial * u0 * np.abs(u0)
+
+
+def _ergun_velocity(g, d, eps, rho, mu):  # type: ignore[no-untyped-def]
+    """Elementwise inverse of the Ergun law; see ergun_superficial_velocity."""
+    a = ERGUN_B * rho * (1.0 - eps) / (d * eps**3)
+    b = ERGUN_A * mu * (1.0 - eps) ** 2 / (d**2 * eps**3)
+    return 2.0 * g / (b + np.sqrt(b * b + 4.0 * a * g))
+
+
+@dataclass(frozen=True)
+class PressureDropModel:
+    """Ergun's law for the tube pressure drop per unit bed height (tube_pressure_drop.csv).
+
+    Baseline: ``dp/H`` from Ergun (Ergun, Chem. Eng. Prog. 48 (1952) 89) with the equivalent
+    diameter ``sphericity x d50`` and the measured porosity, both as given. The only free
+    parameters are the porosities that were not measured, one per such material. The size
+    distribution, the wall layer, shape beyond the equivalent diameter and wear are effects
+    (:mod:`rom.loop.effects`), not part of the baseline.
+    """
+
+    quantity: str = "pressure_drop"
+
+    def parameters(self, obs: Observations) -> tuple[Parameter, ...]:
+        """One porosity per material whose porosity was not measured."""
+        eps = obs.inputs["eps_measured"]
+        start = obs.inputs["eps_estimate"]
+        out: list[Parameter] = []
+        for mat in dict.fromkeys(obs.materials):
+            idx = [i for i, m in enumerate(obs.materials) if m == mat]
+            if np.isnan(eps[idx[0]]):
+                lo, hi = POROSITY_BOUNDS
+                out.append(
+                    Parameter(
+                        f"porosity[{mat}]", float(np.clip(start[idx[0]], lo, hi)), lo, hi, "-", mat
+                    )
+                )
+        return tuple(out)
+
+    def terms(self, obs: Observations, theta: np.ndarray) -> BedTerms:
+        """Equivalent diameter sphericity x d50, porosity measured or calibrated."""
+        eps = obs.inputs["eps_measured"].copy()
+        for p, value in zip(self.parameters(obs), theta, strict=True):
+            eps[np.array([m == p.material for m in obs.materials])] = value
+        n = obs.n
+        return BedTerms(
+            d_eff=obs.inputs["sphericity"] * obs.inputs["d50"],
+            eps=eps,
+            wall_excess=np.zeros(n),
+            wall_thickness=np.full(n, 0.5),
+            factor=np.ones(n),
+        )
+
+    def evaluate(self, obs: Observations, terms: Terms) -> np.ndarray:
+        """Pressure gradient [Pa/m]: Ergun, or the wall-layer model where a layer is set."""
+        assert isinstance(terms, BedTerms)
+        u0, rho, mu = obs.inputs["u0"], obs.inputs["rho_gas"], obs.inputs["mu_gas"]
+        base = _ergun_gradient(u0, terms.d_eff, terms.eps, rho, mu)
+        if np.any(terms.wall_excess != 0.0):
+            eps_wall = np.clip(terms.eps + terms.wall_excess, 0.2, 0.95)
+            base = wall_layer_pressure_gradient(
+                u0,
+                terms.d_eff,
+                terms.eps,
+                eps_wall,
+                obs.inputs["container_diameter"],
+                rho,
+                mu,
+                thickness=terms.wall_thickness,
+            )
+        return terms.factor * base
+
+
+def pressure_drop_observations(data: MeasuredData) -> Observations:
+    """Observations of tube_pressure_drop.csv, joined with the materials.
+
+    Descriptors: ``d_over_D`` (d50 / tube diameter), ``size_spread`` (ln(d50/d32)),
+    ``sphericity``, ``reynolds`` (BFI bed Reynolds number with the measured or estimated
+    porosity), ``superficial_velocity_m_s`` and ``trial_index``.
+    """
+    rows = [p for p in data.pressure_drop if p.material in data.materials]
+    skipped = tuple(
+        (p.case_id, f"material {p.material!r} unknown")
+        for p in data.pressure_drop
+        if p.material not in data.materials
+    )
+    if not rows:
+        raise LoopError(f"{data.folder}: no usable rows in tube_pressure_drop.csv")
+    notes: list[str] = []
+    cols: dict[str, list[float]] = {
+        k: []
+        for k in (
+            "u0", "rho_gas", "mu_gas", "d50", "d32", "sphericity", "container_diameter",
+            "eps_measured", "eps_estimate", "trial_index",
+        )
+    }  # fmt: skip
+    noise: list[float] = []
+    for p in rows:
+        mat = data.materials[p.material]
+        eps_est, how = bed_porosity(mat, p.container_diameter_m, data)
+        note = f"{p.material}: {how}; used as start value of the calibrated porosity"
+        if how and note not in notes:
+            notes.append(note)
+        cols["u0"].append(p.superficial_velocity_m_s)
+        cols["rho_gas"].append(p.gas_density_kg_m3)
+        cols["mu_gas"].append(p.gas_viscosity_Pa_s)
+        cols["d50"].append(mat.d50_m)
+        cols["d32"].append(mat.sauter_diameter_m)
+        cols["sphericity"].append(mat.sphericity)
+        cols["container_diameter"].append(p.container_diameter_m)
+        cols["eps_measured"].append(math.nan if mat.bulk_porosity is None else mat.bulk_porosity)
+        cols["eps_estimate"].append(eps_est)
+        cols["trial_index"].append(math.nan if p.trial_index is None else float(p.trial_index))
+        noise.append(math.nan if p.dp_std_Pa_m is None else p.dp_std_Pa_m / p.dp_per_m_Pa_m)
+    inputs = {k: np.asarray(v, dtype=float) for k, v in cols.items()}
+    rel_noise = np.asarray(noise)
+    if np.any(~np.isfinite(rel_noise) | (rel_noise <= 0.0)):
+        if np.any(np.isfinite(rel_noise)):
+            notes.append("pressure-drop noise not given for every row: noise treated as unknown")
+        rel_noise_opt = None
+    else:
+        rel_noise_opt = rel_noise
+    eps_for_re = np.where(np.isnan(inputs["eps_measured"]), inputs["eps_estimate"],
+                          inputs["eps_measured"])  # fmt: skip
+    descriptors = {
+        "d_over_D": inputs["d50"] / inputs["container_diameter"],
+        "size_spread": np.log(inputs["d50"] / inputs["d32"]),
+        "sphericity": inputs["sphericity"],
+        "reynolds": np.array(
+            [
+                float(bed_reynolds_bfi(u, d, e, r, m))
+                for u, d, e, r, m in zip(
+                    inputs["u0"],
+                    inputs["d32"],
+                    eps_for_re,
+                    inputs["rho_gas"],
+                    inputs["mu_gas"],
+                    strict=True,
+                )
+            ]
+        ),  # fmt: skip
+        "superficial_velocity_m_s": inputs["u0"],
+        "trial_index": inputs["trial_index"],
+    }
+    return Observations(
+        quantity="pressure_drop",
+        case_ids=tuple(p.case_id for p in rows),
+        materials=tuple(p.material for p in rows),
+        groups=tuple(
+            f"{p.material}|{p.container_diameter_m:.4g}|{p.gas_flow_m3_s * 3600.0:.0f}"
+            for p in rows
+        ),
+        measured=np.array([p.dp_per_m_Pa_m for p in rows]),
+        unit="Pa/m",
+        rel_noise=rel_noise_opt,
+        inputs=inputs,
+        descriptors=descriptors,
+        skipped=skipped,
+        notes=tuple(notes),
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# Discharge
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class DischargeModel:
+    """Beverloo's law for the mass discharge through a circular orifice (tube_discharge.csv).
+
+    ``W = C rho_b sqrt(g) (D0 - k d)^(5/2)`` (Beverloo, Leniger & van de Velde, Chem. Eng. Sci.
+    15 (1961) 260, doi:10.1016/0009-2509(61)85030-6) with ``d = d50`` and the bulk density as
+    measured (or as implied by the measured mass flow and descent rate where the material's bulk
+    density is not known). C and k are fitted, shared by all materials: they are the two
+    constants of the law that are known only within ranges (C 0.55-0.65, k 1.3-1.6).
+    """
+
+    quantity: str = "discharge"
+    c0: float = BEVERLOO_C0
+    k0: float = BEVERLOO_K0
+
+    def parameters(self, obs: Observations) -> tuple[Parameter, ...]:
+        """Beverloo's C and k."""
+        return (
+            Parameter("beverloo_c", self.c0, *BEVERLOO_C_BOUNDS),
+            Parameter("beverloo_k", self.k0, *BEVERLOO_K_BOUNDS),
+        )
+
+    def terms(self, obs: Observations, theta: np.ndarray) -> OrificeTerms:
+        """d = d50, the fitted C and k, the bulk density per point."""
+        n = obs.n
+        return OrificeTerms(
+            d=obs.inputs["d50"].copy(),
+            c=np.full(n, float(theta[0])),
+            k=np.full(n, float(theta[1])),
+            rho_b=obs.inputs["rho_b"].copy(),
+            factor=np.ones(n),
+        )
+
+    def evaluate(self, obs: Observations, terms: Terms) -> np.ndarray:
+        """Mass flow [kg/s]."""
+        assert isinstance(terms, OrificeTerms)
+        d0 = obs.inputs["orifice_diameter"]
+        free = np.maximum(d0 - terms.k * terms.d, MIN_FREE_ORIFICE_FRACTION * d0)
+        return terms.factor * terms.c * terms.rho_b * math.sqrt(G) * free**2.5
+
+
+def _implied_bulk_density(data: MeasuredData, material: str) -> float | None:
+    vals = [
+        q.mass_flow_kg_s / q.volume_flow_m3_s
+        for q in data.discharge
+        if q.material == material and q.volume_flow_m3_s
+    ]
+    return float(np.mean(vals)) if vals else None
+
+
+def discharge_observations(data: MeasuredData) -> Observations:
+    """Observations of tube_discharge.csv (circular orifices), joined with the materials.
+
+    Descriptors: ``d_over_D0`` (d50 / orifice), ``d_over_D`` (d50 / container), ``sphericity``,
+    ``gas_flow_m3_s``, ``gas_load`` (Ergun gradient of the counter-flowing air over the bulk
+    weight per volume, ``G / (rho_b g)``) and ``trial_index``.
+    """
+    notes: list[str] = []
+    skipped: list[tuple[str, str]] = []
+    rows = []
+    bulk: dict[str, float] = {}
+    for q in data.discharge:
+        mat: Material | None = data.materials.get(q.material)
+        if mat is None:
+            skipped.append((q.case_id, f"material {q.material!r} unknown"))
+            continue
+        if q.orifice_shape != "circle":
+            skipped.append((q.case_id, "slot orifice: its length is not in the exchange format"))
+            continue
+        if q.material not in bulk:
+            rho_b = mat.bulk_density_kg_m3
+            if rho_b is None:
+                rho_b = _implied_bulk_density(data, q.material)
+                if rho_b is not None:
+                    notes.append(
+                        f"{q.material}: bulk density not measured; {rho_b:.4g} kg/m3 implied by "
+                        "mass flow / (descent rate x tube area) of its discharge rows"
+                    )
+            if rho_b is None:
+                skipped.append((q.case_id, "bulk density neither measured nor implied"))
+                continue
+            bulk[q.material] = rho_b
+        rows.append((q, mat))
+    if not rows:
+        raise LoopError(f"{data.folder}: no usable rows in tube_discharge.csv")
+    rho_g = air_density(DISCHARGE_AIR_TEMPERATURE_K, DISCHARGE_AIR_PRESSURE_PA)
+    mu_g = air_viscosity(DISCHARGE_AIR_TEMPERATURE_K)
+    if any(q.gas_flow_m3_s > 0.0 for q, _ in rows):
+        notes.append(
+            f"air state of the discharge runs not recorded: {DISCHARGE_AIR_TEMPERATURE_K:g} K, "
+            f"{DISCHARGE_AIR_PRESSURE_PA:g} Pa assumed for the gas pressure gradient"
+        )
+    load, eps_used = [], []
+    for q, mat in rows:
+        eps, how = bed_porosity(mat, q.container_diameter_m, data)
+        if how and f"{mat.name}: {how}" not in notes:
+            notes.append(f"{mat.name}: {how}")
+        eps_used.append(eps)
+        u0 = q.gas_flow_m3_s / q.container_area_m2
+        grad = float(ergun_pressure_gradient(u0, mat.effective_diameter_m, eps, rho_g, mu_g))
+        load.append(grad / (bulk[q.material] * G))
+    inputs = {
+        "orifice_diameter": np.array([q.orifice_diameter_m for q, _ in rows]),
+        "container_diameter": np.array([q.container_diameter_m for q, _ in rows]),
+        "d50": np.array([m.d50_m for _, m in rows]),
+        "sphericity": np.array([m.sphericity for _, m in rows]),
+        "rho_b": np.array([bulk[q.material] for q, _ in rows]),
+        "gas_load": np.array(load),
+        "gas_flow": np.array([q.gas_flow_m3_s for q, _ in rows]),
+        "porosity": np.array(eps_used),
+        "trial_index": np.array(
+            [math.nan if q.trial_index is None else float(q.trial_index) for q, _ in rows]
+        ),
+    }
+    descriptors = {
+        "d_over_D0": inputs["d50"] / inputs["orifice_diameter"],
+        "d_over_D": inputs["d50"] / inputs["container_diameter"],
+        "sphericity": inputs["sphericity"],
+        "gas_flow_m3_s": inputs["gas_flow"],
+        "gas_load": inputs["gas_load"],
+        "trial_index": inputs["trial_index"],
+    }
+    return Observations(
+        quantity="discharge",
+        case_ids=tuple(q.case_id for q, _ in rows),
+        materials=tuple(q.material for q, _ in rows),
+        groups=tuple(
+            f"{q.material}|{q.orifice_diameter_m:.4g}|{q.gas_flow_m3_s * 3600.0:.0f}"
+            for q, _ in rows
+        ),
+        measured=np.array([q.mass_flow_kg_s for q, _ in rows]),
+        unit="kg/s",
+        rel_noise=None,
+        inputs=inputs,
+        descriptors=descriptors,
+        skipped=tuple(skipped),
+        notes=tuple(notes),
+    )
+
+
+def observations(data: MeasuredData, quantity: str) -> Observations:
+    """Observations of ``quantity`` from a measured-data folder."""
+    if quantity == "pressure_drop":
+        return pressure_drop_observations(data)
+    if quantity == "discharge":
+        return discharge_observations(data)
+    raise LoopError(f"unknown quantity {quantity!r}; known: {', '.join(QUANTITIES)}")
+
+
+def baseline_model(quantity: str) -> QuantityModel:
+    """The baseline model of ``quantity``."""
+    if quantity == "pressure_drop":
+        return PressureDropModel()
+    if quantity == "discharge":
+        return DischargeModel()
+    raise LoopError(f"unknown quantity {quantity!r}; known: {', '.join(QUANTITIES)}")
+
+
+def available_quantities(data: MeasuredData) -> tuple[str, ...]:
+    """Quantities with rows in ``data``."""
+    out = []
+    if data.pressure_drop:
+        out.append("pressure_drop")
+    if data.discharge:
+        out.append("discharge")
+    return tuple(out)
+
+
+__all__ = [
+    "BedTerms",
+    "DischargeModel",
+    "LoopError",
+    "Observations",
+    "OrificeTerms",
+    "Parameter",
+    "PressureDropModel",
+    "QUANTITIES",
+    "QuantityModel",
+    "Terms",
+    "available_quantities",
+    "baseline_model",
+    "discharge_observations",
+    "observations",
+    "pressure_drop_observations",
+    "wall_layer_pressure_gradient",
+]

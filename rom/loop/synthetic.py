@@ -1,0 +1,400 @@
+"""Measured-like data with hidden effects, in the exchange format, for testing the loop.
+
+The generators write ``materials.csv`` and ``tube_pressure_drop.csv`` or ``tube_discharge.csv``
+into a folder, from a "true" model that may contain effects the loop's baselines lack, with
+log-normal measurement noise. The loop is never told which effects are in the data: the
+returned :class:`Truth` is for the test's assertions only.
+
+The true laws are written here independently of the loop's effects where a more detailed law
+exists, so the loop has to recognise an effect, not re-fit its own formula:
+
+- ``wall_channelling``: a radial porosity profile near the tube wall (damped oscillation, after
+  de Klerk, AIChE J. 49 (2003) 2022, doi:10.1002/aic.690490812) with Ergun's law in each of
+  many annular rings at a common pressure gradient (the loop's effect has a single wall layer);
+- ``size_distribution``: Ergun with the Sauter diameter of the log-normal distribution through
+  d10, d50, d90 written to materials.csv;
+- ``particle_shape``: shape-dependent Ergun constants ``A = 150 psi^-1.5``, ``B = 1.75
+  psi^-4/3`` (after the trend reported by Nemec & Levec, Chem. Eng. Sci. 60 (2005) 6947,
+  doi:10.1016/j.ces.2005.05.068; the loop's effect is a single power of the sphericity); for
+  discharge, a wider empty annulus ``k (1 + 3 (1 - psi))``;
+- ``particle_wear``: the diameter shrinks linearly with the trial index;
+- ``gas_counterflow``: Beverloo times ``sqrt(1 - 1.5 G / (rho_b g))`` with the Ergun gradient
+  ``G`` of the counter-flowing air in the bed (Crewdson et al., Powder Technol. 16 (1977) 197,
+  doi:10.1016/0032-5910(77)87007-7).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from rom.case import G, QuantilePSD
+from rom.gas import air_density, air_viscosity
+from rom.loop.models import DISCHARGE_AIR_PRESSURE_PA, DISCHARGE_AIR_TEMPERATURE_K
+
+PRESSURE_DROP_EFFECTS = ("wall_channelling", "size_distribution", "particle_shape", "particle_wear")
+DISCHARGE_EFFECTS = ("gas_counterflow", "particle_wear", "particle_shape")
+
+#: Gas state of the synthetic pressure-drop runs [K], [Pa].
+GAS_TEMPERATURE_K = 293.15
+GAS_PRESSURE_PA = 100500.0
+#: True relative size loss per trial of the wear effect [-].
+WEAR_PER_TRIAL = 0.006
+#: True ratio of the orifice gas gradient to the bed gradient of the counterflow effect [-].
+COUNTERFLOW_BETA = 1.5
+#: True Beverloo constants of the synthetic discharge [-].
+TRUE_C, TRUE_K = 0.60, 1.4
+#: True widening of the empty annulus per unit (1 - sphericity) [-].
+ANNULUS_SHAPE = 3.0
+#: Largest orifice of the synthetic discharge, as a fraction of the tube diameter [-].
+MAX_ORIFICE_TO_CONTAINER = 0.4
+#: Largest local porosity in the wall profile (Ergun's law is not meant for eps -> 1) [-].
+MAX_LOCAL_POROSITY = 0.6
+
+
+@dataclass(frozen=True)
+class SyntheticMaterial:
+    """A made-up granular material (SI)."""
+
+    name: str
+    d50_m: float
+    d10_m: float | None
+    d90_m: float | None
+    sphericity: float
+    particle_density_kg_m3: float
+    porosity: float
+    porosity_reported: bool = True
+
+    @property
+    def d32_m(self) -> float:
+        """Sauter diameter of the log-normal through d10, d50, d90 [m] (d50 if monodisperse)."""
+        if self.d10_m is None or self.d90_m is None:
+            return self.d50_m
+        return QuantilePSD(self.d50_m, self.d10_m, self.d90_m).sauter_diameter_m
+
+    @property
+    def bulk_density_kg_m3(self) -> float:
+        """``rho_p (1 - eps)`` [kg/m^3]."""
+        return self.particle_density_kg_m3 * (1.0 - self.porosity)
+
+
+@dataclass(frozen=True)
+class Truth:
+    """What the generator put into the data (for assertions only)."""
+
+    quantity: str
+    effects: tuple[str, ...]
+    materials: tuple[SyntheticMaterial, ...]
+    n_points: int
+    noise: float
+
+
+def random_materials(
+    rng: np.random.Generator, n: int, *, d_range: tuple[float, float], unreported_porosity: int
+) -> tuple[SyntheticMaterial, ...]:
+    """``n`` materials with varied size, spread, sphericity, density and porosity.
+
+    Every descriptor varies in every data set, with or without effects, so that the loop cannot
+    find an effect from the mere presence of variation. The first ``unreported_porosity``
+    materials get no porosity in materials.csv (the loop must calibrate it).
+    """
+    out = []
+    d = np.exp(rng.uniform(math.log(d_range[0]), math.log(d_range[1]), n))
+    sigma = rng.uniform(0.3, 0.7, n)
+    psi = rng.uniform(0.72, 1.0, n)
+    # alternate broad and monodisperse materials so that spread and size are not confounded
+    for i in range(n):
+        s = sigma[i] if i % 2 == 0 else 0.0
+        d10 = d[i] * math.exp(-QuantilePSD.Z90 * s) if s > 0 else None
+        d90 = d[i] * math.exp(QuantilePSD.Z90 * s) if s > 0 else None
+        out.append(
+            SyntheticMaterial(
+                name=f"mat{i}",
+                d50_m=float(d[i]),
+                d10_m=d10,
+                d90_m=d90,
+                sphericity=float(1.0 if i % 4 == 1 else psi[i]),
+                particle_density_kg_m3=float(rng.uniform(600.0, 4000.0)),
+                porosity=float(rng.uniform(0.36, 0.46)),
+                porosity_reported=i >= unreported_porosity,
+            )
+        )
+    return tuple(out)
+
+
+def write_materials(folder: Path, materials: tuple[SyntheticMaterial, ...]) -> None:
+    """materials.csv with d50, d10, d90, sphericity, particle density and porosity."""
+    header = [
+        "material", "d50_m", "d10_m", "d90_m", "sphericity", "particle_density_kg_m3",
+        "bulk_porosity", "size_distribution", "source",
+    ]  # fmt: skip
+    with (folder / "materials.csv").open("w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(header)
+        for m in materials:
+            w.writerow(
+                [
+                    m.name, f"{m.d50_m:.6g}",
+                    "" if m.d10_m is None else f"{m.d10_m:.6g}",
+                    "" if m.d90_m is None else f"{m.d90_m:.6g}",
+                    f"{m.sphericity:.4f}", f"{m.particle_density_kg_m3:.1f}",
+                    f"{m.porosity:.4f}" if m.porosity_reported else "",
+                    "monodisperse" if m.d10_m is None else "log-normal", "synthetic",
+                ]
+            )  # fmt: skip
+
+
+def _ergun(u0: float, d: float, eps: np.ndarray, rho: float, mu: float, a: float, b: float):  # type: ignore[no-untyped-def]
+    return (
+        a * mu * (1 - eps) ** 2 / (d**2 * eps**3) * u0 + b * rho * (1 - eps) / (d * eps**3) * u0**2
+    )
+
+
+def wall_porosity_profile(z: np.ndarray, eps_bulk: float) -> np.ndarray:
+    """Porosity at ``z`` particle diameters from the wall: 1 at the wall, damped oscillation.
+
+    A quadratic rise to the wall within 0.637 d and a damped cosine beyond, relaxing to
+    ``eps_bulk`` (the form of de Klerk, AIChE J. 49 (2003) 2022), clipped at
+    :data:`MAX_LOCAL_POROSITY`.
+    """
+    inner = 2.14 * z**2 - 2.53 * z + 1.0
+    outer = (
+        eps_bulk
+        + 0.29 * np.exp(-0.6 * z) * np.cos(2.3 * math.pi * (z - 0.16))
+        + 0.15 * (np.exp(-0.9 * z))
+    )
+    eps = np.where(z <= 0.637, inner, outer)
+    return np.clip(eps, 0.2, MAX_LOCAL_POROSITY)
+
+
+def _ring_gradient(
+    u0: float, d: float, eps_bulk: float, container: float, rho: float, mu: float, a: float,
+    b: float,
+) -> float:  # fmt: skip
+    """Common gradient of many annular rings with the wall profile, parallel flow."""
+    radius = 0.5 * container
+    # rings uniform in wall distance, fine near the wall where the porosity varies
+    edges = np.concatenate([np.linspace(0.0, min(5.0 * d, radius), 201), [radius]])
+    edges = np.unique(edges)
+    mid = 0.5 * (edges[:-1] + edges[1:])
+    area = math.pi * ((radius - edges[:-1]) ** 2 - (radius - edges[1:]) ** 2)
+    eps = wall_porosity_profile(mid / d, eps_bulk)
+    av = a * mu * (1 - eps) ** 2 / (d**2 * eps**3)
+    bi = b * rho * (1 - eps) / (d * eps**3)
+
+    def flow(g: float) -> float:
+        u = 2.0 * g / (av + np.sqrt(av * av + 4.0 * bi * g))
+        return float(np.sum(u * area) / (math.pi * radius**2))
+
+    lo, hi = 1e-6, float(_ergun(u0, d, np.array(eps_bulk), rho, mu, a, b)) * 2.0
+    for _ in range(80):
+        mid_g = math.sqrt(lo * hi)
+        lo, hi = (mid_g, hi) if flow(mid_g) < u0 else (lo, mid_g)
+    return math.sqrt(lo * hi)
+
+
+def true_pressure_gradient(
+    m: SyntheticMaterial, u0: float, container: float, trial: int, effects: tuple[str, ...]
+) -> float:
+    """The generator's true pressure gradient [Pa/m] with the given effects."""
+    rho = air_density(GAS_TEMPERATURE_K, GAS_PRESSURE_PA)
+    mu = air_viscosity(GAS_TEMPERATURE_K)
+    d = m.d32_m if "size_distribution" in effects else m.d50_m
+    d *= m.sphericity
+    if "particle_wear" in effects:
+        d *= 1.0 - WEAR_PER_TRIAL * trial
+    a, b = 150.0, 1.75
+    if "particle_shape" in effects:
+        a, b = a * m.sphericity**-1.5, b * m.sphericity ** (-4.0 / 3.0)
+    if "wall_channelling" in effects:
+        return _ring_gradient(u0, d, m.porosity, container, rho, mu, a, b)
+    return float(_ergun(u0, d, np.array(m.porosity), rho, mu, a, b))
+
+
+def write_pressure_drop_folder(
+    folder: str | Path,
+    effects: tuple[str, ...] = (),
+    *,
+    seed: int = 0,
+    n_materials: int = 8,
+    tubes_m: tuple[float, ...] = (0.15, 0.25, 0.4),
+    velocities_m_s: tuple[float, ...] = (0.3, 0.7, 1.2),
+    noise: float = 0.03,
+) -> Truth:
+    """A measured-like tube pressure-drop folder with hidden ``effects``.
+
+    Parameters
+    ----------
+    folder : str or Path
+        Created if missing.
+    effects : tuple of str
+        Any of :data:`PRESSURE_DROP_EFFECTS`.
+    seed : int
+        Seed of materials, trial order and noise.
+    n_materials : int
+        Number of materials (one of them without a reported porosity).
+    tubes_m : tuple of float
+        Tube diameters [m].
+    velocities_m_s : tuple of float
+        Superficial gas velocities [m/s].
+    noise : float
+        Relative standard deviation of the log-normal noise [-], also written as
+        ``dp_std_Pa_m``.
+    """
+    bad = set(effects) - set(PRESSURE_DROP_EFFECTS)
+    if bad:
+        raise ValueError(f"unknown pressure-drop effects {sorted(bad)}")
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    mats = random_materials(rng, n_materials, d_range=(0.004, 0.02), unreported_porosity=1)
+    write_materials(folder, mats)
+    rows = []
+    n_points = n_materials * len(tubes_m) * len(velocities_m_s)
+    trials = rng.permutation(n_points)
+    k = 0
+    for m in mats:
+        for tube in tubes_m:
+            for u0 in velocities_m_s:
+                t = int(trials[k] * 40 // n_points)
+                dp = true_pressure_gradient(m, u0, tube, t, effects)
+                meas = dp * math.exp(noise * rng.standard_normal())
+                q_m3_h = u0 * 0.25 * math.pi * tube**2 * 3600.0
+                rows.append(
+                    [
+                        f"S{k:03d}", m.name, "tube", f"{tube:.4f}", "1.0", "air",
+                        f"{GAS_TEMPERATURE_K:.2f}", f"{GAS_PRESSURE_PA:.0f}", f"{q_m3_h:.4f}",
+                        f"{meas:.6g}", f"{noise * meas:.4g}", str(t), "synthetic",
+                    ]
+                )  # fmt: skip
+                k += 1
+    header = [
+        "case_id", "material", "container", "container_diameter_m", "bed_height_m", "gas",
+        "gas_temperature_K", "gas_pressure_Pa", "gas_flow_m3_h", "dp_per_m_Pa_m", "dp_std_Pa_m",
+        "trial_index", "source",
+    ]  # fmt: skip
+    _write(folder / "tube_pressure_drop.csv", header, rows)
+    return Truth("pressure_drop", tuple(effects), mats, len(rows), noise)
+
+
+def true_mass_flow(
+    m: SyntheticMaterial, orifice: float, gas_load: float, trial: int, effects: tuple[str, ...]
+) -> float:
+    """The generator's true discharge [kg/s] with the given effects."""
+    d = m.d50_m
+    if "particle_wear" in effects:
+        d *= 1.0 - WEAR_PER_TRIAL * trial
+    k = (
+        TRUE_K * (1.0 + ANNULUS_SHAPE * (1.0 - m.sphericity))
+        if "particle_shape" in effects
+        else (TRUE_K)
+    )
+    w = TRUE_C * m.bulk_density_kg_m3 * math.sqrt(G) * (orifice - k * d) ** 2.5
+    if "gas_counterflow" in effects:
+        w *= math.sqrt(max(1.0 - COUNTERFLOW_BETA * gas_load, 0.0))
+    return w
+
+
+def write_discharge_folder(
+    folder: str | Path,
+    effects: tuple[str, ...] = (),
+    *,
+    seed: int = 0,
+    n_materials: int = 10,
+    orifice_diameters: tuple[float, ...] = (6.5, 9.0, 13.0, 18.0),
+    gas_loads: tuple[float, ...] = (0.0, 0.2, 0.4),
+    container_m: float = 0.3,
+    noise: float = 0.03,
+) -> Truth:
+    """A measured-like tube discharge folder with hidden ``effects``.
+
+    Parameters
+    ----------
+    folder : str or Path
+        Created if missing.
+    effects : tuple of str
+        Any of :data:`DISCHARGE_EFFECTS`.
+    seed : int
+        Seed of materials, trial order and noise.
+    n_materials : int
+        Number of materials.
+    orifice_diameters : tuple of float
+        Orifice diameters in largest particle diameters (d90, or d50 if monodisperse) [-];
+        above 6, the arching-limit rule of :meth:`rom.case.Material.minimum_opening_m`.
+    gas_loads : tuple of float
+        Gas pressure gradient over bulk weight, ``G / (rho_b g)`` [-]; the gas flow written
+        to the file is the one that gives it by Ergun's law.
+    container_m : float
+        Tube diameter [m].
+    noise : float
+        Relative standard deviation of the log-normal noise [-] (not written: the format has
+        no noise column for discharge).
+    """
+    bad = set(effects) - set(DISCHARGE_EFFECTS)
+    if bad:
+        raise ValueError(f"unknown discharge effects {sorted(bad)}")
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    mats = random_materials(rng, n_materials, d_range=(0.003, 0.012), unreported_porosity=0)
+    write_materials(folder, mats)
+    rho_g = air_density(DISCHARGE_AIR_TEMPERATURE_K, DISCHARGE_AIR_PRESSURE_PA)
+    mu_g = air_viscosity(DISCHARGE_AIR_TEMPERATURE_K)
+    area = 0.25 * math.pi * container_m**2
+    # orifices above 0.4 D are left out: Beverloo's law assumes the orifice far from the wall
+    combos = [
+        (m, ratio * (m.d90_m or m.d50_m), load)
+        for m in mats
+        for ratio in orifice_diameters
+        if ratio * (m.d90_m or m.d50_m) <= MAX_ORIFICE_TO_CONTAINER * container_m
+        for load in gas_loads
+    ]
+    trials = rng.permutation(len(combos))
+    rows = []
+    for k, (m, orifice, load) in enumerate(combos):
+        d_eff = m.sphericity * m.d32_m
+        grad = load * m.bulk_density_kg_m3 * G
+        # invert Ergun for the superficial velocity giving this gradient
+        e = m.porosity
+        a = 1.75 * rho_g * (1 - e) / (d_eff * e**3)
+        b = 150.0 * mu_g * (1 - e) ** 2 / (d_eff**2 * e**3)
+        u0 = 2.0 * grad / (b + math.sqrt(b * b + 4.0 * a * grad)) if grad > 0 else 0.0
+        t = int(trials[k] * 40 // len(combos))
+        w = true_mass_flow(m, orifice, load, t, effects)
+        meas = w * math.exp(noise * rng.standard_normal())
+        rows.append(
+            [
+                f"Q{k:03d}", m.name, "tube", f"{container_m:.4f}", "circle", f"{orifice:.6g}",
+                f"{u0 * area * 3600.0:.6g}", f"{meas:.6g}", str(t), "synthetic",
+            ]
+        )  # fmt: skip
+    header = [
+        "case_id", "material", "container", "container_diameter_m", "orifice_shape",
+        "orifice_diameter_m", "gas_flow_m3_h", "mass_flow_kg_s", "trial_index", "source",
+    ]  # fmt: skip
+    _write(folder / "tube_discharge.csv", header, rows)
+    return Truth("discharge", tuple(effects), mats, len(rows), noise)
+
+
+def _write(path: Path, header: list[str], rows: list[list[str]]) -> None:
+    with path.open("w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(header)
+        w.writerows(rows)
+
+
+__all__ = [
+    "DISCHARGE_EFFECTS",
+    "PRESSURE_DROP_EFFECTS",
+    "SyntheticMaterial",
+    "Truth",
+    "random_materials",
+    "true_mass_flow",
+    "true_pressure_gradient",
+    "write_discharge_folder",
+    "write_pressure_drop_folder",
+]

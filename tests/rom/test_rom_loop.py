@@ -1,0 +1,240 @@
+"""The measured-data loop (issue 8): effects library, held-out check, detection of hidden effects.
+
+Synthetic folders are written in the exchange format into tmp_path and read back with
+load_measured; the loop is never told which effect the generator put in.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from rom.cli_loop import loop
+from rom.correlations import ergun_pressure_gradient
+from rom.loop import CATEGORIES, LoopSettings, library, run_measured
+from rom.loop.engine import aicc, cross_validate, fit, make_folds, predict
+from rom.loop.models import (
+    PressureDropModel,
+    baseline_model,
+    observations,
+    wall_layer_pressure_gradient,
+)
+from rom.loop.synthetic import write_discharge_folder, write_pressure_drop_folder
+from rom.measured import load_measured
+
+# ---------------------------------------------------------------------------------------------
+# Library contract
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def pd_control(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("pd_control")
+    write_pressure_drop_folder(folder, (), seed=11)
+    return load_measured(folder)
+
+
+@pytest.fixture(scope="module")
+def dis_control(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("dis_control")
+    write_discharge_folder(folder, (), seed=11)
+    return load_measured(folder)
+
+
+def test_every_effect_has_category_parameters_rationale_and_reference():
+    effects = library()
+    assert {e.category for e in effects} >= {
+        "wall_channelling", "size_distribution", "particle_shape", "gas_counterflow",
+        "particle_wear",
+    }  # fmt: skip
+    for e in effects:
+        assert e.category in CATEGORIES
+        assert 1 <= len(e.parameters) <= 2
+        assert e.rationale and e.apply.__doc__
+        # a reference: a DOI or an author-year citation in the docstring
+        assert re.search(r"doi:10\.|\(\d{4}\)|\d{4}\)", e.apply.__doc__), e.name
+    assert len({(e.quantity, e.name) for e in effects}) == len(effects)
+
+
+@pytest.mark.parametrize("which", ["pd", "dis"])
+def test_effects_are_off_at_their_initial_values(which, pd_control, dis_control):
+    data = pd_control if which == "pd" else dis_control
+    q = "pressure_drop" if which == "pd" else "discharge"
+    obs = observations(data, q)
+    model = baseline_model(q)
+    theta = np.array([p.initial for p in model.parameters(obs)])
+    base = predict(model, [], obs, theta)
+    effects = [e for e in library() if e.quantity == q]
+    null = np.concatenate([theta] + [[p.initial for p in e.parameters] for e in effects])
+    np.testing.assert_allclose(predict(model, effects, obs, null), base, rtol=1e-12)
+    # and each effect changes the prediction when switched on
+    for e in effects:
+        on = np.concatenate([theta, [0.5 * (p.initial + p.upper) for p in e.parameters]])
+        assert not np.allclose(predict(model, [e], obs, on), base, rtol=1e-6), e.name
+
+
+def test_wall_layer_model_reduces_to_ergun_and_conserves_flow():
+    rng = np.random.default_rng(3)
+    n = 20
+    u0 = rng.uniform(0.05, 2.0, n)
+    d = rng.uniform(0.003, 0.02, n)
+    eps = rng.uniform(0.35, 0.45, n)
+    big_d = rng.uniform(0.1, 0.5, n)
+    rho, mu = np.full(n, 1.2), np.full(n, 1.8e-5)
+    same = wall_layer_pressure_gradient(u0, d, eps, eps, big_d, rho, mu)
+    ergun = np.array(
+        [float(ergun_pressure_gradient(u0[i], d[i], eps[i], 1.2, 1.8e-5)) for i in range(n)]
+    )
+    np.testing.assert_allclose(same, ergun, rtol=1e-10)
+    # with a more open wall layer, the same gradient carries u0 through core + layer
+    g = wall_layer_pressure_gradient(u0, d, eps, eps + 0.15, big_d, rho, mu)
+    assert np.all(g < ergun)
+    f_w = 1.0 - (1.0 - d / big_d) ** 2
+
+    def u_of(grad, e):
+        a = 1.75 * 1.2 * (1 - e) / (d * e**3)
+        b = 150.0 * 1.8e-5 * (1 - e) ** 2 / (d**2 * e**3)
+        return (-b + np.sqrt(b * b + 4 * a * grad)) / (2 * a)
+
+    np.testing.assert_allclose((1 - f_w) * u_of(g, eps) + f_w * u_of(g, eps + 0.15), u0, rtol=1e-9)
+
+
+# ---------------------------------------------------------------------------------------------
+# Calibration and held-out check
+# ---------------------------------------------------------------------------------------------
+
+
+def test_only_unmeasured_porosity_is_calibrated(pd_control):
+    obs = observations(pd_control, "pressure_drop")
+    names = [p.name for p in PressureDropModel().parameters(obs)]
+    unmeasured = {m for m, mat in pd_control.materials.items() if mat.bulk_porosity is None}
+    assert unmeasured and names == [f"porosity[{m}]" for m in unmeasured]
+
+
+def test_held_out_prediction_does_not_see_the_held_out_value(pd_control):
+    obs = observations(pd_control, "pressure_drop")
+    model = baseline_model("pressure_drop")
+    settings = LoopSettings()
+    folds = make_folds(obs, settings)
+    assert sorted(np.concatenate(folds)) == list(range(obs.n))
+    effects = [e for e in library() if e.name == "wall_layer_porosity"]
+    cv = cross_validate(model, effects, obs, folds)
+    i = int(folds[0][0])
+    changed = observations(pd_control, "pressure_drop")
+    changed.measured[i] *= 5.0
+    cv2 = cross_validate(model, effects, changed, folds)
+    assert cv2[i] == pytest.approx(cv[i], rel=1e-9)
+    # while the in-sample fit does see it
+    assert fit(model, effects, changed).predicted[i] != pytest.approx(
+        fit(model, effects, obs).predicted[i], rel=1e-6
+    )
+
+
+def test_aicc_refuses_more_parameters_than_the_points_support():
+    assert math.isinf(aicc(1.0, n=4, k=2))
+    assert aicc(1.0, n=6, k=1) < aicc(1.0, n=6, k=2)
+
+
+# ---------------------------------------------------------------------------------------------
+# Detection of hidden effects
+# ---------------------------------------------------------------------------------------------
+
+PRESSURE_CASES = [
+    (),
+    ("wall_channelling",),
+    ("size_distribution",),
+    ("particle_shape",),
+    ("particle_wear",),
+    ("wall_channelling", "size_distribution"),
+]
+DISCHARGE_CASES = [
+    (),
+    ("gas_counterflow",),
+    ("particle_shape",),
+    ("gas_counterflow", "particle_wear"),
+]
+
+
+def _check_detection(result, hidden):
+    found = {e.category for e in result.added}
+    assert found == set(hidden), [(t.round, t.name, t.cv_error, t.reason) for t in result.trials]
+    if hidden:
+        assert result.cv_error_after <= 0.5 * result.cv_error_before
+        assert result.cv_error_after < result.cv_error_before
+    else:
+        assert result.cv_error_after == result.cv_error_before
+
+
+@pytest.mark.parametrize("hidden", PRESSURE_CASES, ids=lambda h: "+".join(h) or "control")
+def test_pressure_drop_loop_finds_the_hidden_effect(hidden, tmp_path):
+    truth = write_pressure_drop_folder(tmp_path, hidden, seed=5)
+    data = load_measured(tmp_path)
+    assert not data.warnings()
+    result = run_measured(data, ["pressure_drop"])["pressure_drop"]
+    assert result.obs.n == truth.n_points
+    _check_detection(result, hidden)
+
+
+@pytest.mark.parametrize("hidden", DISCHARGE_CASES, ids=lambda h: "+".join(h) or "control")
+def test_discharge_loop_finds_the_hidden_effect(hidden, tmp_path):
+    truth = write_discharge_folder(tmp_path, hidden, seed=5)
+    data = load_measured(tmp_path)
+    assert not data.warnings()
+    result = run_measured(data, ["discharge"])["discharge"]
+    assert result.obs.n == truth.n_points
+    _check_detection(result, hidden)
+    if "gas_counterflow" in hidden:
+        beta = result.parameters()["orifice_gradient_ratio"]
+        assert beta[1] > 0.0  # an uncertainty is reported
+
+
+# ---------------------------------------------------------------------------------------------
+# Shared tables and command line
+# ---------------------------------------------------------------------------------------------
+
+
+def test_loop_on_the_shared_tables_uses_measured_properties_as_given(measured_dir):
+    data = load_measured(measured_dir)
+    res = run_measured(data)
+    pd_ = res["pressure_drop"]
+    assert pd_.cv_scheme == "leave-one-out"
+    assert pd_.baseline_fit.names == ("porosity[wood_15]",)
+    assert {t.name for t in pd_.trials} | {n for n, _, _ in pd_.not_applicable} == {
+        e.name for e in library() if e.quantity == "pressure_drop"
+    }
+    dis = res["discharge"]
+    assert dis.baseline_fit.names == ("beverloo_c", "beverloo_k")
+    for r in res.values():
+        assert math.isfinite(r.cv_error_before) and math.isfinite(r.cv_error_after)
+        assert r.cv_error_after <= r.cv_error_before
+
+
+def test_cli_writes_report_and_json(tmp_path):
+    folder = tmp_path / "data"
+    write_discharge_folder(folder, ("gas_counterflow",), seed=2)
+    out = tmp_path / "out"
+    js = tmp_path / "loop.json"
+    r = CliRunner().invoke(loop, [str(folder), "--out", str(out), "--json", str(js)])
+    assert r.exit_code == 0, r.output
+    payload = json.loads(js.read_text())
+    q = payload["quantities"]["discharge"]
+    for key in ("error_metric", "error_before", "error_after", "cv_error_before",
+                "cv_error_after", "effects_added", "effects_tried"):  # fmt: skip
+        assert key in q
+    assert q["effects_added"][0]["category"] == "gas_counterflow"
+    assert set(q["effects_added"][0]["parameters"]) == {"orifice_gradient_ratio"}
+    assert (out / "loop.md").read_text().count("gas_counterflow") >= 1
+    assert (out / "discharge_residuals.png").stat().st_size > 1000
+
+
+def test_cli_quantity_without_rows_is_a_usage_error(tmp_path):
+    write_discharge_folder(tmp_path, (), seed=1)
+    r = CliRunner().invoke(loop, [str(tmp_path), "--quantity", "pressure_drop", "--out",
+                                  str(tmp_path / "o")])  # fmt: skip
+    assert r.exit_code == 2
+    assert "no usable rows" in r.output

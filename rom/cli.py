@@ -15,6 +15,7 @@ import click
 from rom import __version__
 from rom.case import Case, CaseError
 from rom.codec import CaseFormatError
+from rom.errors import OptimiseError, SurrogateError
 from rom.measured import MeasuredData, MeasuredDataError, load_measured
 from rom.report import (
     baseline_table,
@@ -26,7 +27,10 @@ from rom.store import StoreError
 from rom.sweep import SpecError
 
 #: Errors that mean "bad input": reported in one line with exit status 2.
-INPUT_ERRORS = (CaseError, CaseFormatError, MeasuredDataError, SpecError, StoreError)
+INPUT_ERRORS = (
+    CaseError, CaseFormatError, MeasuredDataError, SpecError, StoreError, SurrogateError,
+    OptimiseError,
+)  # fmt: skip
 
 
 def _load_case(file: str | None) -> Case:
@@ -151,6 +155,121 @@ def dataset_info(file: str) -> None:
     from rom.store import load_dataset
 
     click.echo(dataset_summary(load_dataset(file)))
+
+
+# -- surrogates -------------------------------------------------------------------------------
+@cli.command("train")
+@click.argument("dataset_file", type=click.Path(dir_okay=False))
+@click.option("--out", required=True, type=click.Path(file_okay=False), help="Model folder.")
+@click.option("--members", default=5, show_default=True, type=click.IntRange(min=2))
+@click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0))
+@click.option("--design", default="auto", show_default=True,
+              type=click.Choice(["auto", "pod", "direct"]))  # fmt: skip
+@click.option("--output", "outputs", multiple=True, help="Output to learn (repeat; default all).")
+@click.option("--max-epochs", default=3000, show_default=True, type=click.IntRange(min=10))
+def train_cmd(dataset_file: str, out: str, members: int, seed: int, design: str,
+              outputs: tuple[str, ...], max_epochs: int) -> None:  # fmt: skip
+    """Train a surrogate (deep ensemble, conformal intervals) on DATASET_FILE."""
+    from rom.provenance import file_sha256
+    from rom.store import load_dataset
+    from rom.surrogate import TrainConfig, train
+
+    ds = load_dataset(dataset_file)
+    model = train(
+        ds, outputs=outputs or None, design=design, dataset_hash=file_sha256(dataset_file),
+        config=TrainConfig(members=members, seed=seed, max_epochs=max_epochs), progress=click.echo,
+    )  # fmt: skip
+    model.save(out)
+    click.echo(f"wrote {out}")
+
+
+@cli.command("check")
+@click.option("--model", "model_dir", required=True, type=click.Path(file_okay=False))
+@click.option("--n", default=20, show_default=True, type=click.IntRange(min=2))
+@click.option(
+    "--out",
+    default=None,
+    type=click.Path(file_okay=False),
+    help="Folder for check.h5, parity.png, check.json (default: MODEL/check).",
+)
+@click.option("--json", "json_file", default=None, type=click.Path(dir_okay=False))
+@click.option("--workers", default=2, show_default=True, type=click.IntRange(min=0))
+@click.option("--seed", default=12345, show_default=True, type=click.IntRange(min=0))
+def check_cmd(model_dir: str, n: int, out: str | None, json_file: str | None, workers: int,
+              seed: int) -> None:  # fmt: skip
+    """Fresh points in the training domain: full solver against surrogate."""
+    from rom.check import run_check
+    from rom.report import table
+
+    rep = run_check(model_dir, n, out or str(Path(model_dir) / "check"), seed=seed,
+                    workers=workers, log=click.echo)  # fmt: skip
+    rows = [(k, v["median_rel_l2"], v["p95_rel_l2"], v["max_rel_l2"], v["coverage"])
+            for k, v in rep.per_output.items()]  # fmt: skip
+    click.echo(table(("output", "median rel. L2", "p95", "max", "90 % coverage"), rows))
+    click.echo(f"speed-up {rep.speedup:.3g}x ({rep.solver_s_per_sample:.3g} s solver, "
+               f"{rep.surrogate_s_per_sample:.3g} s surrogate per sample)")  # fmt: skip
+    if json_file:
+        _write_json(json_file, rep.to_json())
+
+
+@cli.command("optimise")
+@click.option("--model", "model_dir", required=True, type=click.Path(file_okay=False))
+@click.option("--objective", "objectives", multiple=True, default=("uniformity",),
+              show_default=True, type=click.Choice(["uniformity", "throughput", "pressure_drop",
+                                                    "rtd_cv"]),
+              help="Repeat for a multi-objective study (Pareto front).")  # fmt: skip
+@click.option("--level", default="level_1", show_default=True, help="Level for uniformity.")
+@click.option("--target-throughput-dm3-s", type=float, default=None,
+              help="Target discharge [dm3/s] (throughput becomes |Q - Q*| / Q*).")  # fmt: skip
+@click.option("--dp-max-pa", type=float, default=None, help="Pressure-drop limit [Pa].")
+@click.option("--vary", multiple=True, help="Input to optimise (repeat; default all numeric).")
+@click.option("--fix", "fixes", multiple=True, help="NAME=VALUE (SI) for an input held fixed.")
+@click.option("--trials", default=200, show_default=True, type=click.IntRange(min=1))
+@click.option("--storage", default=None, help="Optuna RDB URL (default sqlite in --out).")
+@click.option(
+    "--dataset",
+    "dataset_file",
+    default=None,
+    type=click.Path(dir_okay=False),
+    help="Training dataset: disagreeing optima are added, the model retrained.",
+)
+@click.option("--rounds", default=3, show_default=True, type=click.IntRange(min=1))
+@click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0))
+@click.option("--out", required=True, type=click.Path(file_okay=False))
+def optimise_cmd(model_dir: str, objectives: tuple[str, ...], level: str,
+                 target_throughput_dm3_s: float | None, dp_max_pa: float | None,
+                 vary: tuple[str, ...], fixes: tuple[str, ...], trials: int, storage: str | None,
+                 dataset_file: str | None, rounds: int, seed: int, out: str) -> None:  # fmt: skip
+    """Optimise on the surrogate; verify each optimum with the full solver."""
+    from rom.optimise import Goal, optimise
+    from rom.report import table
+
+    fixed = []
+    for item in fixes:
+        name, sep, value = item.partition("=")
+        try:
+            fixed.append((name, float(value)))
+        except ValueError:
+            raise click.BadParameter(
+                f"{item!r}: expected NAME=NUMBER", param_hint="--fix"
+            ) from None
+        if not sep:
+            raise click.BadParameter(f"{item!r}: expected NAME=NUMBER", param_hint="--fix")
+    goal = Goal(
+        objectives=objectives, level=level, dp_max_Pa=dp_max_pa, vary=vary, fixed=tuple(fixed),
+        target_throughput_m3_s=None if target_throughput_dm3_s is None
+        else target_throughput_dm3_s * 1e-3,
+    )  # fmt: skip
+    res = optimise(model_dir, goal, out, trials=trials, storage=storage, seed=seed, rounds=rounds,
+                   dataset=dataset_file, log=click.echo)  # fmt: skip
+    rows = []
+    for o in res.optima:
+        for k, name in enumerate(goal.objectives):
+            rows.append((", ".join(f"{p}={v:.4g}" for p, v in o.params.items()), name,
+                         o.surrogate[k], f"[{o.interval[k][0]:.4g}, {o.interval[k][1]:.4g}]",
+                         (o.solver or [float("nan")])[k], "yes" if o.agrees else "NO"))  # fmt: skip
+    click.echo(table(("optimum", "objective", "surrogate", "interval", "solver", "agree"), rows))
+    click.echo(f"wrote {Path(out) / 'optimise.json'}")
 
 
 # -- main job --------------------------------------------------------------------------------

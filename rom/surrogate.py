@@ -35,15 +35,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from rom.errors import SurrogateError
 from rom.store import OK, Dataset
 
 MODEL_FORMAT = "shaftrom.surrogate"
 MODEL_VERSION = 1
 DESIGNS = ("pod", "direct")
-
-
-class SurrogateError(ValueError):
-    """A surrogate cannot be trained or loaded as asked."""
 
 
 class OutOfDomainWarning(UserWarning):
@@ -461,6 +458,14 @@ class Surrogate:
         return cls(space, heads, meta)
 
 
+def member_outputs(model: Surrogate, x: np.ndarray) -> dict[str, np.ndarray]:
+    """Every member's decoded output for encoded features ``x``: name -> (members, n, ...)."""
+    return {
+        name: np.stack([head.codec.decode(t) for t in _predict_nets(head.nets, x)])
+        for name, head in model.heads.items()
+    }
+
+
 def dataset_inputs(ds: Dataset, rows: np.ndarray) -> dict[str, np.ndarray]:
     """The inputs of dataset rows as a mapping name -> array."""
     return {name: ds.inputs[name][rows] for name in ds.input_order}
@@ -595,6 +600,9 @@ def _train(ds, names, cfg, design, fit_rows, cal_rows, space, x_fit, x_cal, data
         "training": {
             "dataset_hash": dataset_hash, "spec_hash": ds.attrs.get("spec_hash"),
             "spec_name": ds.attrs.get("spec_name"), "solver": ds.attrs.get("solver"),
+            "spec_toml": ds.attrs.get("spec_toml"),
+            "base_case_toml": ds.attrs.get("base_case_toml"),
+            "numerics_json": ds.attrs.get("numerics_json"),
             "n_fit": int(len(fit_rows)), "n_calibration": int(len(cal_rows)),
             "fit_rows": fit_rows.tolist(), "calibration_rows": cal_rows.tolist(),
             "wall_s": time.perf_counter() - t0, "torch": torch.__version__,

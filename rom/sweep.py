@@ -165,6 +165,8 @@ PARAMETERS: dict[str, Callable[[Case, float], Case]] = {
 _ORDER = {name: i for i, name in enumerate(PARAMETERS)}
 #: The categorical parameter that swaps the base material for a built-in one.
 MATERIAL_PARAMETER = "material"
+#: The case entry of a spec written by :meth:`SweepSpec.to_toml`: the case is stored beside it.
+EMBEDDED_CASE = "embedded"
 
 
 @dataclass(frozen=True)
@@ -270,6 +272,31 @@ class SweepSpec:
             {p.name: cols[j][i] for j, p in enumerate(self.parameters)} for i in range(self.samples)
         ]
 
+    def to_toml(self) -> str:
+        """The spec as TOML; the base case is referred to as embedded (stored beside it)."""
+        import tomli_w
+
+        params: dict[str, dict[str, object]] = {}
+        for p in self.parameters:
+            if p.categorical:
+                params[p.name] = {"values": list(p.values)}
+            else:
+                params[p.name] = {"log_range" if p.log else "range": [p.low, p.high]}
+                if p.points is not None:
+                    params[p.name]["points"] = p.points
+        doc: dict[str, object] = {
+            "name": self.name, "description": self.description, "solver": self.solver,
+            "case": EMBEDDED_CASE, "seed": self.seed, "sampler": self.sampler,
+        }  # fmt: skip
+        if self.sampler != "grid":
+            doc["samples"] = self.samples
+        doc["parameters"] = params
+        if self.fixed:
+            doc["fixed"] = dict(self.fixed)
+        if self.numerics:
+            doc["numerics"] = dict(self.numerics)
+        return tomli_w.dumps(doc)
+
     def case_for(self, point: dict[str, float | str]) -> Case:
         """The case of one sample: base case, then fixed values, then the sample's values."""
         from rom.measured import builtin_material
@@ -351,8 +378,18 @@ def _param(name: str, entry: object, sampler: str, where: str) -> Parameter:
     return Parameter(name, low=lo, high=hi, log=log, points=points)
 
 
-def parse_spec(text: str, *, origin: str = "<spec>", base_dir: Path | None = None) -> SweepSpec:
-    """Parse and validate a sweep spec (see the module docstring)."""
+def parse_spec(
+    text: str,
+    *,
+    origin: str = "<spec>",
+    base_dir: Path | None = None,
+    case_override: Case | None = None,
+) -> SweepSpec:
+    """Parse and validate a sweep spec (see the module docstring).
+
+    ``case_override`` replaces the spec's base case (and base material): used to rebuild the
+    spec of a dataset from the case stored in the file, wherever the spec file has gone.
+    """
     from rom.defaults import demonstrator_case, tube_case
     from rom.measured import builtin_material
     from rom.solvers import SOLVERS
@@ -380,7 +417,14 @@ def parse_spec(text: str, *, origin: str = "<spec>", base_dir: Path | None = Non
     if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
         raise SpecError(f"{origin}: seed = {seed!r}: a non-negative integer is needed")
     try:
-        if data["case"] == "demonstrator":
+        if case_override is not None:
+            case = case_override
+        elif data["case"] == EMBEDDED_CASE:
+            raise SpecError(
+                f'{origin}: case = "embedded": this spec was written with its case stored '
+                f"separately (a dataset's base_case_toml); rebuild it with spec_of_dataset"
+            )
+        elif data["case"] == "demonstrator":
             case = demonstrator_case()
         elif data["case"] == "tube":
             case = tube_case()
@@ -389,7 +433,7 @@ def parse_spec(text: str, *, origin: str = "<spec>", base_dir: Path | None = Non
             if not path.is_absolute() and base_dir is not None:
                 path = base_dir / path
             case = Case.load(path)
-        if "material" in data:
+        if "material" in data and case_override is None:
             case = case.with_(material=builtin_material(str(data["material"])))
     except (CaseError, CaseFormatError) as exc:
         raise SpecError(f"{origin}: case: {exc}") from exc
@@ -442,3 +486,12 @@ def load_spec(path: str | Path) -> SweepSpec:
     if not path.is_file():
         raise SpecError(f"sweep spec {path} does not exist")
     return parse_spec(path.read_text(encoding="utf-8"), origin=str(path), base_dir=path.parent)
+
+
+def spec_of_dataset(attrs: dict[str, object]) -> SweepSpec:
+    """Rebuild the sweep spec a dataset was made with (from its stored spec and base case)."""
+    text = str(attrs.get("spec_toml", ""))
+    if not text:
+        raise SpecError("the dataset carries no spec_toml attribute")
+    case = Case.from_toml(str(attrs["base_case_toml"]), origin="dataset base_case_toml")
+    return parse_spec(text, origin=f"dataset spec {attrs.get('spec_name')}", case_override=case)

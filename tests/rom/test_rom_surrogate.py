@@ -122,3 +122,57 @@ def test_bad_requests(tiny):
         train(ds, rows=np.arange(5), config=FAST)
     with pytest.raises(SurrogateError, match="at least 2"):
         TrainConfig(members=1)
+
+
+def test_check_against_the_full_solver(tiny, tmp_path):
+    from rom.check import run_check
+
+    _, model = tiny
+    folder = model.save(tmp_path / "m")
+    rep = run_check(folder, 8, tmp_path / "chk", workers=0, log=lambda m: None)
+    out = json.loads((tmp_path / "chk" / "check.json").read_text())
+    assert {"median_rel_l2", "p95_rel_l2", "coverage_90", "speedup"} <= set(out)
+    assert out["primary_output"] == "profiles_m_s" and rep.n_ok == 8
+    assert 0.0 <= out["coverage_90"] <= 1.0 and out["median_rel_l2"] < 0.05
+    assert (tmp_path / "chk" / "parity.png").stat().st_size > 5000
+    # the check points are fresh (new seed) and inside the training box
+    from rom.store import load_dataset
+
+    chk = load_dataset(tmp_path / "chk" / "check.h5")
+    lo, hi = (
+        dict(zip(model.space.numeric, model.space.low, strict=False)),
+        dict(zip(model.space.numeric, model.space.high, strict=False)),
+    )
+    for name in model.space.numeric:
+        assert np.all(chk.inputs[name] >= lo[name]) and np.all(chk.inputs[name] <= hi[name])
+
+
+def test_optimise_verifies_the_optimum(tiny, tmp_path):
+    from rom.errors import OptimiseError
+    from rom.optimise import Goal, optimise
+
+    _, model = tiny
+    folder = model.save(tmp_path / "m")
+    res = optimise(folder, Goal(objectives=("uniformity",), level="level_2"), tmp_path / "opt",
+                   trials=12, rounds=1, log=lambda m: None)  # fmt: skip
+    (best,) = res.optima
+    assert best.solver is not None and best.agrees is not None
+    # the solver's own uniformity at the optimum is close to the surrogate's
+    assert abs(best.solver[0] - best.surrogate[0]) < 0.05 * best.solver[0]
+    lo, hi = model.space.low, model.space.high
+    for k, name in enumerate(model.space.numeric):
+        assert lo[k] <= best.params[name] <= hi[k]
+    saved = json.loads((tmp_path / "opt" / "optimise.json").read_text())
+    assert saved["objectives"] == ["uniformity"] and saved["rounds"][0]["trials"] == 12
+    assert (tmp_path / "opt" / "optimisation_round1.png").exists()
+    assert (tmp_path / "opt" / "study.db").exists()  # optuna RDB storage (SQLite)
+    with pytest.raises(OptimiseError, match="objective 'pressure_drop' needs one of the outputs"):
+        optimise(
+            folder,
+            Goal(objectives=("pressure_drop",)),
+            tmp_path / "o2",
+            trials=2,
+            log=lambda m: None,
+        )
+    with pytest.raises(OptimiseError, match="level 'level_9' is not one of"):
+        optimise(folder, Goal(level="level_9"), tmp_path / "o3", trials=2, log=lambda m: None)

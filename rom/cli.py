@@ -290,6 +290,20 @@ def demo(out: str, measured_dir: str | None, case_file: str | None) -> None:
     run_main_job(out=out, measured_dir=measured_dir, case_file=case_file, echo=click.echo)
 
 
+def _register_engine_commands() -> None:
+    """The engine and loop command groups live in their own modules (imported lazily there)."""
+    from rom.cli_dem import dem
+    from rom.cli_fem import fem
+    from rom.cli_loop import loop
+
+    cli.add_command(fem)
+    cli.add_command(dem)
+    cli.add_command(loop)
+
+
+_register_engine_commands()
+
+
 def main(argv: list[str] | None = None) -> int:
     """Console entry point: bad input -> one line on stderr and exit status 2."""
     try:

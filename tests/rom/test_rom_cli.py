@@ -9,14 +9,10 @@ import pytest
 from rom.cli import main
 
 COMMANDS = [
-    [],
-    ["case"],
-    ["case", "show"],
-    ["measured"],
-    ["measured", "check"],
-    ["correlations"],
-    ["demo"],
-]
+    [], ["case"], ["case", "show"], ["measured"], ["measured", "check"], ["correlations"],
+    ["demo"], ["dataset"], ["dataset", "generate"], ["dataset", "info"], ["train"], ["check"],
+    ["optimise"], ["fem"], ["fem", "solve"], ["dem"], ["dem", "bench"], ["loop"],
+]  # fmt: skip
 
 
 @pytest.mark.parametrize("cmd", COMMANDS)

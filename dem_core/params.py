@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._kernels.contact import LAW_SIZE
+from ._kernels.contact import LAW_SIZE, ROLL_CONSTANT, ROLL_EPSD
 
 #: Fewest time steps per collision time the engine accepts: below about 20 the integrated
 #: restitution and duration drift by several per cent (SPEC slab_silo section 4).
@@ -51,6 +51,11 @@ class ContactParameters:
         kappa = k_t / k_n [-]; 2/7 makes normal and tangential periods equal for solid spheres.
     rolling_friction : float
         Rolling-friction coefficient mu_r [-]: torque magnitude mu_r R* |F_n|; 0 disables it.
+    rolling_model : {"constant", "epsd"}
+        "constant": directional constant torque (Ai et al. 2011 model A); "epsd":
+        elastic-plastic spring-dashpot (model C), with rolling stiffness 2.25 k_n mu_r^2 R*^2.
+    rolling_damping_ratio : float
+        EPSD dashpot as a fraction eta_r of the critical rolling damping [-].
     """
 
     friction: float
@@ -58,8 +63,14 @@ class ContactParameters:
     restitution: float
     stiffness_ratio: float = 2.0 / 7.0
     rolling_friction: float = 0.0
+    rolling_model: str = "constant"
+    rolling_damping_ratio: float = 0.3
 
     def __post_init__(self) -> None:
+        if self.rolling_model not in ("constant", "epsd"):
+            raise ValueError(
+                f"rolling_model must be 'constant' or 'epsd', got {self.rolling_model!r}"
+            )
         if not self.collision_time_s > 0.0:
             raise ValueError(f"collision_time_s must be positive, got {self.collision_time_s}")
         if not 0.0 < self.restitution <= 1.0:
@@ -90,7 +101,7 @@ class ContactParameters:
         return self.collision_time_s / max(1.0, math.sqrt(3.5 * self.stiffness_ratio))
 
     def as_array(self) -> np.ndarray:
-        """Kernel layout ``[kn_coef, gn_coef, kappa, mu, mu_r]``, shape (LAW_SIZE,)."""
+        """Kernel layout ``[kn_coef, gn_coef, kappa, mu, mu_r, model, eta_r]``, (LAW_SIZE,)."""
         out = np.array(
             [
                 self.stiffness_per_mass(),
@@ -98,6 +109,8 @@ class ContactParameters:
                 self.stiffness_ratio,
                 self.friction,
                 self.rolling_friction,
+                ROLL_EPSD if self.rolling_model == "epsd" else ROLL_CONSTANT,
+                self.rolling_damping_ratio,
             ]
         )
         assert out.shape == (LAW_SIZE,)

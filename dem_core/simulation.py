@@ -114,7 +114,9 @@ class Simulation:
         s["wall_kind"], s["wall_f"], s["wall_law"] = table.kind, table.floats, table.law
         s["wall_on"], s["wall_off"] = table.on, table.off
         s["wall_active"] = ((table.on <= 0.0) & (0.0 < table.off)).astype(np.uint8)
-        s["whist"] = np.zeros((n, len(walls), 3))
+        # EPSD rolling keeps a rolling-torque history next to the tangential one
+        hw = 6 if any(law.rolling_model == "epsd" for law in laws) else 3
+        s["whist"] = np.zeros((n, len(walls), hw))
         s["pp_law"] = contact_pp.as_array()
         s["gravity"] = np.asarray(gravity_m_s2, dtype=float).reshape(3)
         lo, hi = removal_box_m if removal_box_m is not None else ((-np.inf,) * 3, (np.inf,) * 3)
@@ -123,7 +125,7 @@ class Simulation:
         s["counters"] = np.zeros(3, dtype=np.int64)
         s["row"] = np.zeros(n + 1, dtype=np.int64)
         s["nbr"] = np.zeros(0, dtype=np.int32)
-        s["hist"] = np.zeros((0, 3))
+        s["hist"] = np.zeros((0, hw))
         s["wmask"] = np.zeros(n, dtype=np.int64)
         self._s = s
         self.dt = time_step(laws, numerics)
@@ -197,6 +199,31 @@ class Simulation:
     def set_viscous_damping(self, time_s: float | None) -> None:
         """Switch global viscous damping on (time constant ``time_s`` [s]) or off (None)."""
         self.damp_rate = 0.0 if time_s is None else 1.0 / float(time_s)
+
+    def set_wall_window(self, index: int, active_from_s: float, active_until_s: float) -> None:
+        """Change when wall ``index`` is present (e.g. open a slide gate once a bed has settled).
+
+        A wall that switches on or off restarts its contact histories at zero.
+        """
+        self._s["wall_on"][index] = float(active_from_s)
+        self._s["wall_off"][index] = float(active_until_s)
+
+    def run_until_settled(
+        self, kinetic_energy_per_particle_J: float, check_every: int, max_steps: int
+    ) -> bool:
+        """Run until the mean kinetic energy per particle falls below the given value [J].
+
+        Checked every ``check_every`` steps; gives up after ``max_steps``. Returns True if
+        settled.
+        """
+        done = 0
+        while done < max_steps:
+            self.run(check_every)
+            done += check_every
+            et, er = self.kinetic_energy()
+            if (et + er) / max(self.n_particles, 1) < kinetic_energy_per_particle_J:
+                return True
+        return False
 
     def run(self, n_steps: int) -> None:
         """Advance ``n_steps`` time steps."""

@@ -22,7 +22,15 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ._kernels.contact import BOX, MAX_POLYGON_VERTICES, PLANE, POLYGON, REVOLVED, WALL_FLOATS
+from ._kernels.contact import (
+    BOX,
+    LAW_SIZE,
+    MAX_POLYGON_VERTICES,
+    PLANE,
+    POLYGON,
+    REVOLVED,
+    WALL_FLOATS,
+)
 from .params import ContactParameters
 
 Vec = tuple[float, float, float]
@@ -219,7 +227,7 @@ def wall_table(walls, default_contact: ContactParameters) -> WallTable:
     n = len(walls)
     kind = np.zeros(n, dtype=np.int64)
     floats = np.zeros((n, WALL_FLOATS))
-    law = np.zeros((n, 5))
+    law = np.zeros((n, LAW_SIZE))
     on = np.zeros(n)
     off = np.zeros(n)
     for k, wl in enumerate(walls):

@@ -11,11 +11,17 @@ mass-related form of Thornton 2015, doi:10.1007/978-3-319-18711-2):
 * tangential: history ``xi += v_t dt``, projected onto the current tangent plane, trial force
   ``F_t = -k_t xi`` with ``k_t = kappa k_n``, capped by Coulomb ``|F_t| <= mu |F_n|`` (history
   rescaled onto the cap), no tangential dashpot;
-* rolling: constant directional torque ``tau_r = -mu_r R* |F_n| w_r / |w_r|`` with ``w_r`` the
-  relative angular velocity projected on the tangent plane (model A of Ai et al. 2011,
-  doi:10.1016/j.powtec.2010.09.030); ``mu_r`` is dimensionless.
+* rolling, ``ROLL_CONSTANT``: constant directional torque ``tau_r = -mu_r R* |F_n| w_r / |w_r|``
+  with ``w_r`` the relative angular velocity projected on the tangent plane (model A of Ai,
+  Chen, Rotter & Ooi 2011, doi:10.1016/j.powtec.2010.09.030); ``mu_r`` is dimensionless;
+* rolling, ``ROLL_EPSD``: elastic-plastic spring-dashpot (model C of Ai et al. 2011): spring
+  torque history ``M += -k_r w_r dt`` with ``k_r = 2.25 k_n mu_r^2 R*^2``, capped at
+  ``mu_r R* |F_n|`` (full mobilisation, then no dashpot), dashpot ``-eta_r 2 sqrt(I_r k_r) w_r``
+  below the cap, ``I_r`` the reduced rolling inertia ``(1/(I_i + m_i r_i^2) + 1/(I_j + m_j
+  r_j^2))^-1``. Unlike the constant torque it holds a sphere at rest without chatter.
 
-A law is a float64 array of ``LAW_SIZE`` entries: ``[kn_coef, gn_coef, kappa, mu, mu_r]``.
+A law is a float64 array of ``LAW_SIZE`` entries:
+``[kn_coef, gn_coef, kappa, mu, mu_r, rolling model, eta_r]``.
 """
 
 from __future__ import annotations
@@ -24,8 +30,10 @@ import math
 
 from ._jit import jit, jit_inline
 
-LAW_SIZE = 5
-KN, GN, KAPPA, MU, MUR = 0, 1, 2, 3, 4
+LAW_SIZE = 7
+KN, GN, KAPPA, MU, MUR, ROLL_MODEL, ETA_R = 0, 1, 2, 3, 4, 5, 6
+ROLL_CONSTANT = 0.0
+ROLL_EPSD = 1.0
 
 # Wall kinds understood by ``wall_geometry`` (see dem_core.walls for the parameter layouts).
 PLANE = 0
@@ -38,7 +46,31 @@ MAX_POLYGON_VERTICES = 8
 
 @jit_inline
 def contact_force(
-    nx, ny, nz, delta, vx, vy, vz, wsx, wsy, wsz, wrx, wry, wrz, m_eff, ri, rj, law, hx, hy, hz, dt
+    nx,
+    ny,
+    nz,
+    delta,
+    vx,
+    vy,
+    vz,
+    wsx,
+    wsy,
+    wsz,
+    wrx,
+    wry,
+    wrz,
+    m_eff,
+    ri,
+    rj,
+    law,
+    hx,
+    hy,
+    hz,
+    mx,
+    my,
+    mz,
+    i_roll,
+    dt,
 ):
     """Force on body i and the updated history of one contact.
 
@@ -63,16 +95,20 @@ def contact_force(
         ``[kn_coef (1/s^2), gn_coef (1/s), kappa, mu, mu_r]``.
     hx, hy, hz : float
         Tangential history (spring elongation) [m] before this step.
+    mx, my, mz : float
+        Rolling spring torque [N m] before this step (EPSD only; otherwise passed through).
+    i_roll : float
+        Reduced rolling inertia I_r [kg m^2] (EPSD only).
     dt : float
         Time step [s].
 
     Returns
     -------
     tuple of float
-        ``(fx, fy, fz, tx, ty, tz, rx, ry, rz, hx, hy, hz)``: force on i [N]; ``tx..tz`` the
-        friction torque on i divided by ``r_i`` [N] (multiply by ``r_i`` for i, ``r_j`` for j:
-        both get ``-r n x F_t``); ``rx..rz`` the rolling torque on i [N m] (j gets minus it);
-        the new history [m].
+        ``(fx, fy, fz, tx, ty, tz, rx, ry, rz, hx, hy, hz, mx, my, mz)``: force on i [N];
+        ``tx..tz`` the friction torque on i divided by ``r_i`` [N] (multiply by ``r_i`` for i,
+        ``r_j`` for j: both get ``-r n x F_t``); ``rx..rz`` the rolling torque on i [N m] (j gets
+        minus it); the new tangential history [m] and rolling spring torque [N m].
     """
     kn = m_eff * law[KN]
     vn = vx * nx + vy * ny + vz * nz
@@ -116,14 +152,53 @@ def contact_force(
         px = wrx - wn * nx
         py = wry - wn * ny
         pz = wrz - wn * nz
-        p2 = px * px + py * py + pz * pz
-        if p2 > 0.0:
-            r_eff = ri if rj == 0.0 else ri * rj / (ri + rj)
-            s = -mur * r_eff * abs(fn) / math.sqrt(p2)
-            rx = s * px
-            ry = s * py
-            rz = s * pz
-    return (fn * nx + ftx, fn * ny + fty, fn * nz + ftz, tx, ty, tz, rx, ry, rz, hx, hy, hz)
+        r_eff = ri if rj == 0.0 else ri * rj / (ri + rj)
+        mmax = mur * r_eff * abs(fn)
+        if law[ROLL_MODEL] == ROLL_EPSD:
+            kr = 2.25 * kn * mur * mur * r_eff * r_eff
+            # keep the spring torque in the current tangent plane, then load it
+            mn = mx * nx + my * ny + mz * nz
+            mx -= mn * nx + kr * px * dt
+            my -= mn * ny + kr * py * dt
+            mz -= mn * nz + kr * pz * dt
+            m2 = mx * mx + my * my + mz * mz
+            if m2 > mmax * mmax:
+                sc = mmax / math.sqrt(m2)
+                mx *= sc
+                my *= sc
+                mz *= sc
+                rx = mx
+                ry = my
+                rz = mz
+            else:
+                cr = law[ETA_R] * 2.0 * math.sqrt(i_roll * kr)
+                rx = mx - cr * px
+                ry = my - cr * py
+                rz = mz - cr * pz
+        else:
+            p2 = px * px + py * py + pz * pz
+            if p2 > 0.0:
+                s = -mmax / math.sqrt(p2)
+                rx = s * px
+                ry = s * py
+                rz = s * pz
+    return (
+        fn * nx + ftx,
+        fn * ny + fty,
+        fn * nz + ftz,
+        tx,
+        ty,
+        tz,
+        rx,
+        ry,
+        rz,
+        hx,
+        hy,
+        hz,
+        mx,
+        my,
+        mz,
+    )
 
 
 @jit

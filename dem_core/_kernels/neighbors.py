@@ -114,14 +114,15 @@ def build_half_list(x, radius, alive, skin, old_row, old_nbr, old_hist):
         Previous row offsets: row i is ``old_nbr[old_row[i]:old_row[i + 1]]``.
     old_nbr : ndarray of int32, shape (M_old,)
         Previous partner indices.
-    old_hist : ndarray, shape (M_old, 3)
-        Previous tangential histories [m].
+    old_hist : ndarray, shape (M_old, H)
+        Previous contact histories (H = 3: tangential elongation [m]; H = 6: plus the EPSD
+        rolling torque [N m]).
 
     Returns
     -------
     row : ndarray of int64, shape (N + 1,)
     nbr : ndarray of int32, shape (M,)
-    hist : ndarray, shape (M, 3)
+    hist : ndarray, shape (M, H)
         New offsets, partners (each row sorted by distance) and histories.
     """
     n = x.shape[0]
@@ -172,7 +173,8 @@ def build_half_list(x, radius, alive, skin, old_row, old_nbr, old_hist):
         m += k
         row[i + 1] = m
     nbr = nbr[:m].copy()
-    hist = np.zeros((m, 3))
+    hw = old_hist.shape[1]
+    hist = np.zeros((m, hw))
     # carry histories: same owner (the lower index), same partner
     for i in range(n):
         o0 = old_row[i]
@@ -183,9 +185,8 @@ def build_half_list(x, radius, alive, skin, old_row, old_nbr, old_hist):
             j = nbr[p]
             for q in range(o0, o1):
                 if old_nbr[q] == j:
-                    hist[p, 0] = old_hist[q, 0]
-                    hist[p, 1] = old_hist[q, 1]
-                    hist[p, 2] = old_hist[q, 2]
+                    for a in range(hw):
+                        hist[p, a] = old_hist[q, a]
                     break
     return row, nbr, hist
 
@@ -225,9 +226,8 @@ def wall_candidates(x, radius, alive, margin, wall_kind, wall_f, wall_hist):
     for i in range(n):
         if not alive[i]:
             for w in range(nw):
-                wall_hist[i, w, 0] = 0.0
-                wall_hist[i, w, 1] = 0.0
-                wall_hist[i, w, 2] = 0.0
+                for a in range(wall_hist.shape[2]):
+                    wall_hist[i, w, a] = 0.0
             continue
         m = 0
         for w in range(nw):
@@ -237,8 +237,7 @@ def wall_candidates(x, radius, alive, margin, wall_kind, wall_f, wall_hist):
             if d[0] > 0.0:
                 m |= 1 << w
             else:
-                wall_hist[i, w, 0] = 0.0
-                wall_hist[i, w, 1] = 0.0
-                wall_hist[i, w, 2] = 0.0
+                for a in range(wall_hist.shape[2]):
+                    wall_hist[i, w, a] = 0.0
         mask[i] = m
     return mask

@@ -29,7 +29,7 @@ import numpy as np
 from numba import prange
 
 from ._jit import jit, jit_parallel
-from .contact import contact_force, wall_geometry
+from .contact import ROLL_EPSD, ROLL_MODEL, contact_force, wall_geometry
 from .neighbors import build_half_list, wall_candidates
 
 
@@ -45,6 +45,7 @@ def force_rows(
     w,
     radius,
     mass,
+    inertia,
     row,
     nbr,
     hist,
@@ -61,9 +62,12 @@ def force_rows(
     """Contact forces of rows ``r0 <= i < r1`` into buffer ``c``.
 
     ``update`` False leaves the histories untouched (set-up force evaluation).
-    Buffers are accumulated into, not overwritten. Arrays as in the module docstring.
+    Buffers are accumulated into, not overwritten. Arrays as in the module docstring; with an
+    EPSD rolling law the histories have 6 columns (tangential elongation, rolling torque).
     """
     nw = wall_kind.shape[0]
+    hw = hist.shape[1]
+    epsd = hw > 3
     for i in range(r0, r1):
         xi0 = x[i, 0]
         xi1 = x[i, 1]
@@ -92,13 +96,24 @@ def force_rows(
             rs = ri + rj
             if d2 >= rs * rs:
                 if update:
-                    hist[k, 0] = 0.0
-                    hist[k, 1] = 0.0
-                    hist[k, 2] = 0.0
+                    for a in range(hw):
+                        hist[k, a] = 0.0
                 continue
             dist = np.sqrt(d2)
             inv = 1.0 / dist
             mj = mass[j]
+            i_roll = 0.0
+            mx = 0.0
+            my = 0.0
+            mz = 0.0
+            if epsd:
+                mx = hist[k, 3]
+                my = hist[k, 4]
+                mz = hist[k, 5]
+                if pp_law[ROLL_MODEL] == ROLL_EPSD:
+                    ja = inertia[i] + mi * ri * ri
+                    jb = inertia[j] + mj * rj * rj
+                    i_roll = ja * jb / (ja + jb)
             res = contact_force(
                 dx * inv,
                 dy * inv,
@@ -120,12 +135,20 @@ def force_rows(
                 hist[k, 0],
                 hist[k, 1],
                 hist[k, 2],
+                mx,
+                my,
+                mz,
+                i_roll,
                 dt,
             )
             if update:
                 hist[k, 0] = res[9]
                 hist[k, 1] = res[10]
                 hist[k, 2] = res[11]
+                if epsd:
+                    hist[k, 3] = res[12]
+                    hist[k, 4] = res[13]
+                    hist[k, 5] = res[14]
             fx += res[0]
             fy += res[1]
             fz += res[2]
@@ -146,10 +169,16 @@ def force_rows(
                 delta, nx, ny, nz = wall_geometry(wall_kind[wl], wall_f, wl, xi0, xi1, xi2, ri)
                 if delta <= 0.0:
                     if update:
-                        whist[i, wl, 0] = 0.0
-                        whist[i, wl, 1] = 0.0
-                        whist[i, wl, 2] = 0.0
+                        for a in range(hw):
+                            whist[i, wl, a] = 0.0
                     continue
+                mx = 0.0
+                my = 0.0
+                mz = 0.0
+                if epsd:
+                    mx = whist[i, wl, 3]
+                    my = whist[i, wl, 4]
+                    mz = whist[i, wl, 5]
                 res = contact_force(
                     nx,
                     ny,
@@ -171,12 +200,20 @@ def force_rows(
                     whist[i, wl, 0],
                     whist[i, wl, 1],
                     whist[i, wl, 2],
+                    mx,
+                    my,
+                    mz,
+                    inertia[i] + mi * ri * ri,
                     dt,
                 )
                 if update:
                     whist[i, wl, 0] = res[9]
                     whist[i, wl, 1] = res[10]
                     whist[i, wl, 2] = res[11]
+                    if epsd:
+                        whist[i, wl, 3] = res[12]
+                        whist[i, wl, 4] = res[13]
+                        whist[i, wl, 5] = res[14]
                 fx += res[0]
                 fy += res[1]
                 fz += res[2]
@@ -379,9 +416,8 @@ def update_walls(t, wall_on, wall_off, wall_active, whist):
         if act != wall_active[wl]:
             wall_active[wl] = act
             for i in range(whist.shape[0]):
-                whist[i, wl, 0] = 0.0
-                whist[i, wl, 1] = 0.0
-                whist[i, wl, 2] = 0.0
+                for a in range(whist.shape[2]):
+                    whist[i, wl, a] = 0.0
 
 
 def _make_driver(parallel):
@@ -501,6 +537,7 @@ def _make_driver(parallel):
                     w,
                     radius,
                     mass,
+                    inertia,
                     row,
                     nbr,
                     hist,
@@ -594,6 +631,7 @@ def setup_forces(
         w,
         radius,
         mass,
+        inertia,
         row,
         nbr,
         hist,

@@ -67,8 +67,9 @@ def wall_overlap(kind, row, p, r):
     return r - float(np.linalg.norm(p - q)), n
 
 
-def contact(n, delta, vrel, lever_w, wrel, m_eff, r_eff, law, h, dt):
-    """Force on i, friction torque per unit lever arm, rolling torque on i and new history."""
+def contact(n, delta, vrel, lever_w, wrel, m_eff, r_eff, law, h, dt, mroll=None, i_roll=0.0):
+    """Force on i, friction torque per unit lever arm, rolling torque on i, new tangential
+    history and (EPSD, law[5] == 1) new rolling spring torque."""
     kn = m_eff * law[0]
     vn = float(vrel @ n)
     fn = kn * delta - m_eff * law[1] * vn
@@ -83,9 +84,19 @@ def contact(n, delta, vrel, lever_w, wrel, m_eff, r_eff, law, h, dt):
     tau = -np.cross(n, ft)
     roll = np.zeros(3)
     wr = wrel - (wrel @ n) * n
-    if law[4] > 0 and np.linalg.norm(wr) > 0:
-        roll = -law[4] * r_eff * abs(fn) * wr / np.linalg.norm(wr)
-    return fn * n + ft, tau, roll, h
+    mmax = law[4] * r_eff * abs(fn)
+    mroll = np.zeros(3) if mroll is None else mroll
+    if law[4] > 0 and law[5] == 1.0:
+        kr = 2.25 * kn * law[4] ** 2 * r_eff**2
+        mroll = mroll - (mroll @ n) * n - kr * wr * dt
+        if np.linalg.norm(mroll) > mmax:
+            mroll = mroll * mmax / np.linalg.norm(mroll)
+            roll = mroll
+        else:
+            roll = mroll - law[6] * 2.0 * np.sqrt(i_roll * kr) * wr
+    elif law[4] > 0 and np.linalg.norm(wr) > 0:
+        roll = -mmax * wr / np.linalg.norm(wr)
+    return fn * n + ft, tau, roll, h, mroll
 
 
 def forces(x, v, w, radius, mass, pp_law, hist, walls, whist, dt):
@@ -105,12 +116,15 @@ def forces(x, v, w, radius, mass, pp_law, hist, walls, whist, dt):
             if dist >= rs:
                 continue
             nn = d / dist
-            fi, tau, roll, h = contact(
+            ja = 1.4 * mass[i] * radius[i] ** 2  # I + m r^2 of a solid sphere
+            jb = 1.4 * mass[j] * radius[j] ** 2
+            h0 = hist.get((i, j), np.zeros(6))
+            fi, tau, roll, h, mr = contact(
                 nn, rs - dist, v[i] - v[j], radius[i] * w[i] + radius[j] * w[j], w[i] - w[j],
                 mass[i] * mass[j] / (mass[i] + mass[j]), radius[i] * radius[j] / rs, pp_law,
-                hist.get((i, j), np.zeros(3)), dt,
+                h0[:3], dt, h0[3:6], ja * jb / (ja + jb),
             )  # fmt: skip
-            new_h[(i, j)] = h
+            new_h[(i, j)] = np.concatenate([h, mr])
             f[i] += fi
             f[j] -= fi
             t[i] += radius[i] * tau + roll
@@ -119,11 +133,12 @@ def forces(x, v, w, radius, mass, pp_law, hist, walls, whist, dt):
             delta, nn = wall_overlap(kind, row, x[i], radius[i])
             if delta <= 0:
                 continue
-            fi, tau, roll, h = contact(
+            h0 = whist.get((i, k), np.zeros(6))
+            fi, tau, roll, h, mr = contact(
                 nn, delta, v[i], radius[i] * w[i], w[i], mass[i], radius[i], law,
-                whist.get((i, k), np.zeros(3)), dt,
+                h0[:3], dt, h0[3:6], 1.4 * mass[i] * radius[i] ** 2,
             )  # fmt: skip
-            new_wh[(i, k)] = h
+            new_wh[(i, k)] = np.concatenate([h, mr])
             f[i] += fi
             t[i] += radius[i] * tau + roll
     return f, t, new_h, new_wh

@@ -113,16 +113,17 @@ def test_neighbour_list_and_history_carry_over():
     assert kept > 20
 
 
-def _kernel_forces(x, v, w, radius, mass, hist_dict, whist_dict, table, dt, n_chunks=1):
+def _kernel_forces(x, v, w, radius, mass, hist_dict, whist_dict, table, dt, n_chunks, law, hw):
     n = len(x)
     alive = np.ones(n, dtype=np.uint8)
     skin = 0.001
-    row, nbr, hist = kn.build_half_list(x, radius, alive, skin, *_empty_list(n))
+    row0, nbr0, _ = _empty_list(n)
+    row, nbr, hist = kn.build_half_list(x, radius, alive, skin, row0, nbr0, np.zeros((0, hw)))
     slots = _pairs(row, nbr)
     for key, p in slots.items():
         hist[p] = hist_dict.get(key, 0.0)
     nw = len(table.kind)
-    whist = np.zeros((n, nw, 3))
+    whist = np.zeros((n, nw, hw))
     for (i, k), h in whist_dict.items():
         whist[i, k] = h
     wmask = kn.wall_candidates(x, radius, alive, 0.5 * skin, table.kind, table.floats, whist)
@@ -131,42 +132,57 @@ def _kernel_forces(x, v, w, radius, mass, hist_dict, whist_dict, table, dt, n_ch
     bounds = ks.split_rows(row, n_chunks)
     active = np.ones(nw, dtype=np.uint8)
     for c in range(n_chunks):
-        ks.force_rows(bounds[c], bounds[c + 1], c, True, dt, x, v, w, radius, mass, row, nbr,
+        ks.force_rows(bounds[c], bounds[c + 1], c, True, dt, x, v, w, radius, mass,
+                      0.4 * mass * radius**2, row, nbr,
                       hist, wmask, whist, table.kind, table.floats, table.law, active,
-                      PP.as_array(), fbuf, tbuf)  # fmt: skip
+                      law.as_array(), fbuf, tbuf)  # fmt: skip
     hist_out = {key: hist[p].copy() for key, p in slots.items()}
     return fbuf.sum(axis=0), tbuf.sum(axis=0), hist_out, whist
 
 
-@pytest.mark.parametrize("n_chunks", [1, 3])
-def test_contact_forces_match_reference(n_chunks):
+PP_EPSD = dc.ContactParameters(
+    friction=0.4, collision_time_s=1e-3, restitution=0.6, stiffness_ratio=0.3,
+    rolling_friction=0.1, rolling_model="epsd", rolling_damping_ratio=0.4,
+)  # fmt: skip
+
+
+@pytest.mark.parametrize(("n_chunks", "law"), [(1, PP), (3, PP), (2, PP_EPSD)])
+def test_contact_forces_match_reference(n_chunks, law):
     rng = np.random.default_rng(4)
     radius, x, v, w = _random_system(rng, n=60)
     mass = 2500.0 * 4.0 / 3.0 * math.pi * radius**3
     dt = 1e-5
     walls = _walls()
-    table = dc.walls.wall_table(walls, PW)
-    # prior histories, some large enough to hit the Coulomb cap
+    epsd = law.rolling_model == "epsd"
+    hw = 6 if epsd else 3
+    wall_law = PP_EPSD if epsd else PW
+    table = dc.walls.wall_table(walls, wall_law)
+    # prior histories, some large enough to hit the Coulomb cap (and the rolling cap)
     ref_pairs = [(i, j) for i in range(len(x)) for j in range(i + 1, len(x))
                  if np.linalg.norm(x[i] - x[j]) < radius[i] + radius[j]]  # fmt: skip
-    hist = {p: rng.normal(0.0, 2e-5, 3) for p in ref_pairs}
+    scales = np.array([2e-5] * 3 + [1e-5] * 3)[:hw]
+    hist = {p: rng.normal(0.0, 1.0, hw) * scales for p in ref_pairs}
     wlist = [(int(table.kind[k]), table.floats[k], table.law[k]) for k in range(len(walls))]
     whist = {}
     for i in range(len(x)):
         for k, (kind, row, _) in enumerate(wlist):
             if naive.wall_overlap(kind, row, x[i], radius[i])[0] > 0:
-                whist[(i, k)] = rng.normal(0.0, 2e-5, 3)
+                whist[(i, k)] = rng.normal(0.0, 1.0, hw) * scales
     assert len(ref_pairs) > 10 and len(whist) > 5
-    f_ref, t_ref, h_ref, wh_ref = naive.forces(x, v, w, radius, mass, PP.as_array(), hist,
-                                               wlist, whist, dt)  # fmt: skip
-    f, t, h, wh = _kernel_forces(x, v, w, radius, mass, hist, whist, table, dt, n_chunks)
+    pad = {k: np.concatenate([hv, np.zeros(6 - hw)]) for k, hv in hist.items()}
+    wpad = {k: np.concatenate([hv, np.zeros(6 - hw)]) for k, hv in whist.items()}
+    f_ref, t_ref, h_ref, wh_ref = naive.forces(x, v, w, radius, mass, law.as_array(), pad,
+                                               wlist, wpad, dt)  # fmt: skip
+    f, t, h, wh = _kernel_forces(x, v, w, radius, mass, hist, whist, table, dt, n_chunks, law, hw)
     scale = np.abs(f_ref).max()
     np.testing.assert_allclose(f, f_ref, rtol=0, atol=1e-10 * scale)
     np.testing.assert_allclose(t, t_ref, rtol=0, atol=1e-10 * np.abs(t_ref).max())
     for p, href in h_ref.items():
-        np.testing.assert_allclose(h[p], href, rtol=1e-12, atol=1e-20)
+        np.testing.assert_allclose(h[p], href[:hw], rtol=1e-12, atol=1e-20)
     for (i, k), href in wh_ref.items():
-        np.testing.assert_allclose(wh[i, k], href, rtol=1e-12, atol=1e-20)
+        np.testing.assert_allclose(wh[i, k], href[:hw], rtol=1e-12, atol=1e-20)
+    if epsd:  # the rolling torque was really exercised
+        assert np.abs(t).max() > 0 and any(np.any(hv[3:] != 0) for hv in h.values())
     # pairs in the list but not touching have their history cleared
     for p, hv in h.items():
         if p not in h_ref:

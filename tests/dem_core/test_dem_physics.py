@@ -308,3 +308,54 @@ def test_checkpoint_restart_is_bitwise(tmp_path):
     assert full.step == back.step
     for name in ("x", "v", "w", "force", "torque", "hist", "whist", "row", "nbr", "alive"):
         assert np.array_equal(full.array(name), back.array(name)), name
+
+
+def _rolling_sphere(law, v0, tan_theta=0.0):
+    r = 0.003
+    th = math.atan(tan_theta)
+    z0 = r - _mass(r) * G * math.cos(th) / law.normal_stiffness(_mass(r))
+    return dc.Simulation(
+        radius_m=[r], density_kg_m3=RHO, positions_m=[[0.0, 0.0, z0]],
+        velocities_m_s=[[v0, 0.0, 0.0]], angular_velocities_rad_s=[[0.0, v0 / r, 0.0]],
+        contact_pp=law, contact_pw=law, walls=[dc.Plane(point_m=(0, 0, 0), normal=(0, 0, 1))],
+        gravity_m_s2=(G * math.sin(th), 0.0, -G * math.cos(th)),
+        numerics=dc.Numerics(steps_per_collision=20),
+    )  # fmt: skip
+
+
+def test_epsd_rolling_resistance_stops_sphere_and_holds_it_still():
+    """EPSD (Ai et al. 2011 model C): fully mobilised while rolling, so the stop distance is the
+    constant-torque one, 0.7 v0^2 / (mu_r g); at rest the spring holds the sphere (no chatter)."""
+    mu_r = 0.05
+    v0 = 0.1
+    law = dc.ContactParameters(friction=0.5, collision_time_s=5e-4, restitution=0.5,
+                               rolling_friction=mu_r, rolling_model="epsd")  # fmt: skip
+    sim = _rolling_sphere(law, v0)
+    s_pred = 0.7 * v0**2 / (mu_r * G)
+    t_pred = v0 / (mu_r * G / 1.4)
+    sim.run(round(1.2 * t_pred / sim.dt))
+    x_end = sim.array("x")[0, 0]
+    assert x_end == pytest.approx(s_pred, rel=0.01)
+    sim.run(round(0.1 / sim.dt))
+    assert abs(sim.array("x")[0, 0] - x_end) < 1e-6
+    assert np.abs(sim.array("w")[0]).max() < 1e-3
+
+
+@pytest.mark.parametrize(("tan_theta", "rolls"), [(0.1, False), (0.4, True)])
+def test_epsd_sphere_on_incline_held_below_tan_theta_mu_r(tan_theta, rolls):
+    """With rolling friction mu_r = 0.2 a sphere rests on slopes tan(theta) < mu_r and rolls
+    down steeper ones at a = g (sin(theta) - mu_r cos(theta)) / 1.4."""
+    mu_r = 0.2
+    law = dc.ContactParameters(friction=0.8, collision_time_s=5e-4, restitution=0.5,
+                               rolling_friction=mu_r, rolling_model="epsd")  # fmt: skip
+    sim = _rolling_sphere(law, 0.0, tan_theta)
+    sim.run(round(0.05 / sim.dt))
+    t1, x1, v1 = sim.time_s, sim.array("x")[0, 0], sim.array("v")[0, 0]
+    sim.run(round(0.05 / sim.dt))
+    t2, x2, v2 = sim.time_s, sim.array("x")[0, 0], sim.array("v")[0, 0]
+    th = math.atan(tan_theta)
+    if rolls:
+        a = G * (math.sin(th) - mu_r * math.cos(th)) / 1.4
+        assert (v2 - v1) / (t2 - t1) == pytest.approx(a, rel=0.01)
+    else:
+        assert abs(x2 - x1) < 1e-7

@@ -1,0 +1,197 @@
+"""One-way translation of a :class:`rom.case.Case` into dem_core inputs (the tube rig).
+
+The case stays the single description of geometry, material and operating point; this module
+only maps it onto the engine's spheres, walls and contact laws, and runs the tube discharge.
+
+Choices made here (documented, not hidden in the engine):
+
+* ``ContactParameters.rolling_resistance`` (the measured table's ``rolling_resistance_m``
+  column) is passed to the engine as the dimensionless rolling-friction coefficient mu_r
+  (torque ``mu_r R* |F_n|``): the particle-particle values 0.12-0.30 exceed the particle radii,
+  so they cannot be lengths. The dr_pellet particle-wall value 4e-4 then means almost no wall
+  rolling resistance; if it were a length it would be mu_r = 4e-4 / 7.15e-3 = 0.056.
+* A size distribution given by mass (sieving) is sampled by number: for a log-normal PSD the
+  number median is the mass median times exp(-3 sigma^2) (Hatch-Choate); table classes are drawn
+  with probability proportional to mass fraction / d^3.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+import dem_core as dc
+from dem_core.insertion import lattice_in_cylinder
+from dem_core.observables import run_discharge
+from rom.case import Case, CaseError, QuantilePSD, TablePSD, TubeGeometry
+
+#: mean kinetic energy per particle below which a bed counts as settled, in units of the
+#: potential energy of lifting the particle by 1e-4 of its diameter (scale-free criterion)
+SETTLED_KE_FRACTION = 1e-4
+
+
+def contact_law(c) -> dc.ContactParameters:
+    """dem_core law from a case's :class:`rom.case.ContactParameters`."""
+    return dc.ContactParameters(
+        friction=c.friction,
+        collision_time_s=c.collision_time_s,
+        restitution=c.restitution,
+        stiffness_ratio=c.stiffness_ratio,
+        rolling_friction=c.rolling_resistance,
+    )
+
+
+def sample_diameters(material, n: int, rng: np.random.Generator) -> np.ndarray:
+    """``n`` particle diameters [m] drawn by number from the material's size distribution."""
+    psd = material.size_distribution
+    if psd is None:
+        return np.full(n, material.d50_m)
+    if isinstance(psd, QuantilePSD):
+        s = psd.log_sigma
+        if s == 0.0:
+            return np.full(n, psd.d50_m)
+        med = psd.d50_m * math.exp(-3.0 * s * s)
+        d = med * np.exp(s * rng.standard_normal(n))
+        # bounded, so that the list cutoff and the time step stay controlled
+        return np.clip(d, psd.d50_m * math.exp(-2.5 * s), psd.d50_m * math.exp(2.5 * s))
+    if isinstance(psd, TablePSD):
+        sizes = np.asarray(psd.sizes_m)
+        w = np.asarray(psd.mass_fractions) / sizes**3
+        return rng.choice(sizes, size=n, p=w / w.sum())
+    raise CaseError(f"unsupported size distribution {type(psd).__name__}")
+
+
+@dataclass(frozen=True)
+class TubeSetup:
+    """A tube-rig simulation ready to settle, and the wall index of its slide gate."""
+
+    simulation: dc.Simulation
+    gate_index: int
+    orifice_m: float
+    fill_height_m: float
+
+
+def tube_simulation(
+    case: Case,
+    *,
+    fill_height_m: float | None = None,
+    density_kg_m3: float | None = None,
+    numerics: dc.Numerics | None = None,
+    seed: int = 0,
+    threads: int = 1,
+) -> TubeSetup:
+    """Spheres in the tube of ``case`` above a closed circular slide gate.
+
+    Parameters
+    ----------
+    case : Case
+        A case with :class:`TubeGeometry`; the orifice diameter is the operating point's
+        ``slide_opening_m``.
+    fill_height_m : float, optional
+        Height of the initial lattice [m] (default: the geometry's fill height). The settled bed
+        is lower (the lattice is looser than the packing).
+    density_kg_m3 : float, optional
+        Particle density [kg/m^3]; required if the material has none (wood_15).
+    numerics : dem_core.Numerics, optional
+    seed : int
+        Random seed for sizes, jitter and initial velocities.
+    threads : int
+        Threads of the run.
+    """
+    geo = case.geometry
+    if not isinstance(geo, TubeGeometry):
+        raise CaseError("the DEM tube run needs a case with TubeGeometry")
+    mat = case.material
+    if mat.contact_pp is None or mat.contact_pw is None:
+        raise CaseError(f"material {mat.name} has no DEM contact parameters")
+    rho = density_kg_m3 if density_kg_m3 is not None else mat.particle_density_kg_m3
+    if rho is None:
+        raise CaseError(f"material {mat.name} has no particle density: pass density_kg_m3")
+    rng = np.random.default_rng(seed)
+    d_max = mat.d50_m if mat.size_distribution is None else mat.largest_particle_m
+    r_tube = 0.5 * geo.inner_diameter_m
+    h = geo.fill_height_m if fill_height_m is None else fill_height_m
+    x = lattice_in_cylinder(r_tube, 0.6 * d_max, h, d_max, rng)
+    d = sample_diameters(mat, len(x), rng)
+    r_o = 0.5 * case.operating.slide_opening_m
+    top = h + 2.0 * d_max
+    walls = [
+        dc.RevolvedSegment(axis_point_m=(0, 0, 0), axis=(0, 0, 1), s0_m=0.0, rho0_m=r_tube,
+                           s1_m=top, rho1_m=r_tube, name="tube"),
+        dc.RevolvedSegment(axis_point_m=(0, 0, 0), axis=(0, 0, 1), s0_m=0.0, rho0_m=r_o,
+                           s1_m=0.0, rho1_m=r_tube + d_max, name="bottom plate"),
+        dc.RevolvedSegment(axis_point_m=(0, 0, 0), axis=(0, 0, 1), s0_m=0.0, rho0_m=0.0,
+                           s1_m=0.0, rho1_m=r_o, name="slide gate"),
+    ]  # fmt: skip
+    base = numerics or dc.Numerics()
+    num = dc.Numerics(
+        steps_per_collision=base.steps_per_collision, skin_fraction=base.skin_fraction,
+        threads=threads, time_step_s=base.time_step_s,
+    )  # fmt: skip
+    sim = dc.Simulation(
+        radius_m=0.5 * d, density_kg_m3=rho, positions_m=x,
+        velocities_m_s=rng.uniform(-0.1, 0.1, x.shape), contact_pp=contact_law(mat.contact_pp),
+        contact_pw=contact_law(mat.contact_pw), walls=walls, numerics=num,
+        removal_box_m=((-1e3, -1e3, -0.3), (1e3, 1e3, 1e3)),
+    )  # fmt: skip
+    return TubeSetup(sim, 2, 2.0 * r_o, h)
+
+
+@dataclass(frozen=True)
+class TubeDischarge:
+    """Result of a DEM tube discharge."""
+
+    mass_flow_kg_s: float
+    averaged_from_s: float
+    averaged_to_s: float
+    n_particles: int
+    bed_height_m: float
+    bed_mass_kg: float
+    settle_time_s: float
+
+    @property
+    def averaged_over_s(self) -> float:
+        """Simulated time the mass flow was fitted over [s]."""
+        return self.averaged_to_s - self.averaged_from_s
+
+
+def tube_discharge(
+    case: Case,
+    *,
+    fill_height_m: float = 0.6,
+    transient_s: float = 0.5,
+    measure_s: float = 1.5,
+    density_kg_m3: float | None = None,
+    seed: int = 0,
+    threads: int = 1,
+) -> TubeDischarge:
+    """Settle the tube bed, open the gate, fit the mass flow after a start-up transient.
+
+    The default fill (0.6 m of lattice, about 0.36 m of settled bed, 12 mm spheres) keeps the
+    outlet flow independent of the bed height (Beverloo regime: bed above about one container
+    diameter while measuring) and lasts longer than ``transient_s + measure_s``.
+    """
+    setup = tube_simulation(case, fill_height_m=fill_height_m, density_kg_m3=density_kg_m3,
+                            seed=seed, threads=threads)  # fmt: skip
+    sim = setup.simulation
+    d50 = case.material.d50_m
+    m_mean = float(np.mean(sim.array("mass")))
+    ke_limit = SETTLED_KE_FRACTION * m_mean * 9.81 * d50
+    check = max(1, round(0.05 / sim.dt))
+    sim.run(round(0.3 / sim.dt))  # let the lattice collapse before testing for rest
+    sim.run_until_settled(ke_limit, check, round(3.0 / sim.dt))
+    t_open = sim.time_s
+    sim.set_wall_window(setup.gate_index, 0.0, t_open)
+    x = sim.array("x")
+    bed = float(np.percentile(x[:, 2], 99.0))
+    n_samples = 40
+    steps = max(1, round((transient_s + measure_s) / n_samples / sim.dt))
+    flow = run_discharge(sim, n_samples, steps, outlet_z_m=0.0)
+    t_from = t_open + transient_s
+    return TubeDischarge(
+        mass_flow_kg_s=flow.rate_kg_s(t_from), averaged_from_s=t_from - t_open,
+        averaged_to_s=float(flow.time_s[-1]) - t_open, n_particles=len(x), bed_height_m=bed,
+        bed_mass_kg=float(np.sum(sim.array("mass"))), settle_time_s=t_open,
+    )  # fmt: skip

@@ -33,9 +33,19 @@ from scipy import optimize, stats
 from rom.loop.effects import Effect
 from rom.loop.models import Observations, Parameter, QuantityModel
 
-#: Name of the reported error metric and its definition.
-ERROR_METRIC = "rms_rel_error"
-ERROR_METRIC_DEFINITION = "sqrt(mean((predicted / measured - 1)^2)), dimensionless"
+#: Error metrics by residual kind: name and definition.
+ERROR_METRICS = {
+    "log": ("rms_rel_error", "sqrt(mean((predicted / measured - 1)^2)), dimensionless"),
+    "linear": (
+        "nrmse",
+        "sqrt(mean((predicted - measured)^2)) / mean(|measured|), dimensionless",
+    ),
+}
+
+
+def error_metric(obs: Observations) -> tuple[str, str]:
+    """Name and definition of the error metric of ``obs``."""
+    return ERROR_METRICS[obs.residual]
 
 
 @dataclass(frozen=True)
@@ -103,15 +113,28 @@ def predict(
 
 
 def _scale(obs: Observations) -> np.ndarray:
-    return np.ones(obs.n) if obs.rel_noise is None else obs.rel_noise
+    return np.ones(obs.n) if obs.noise is None else obs.noise
 
 
-def weighted_log_residual(pred: np.ndarray, obs: Observations) -> np.ndarray:
-    """``ln(pred / meas) / rel_noise`` (rel_noise 1 where unknown); large where pred <= 0."""
+def weighted_residual(pred: np.ndarray, obs: Observations) -> np.ndarray:
+    """The fitted residual over the noise (noise 1 where unknown).
+
+    ``ln(pred / meas)`` for ``obs.residual == "log"`` (10 where pred <= 0), ``pred - meas``
+    for ``"linear"``.
+    """
+    if obs.residual == "linear":
+        return (pred - obs.measured) / _scale(obs)
     with np.errstate(divide="ignore", invalid="ignore"):
         r = np.log(pred / obs.measured)
     r = np.where(np.isfinite(r), r, 10.0)
     return r / _scale(obs)
+
+
+def relative_residual(obs: Observations, pred: np.ndarray) -> np.ndarray:
+    """Misfit per point for reports: ``meas / pred - 1`` (log) or ``(meas - pred) / mean|meas|``."""
+    if obs.residual == "linear":
+        return (obs.measured - pred) / float(np.mean(np.abs(obs.measured)))
+    return obs.measured / pred - 1.0
 
 
 @dataclass(frozen=True)
@@ -193,7 +216,7 @@ def fit(
     x0 = np.clip(x0, lower, upper)
 
     def fun(x: np.ndarray) -> np.ndarray:
-        return weighted_log_residual(predict(model, effects, obs, x), obs)
+        return weighted_residual(predict(model, effects, obs, x), obs)
 
     if params:
         res = optimize.least_squares(
@@ -210,7 +233,7 @@ def fit(
     if k and n > k:
         jac = _jacobian(fun, theta, lower, upper)
         s2 = rss / (n - k)
-        if obs.rel_noise is not None:
+        if obs.noise is not None:
             s2 = max(s2, 1.0)  # the stated noise is a floor of the residual scale
         cov = np.linalg.pinv(jac.T @ jac) * s2
         std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
@@ -234,18 +257,20 @@ def make_folds(obs: Observations, settings: LoopSettings) -> list[np.ndarray]:
     """Test index sets of the held-out check.
 
     Leave-one-out up to ``settings.max_loo`` points; beyond, the condition groups are dealt
-    to ``n_folds`` folds, shuffled (seeded) within each material and dealt round robin so that
-    every material keeps training points in every fold.
+    to ``n_folds`` folds, shuffled (seeded) within each owner of calibration parameters (the
+    material, or the case of a profile) and dealt round robin so that every owner keeps
+    training points in every fold.
     """
     n = obs.n
     if n <= settings.max_loo:
         return [np.array([i]) for i in range(n)]
     rng = np.random.default_rng(settings.seed)
     groups = list(dict.fromkeys(obs.groups))
-    material_of = {g: obs.materials[obs.groups.index(g)] for g in groups}
+    owners = obs.owner_of
+    material_of = {g: owners[obs.groups.index(g)] for g in groups}
     fold_of: dict[str, int] = {}
     offset = 0
-    for mat in dict.fromkeys(obs.materials):
+    for mat in dict.fromkeys(owners):
         mine = [g for g in groups if material_of[g] == mat]
         for j, i in enumerate(rng.permutation(len(mine))):
             fold_of[mine[i]] = (offset + j) % settings.n_folds
@@ -266,7 +291,7 @@ def cross_validate(
 ) -> np.ndarray:
     """Held-out predictions, shape (n,); NaN where a point cannot be predicted.
 
-    A point cannot be predicted when a parameter of its material (a calibrated porosity) has no
+    A point cannot be predicted when a parameter of its owner (a calibrated porosity) has no
     training point left.
     """
     out = np.full(obs.n, math.nan)
@@ -287,18 +312,21 @@ def cross_validate(
                 theta_te.append(by_name[p.name])
             else:
                 theta_te.append(p.initial)
-                ok &= np.array([m != p.material for m in te.materials])
+                ok &= np.array([m != p.owner for m in te.owner_of])
         pred = predict(model, effects, te, np.array(theta_te))
         out[test] = np.where(ok, pred, math.nan)
     return out
 
 
-def rms_rel_error(pred: np.ndarray, measured: np.ndarray) -> float:
-    """The error metric over the points with a prediction: ``sqrt(mean((p/m - 1)^2))``."""
+def error(pred: np.ndarray, obs: Observations) -> float:
+    """The error metric of ``obs`` (:func:`error_metric`) over the points with a prediction."""
     ok = np.isfinite(pred)
     if not np.any(ok):
         return math.nan
-    return float(np.sqrt(np.mean((pred[ok] / measured[ok] - 1.0) ** 2)))
+    m = obs.measured[ok]
+    if obs.residual == "linear":
+        return float(np.sqrt(np.mean((pred[ok] - m) ** 2)) / np.mean(np.abs(m)))
+    return float(np.sqrt(np.mean((pred[ok] / m - 1.0) ** 2)))
 
 
 # --------------------------------------------------------------------------------------------
@@ -337,8 +365,8 @@ def _varying(x: np.ndarray) -> bool:
 def residual_structure(obs: Observations, pred: np.ndarray, n_bins: int = 4) -> list[Dependence]:
     """Correlation and partial dependence of the residual on each varying descriptor."""
     ok = np.isfinite(pred)
-    r = np.log(obs.measured[ok] / pred[ok])
-    rel = obs.measured[ok] / pred[ok] - 1.0
+    rel = relative_residual(obs, pred)[ok]
+    r = np.log(obs.measured[ok] / pred[ok]) if obs.residual == "log" else rel
     desc = {k: v[ok] for k, v in obs.descriptors.items() if _varying(v[ok])}
     out = []
     names = list(desc)
@@ -391,7 +419,7 @@ def trace_scores(
     r = current_fit.z
 
     def base_fun(x: np.ndarray) -> np.ndarray:
-        return weighted_log_residual(predict(model, current, obs, x), obs)
+        return weighted_residual(predict(model, current, obs, x), obs)
 
     j_cur = _jacobian(base_fun, theta, lower, upper) if params else np.zeros((obs.n, 0))
     q_cur = np.linalg.qr(j_cur)[0] if j_cur.shape[1] else np.zeros((obs.n, 0))
@@ -403,9 +431,7 @@ def trace_scores(
         hi = np.array([p.upper for p in e.parameters])
 
         def fun(phi: np.ndarray, ext: list[Effect] = ext) -> np.ndarray:
-            return weighted_log_residual(
-                predict(model, ext, obs, np.concatenate([theta, phi])), obs
-            )
+            return weighted_residual(predict(model, ext, obs, np.concatenate([theta, phi])), obs)
 
         s = _jacobian(fun, null, lo, hi)
         s_perp = s - q_cur @ (q_cur.T @ s)
@@ -504,22 +530,22 @@ class LoopResult:
     @property
     def error_before(self) -> float:
         """In-sample error of the calibrated baseline."""
-        return rms_rel_error(self.baseline_fit.predicted, self.obs.measured)
+        return error(self.baseline_fit.predicted, self.obs)
 
     @property
     def error_after(self) -> float:
         """In-sample error of the final model."""
-        return rms_rel_error(self.final_fit.predicted, self.obs.measured)
+        return error(self.final_fit.predicted, self.obs)
 
     @property
     def cv_error_before(self) -> float:
         """Held-out error of the baseline."""
-        return rms_rel_error(self.baseline_cv, self.obs.measured)
+        return error(self.baseline_cv, self.obs)
 
     @property
     def cv_error_after(self) -> float:
         """Held-out error of the final model."""
-        return rms_rel_error(self.final_cv, self.obs.measured)
+        return error(self.final_cv, self.obs)
 
     def parameters(self) -> dict[str, tuple[float, float]]:
         """All fitted parameters of the final model: name -> (value, std)."""
@@ -529,10 +555,10 @@ class LoopResult:
 
 def _noise_p(obs: Observations, cv_pred: np.ndarray) -> float:
     """Chi-square p-value of the held-out misfit given the stated noise (NaN if unknown)."""
-    if obs.rel_noise is None:
+    if obs.noise is None:
         return math.nan
     ok = np.isfinite(cv_pred)
-    z = weighted_log_residual(cv_pred[ok], obs.subset(np.flatnonzero(ok)))
+    z = weighted_residual(cv_pred[ok], obs.subset(np.flatnonzero(ok)))
     return float(stats.chi2.sf(float(z @ z), int(ok.sum())))
 
 
@@ -541,7 +567,7 @@ def _paired_z(obs: Observations, cv_cur: np.ndarray, cv_new: np.ndarray) -> floa
     if ok.sum() < 3:
         return math.nan
     sub = obs.subset(np.flatnonzero(ok))
-    d = weighted_log_residual(cv_cur[ok], sub) ** 2 - weighted_log_residual(cv_new[ok], sub) ** 2
+    d = weighted_residual(cv_cur[ok], sub) ** 2 - weighted_residual(cv_new[ok], sub) ** 2
     sd = float(np.std(d, ddof=1))
     if sd == 0.0:
         return math.inf if np.mean(d) > 0 else -math.inf
@@ -590,7 +616,7 @@ def run_loop(
     scheme = (
         "leave-one-out"
         if obs.n <= settings.max_loo
-        else f"{len(folds)}-fold, condition groups stratified by material (seed {settings.seed})"
+        else f"{len(folds)}-fold, condition groups stratified by owner (seed {settings.seed})"
     )
     not_applicable = []
     pool = []
@@ -609,7 +635,7 @@ def run_loop(
     rnd = 0
     while pool and len(current) < settings.max_effects:
         rnd += 1
-        cur_err = rms_rel_error(cur_cv, obs.measured)
+        cur_err = error(cur_cv, obs)
         noise_p = _noise_p(obs, cur_cv)
         scores = trace_scores(model, current, cur_fit, pool, obs)
         ranked = sorted(pool, key=lambda e: -scores[e.name][0])
@@ -619,7 +645,7 @@ def run_loop(
             ext = [*current, e]
             f = fit(model, ext, obs, start)
             cv = cross_validate(model, ext, obs, folds, start)
-            cv_err = rms_rel_error(cv, obs.measured)
+            cv_err = error(cv, obs)
             dz = _paired_z(obs, cur_cv, cv)
             d_ic = f.aicc - cur_fit.aicc
             k0 = len(f.names) - len(e.parameters)
@@ -636,7 +662,7 @@ def run_loop(
             trials.append(
                 Trial(
                     rnd, e.name, e.category, scores[e.name][0],
-                    rms_rel_error(f.predicted, obs.measured), cv_err, d_ic, dz, pars, ok, why,
+                    error(f.predicted, obs), cv_err, d_ic, dz, pars, ok, why,
                 )
             )  # fmt: skip
             if ok:
@@ -672,7 +698,7 @@ def run_loop(
 
 
 __all__ = [
-    "ERROR_METRIC",
+    "ERROR_METRICS",
     "Dependence",
     "Fit",
     "LoopResult",
@@ -684,7 +710,8 @@ __all__ = [
     "make_folds",
     "predict",
     "residual_structure",
-    "rms_rel_error",
+    "error",
+    "error_metric",
     "run_loop",
     "trace_scores",
 ]

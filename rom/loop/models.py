@@ -71,8 +71,8 @@ class Parameter:
         Bounds of the fit (``lower <= initial <= upper``).
     unit : str
         SI unit (``"-"`` for dimensionless).
-    material : str or None
-        The material this parameter belongs to; a held-out point whose material has no
+    owner : str or None
+        The material (or case) this parameter belongs to; a held-out point whose owner has no
         training point cannot be predicted by such a parameter.
     """
 
@@ -81,7 +81,7 @@ class Parameter:
     lower: float
     upper: float
     unit: str = "-"
-    material: str | None = None
+    owner: str | None = None
 
     def __post_init__(self) -> None:
         if not self.lower <= self.initial <= self.upper:
@@ -106,8 +106,9 @@ class Observations:
         Measured values in ``unit``.
     unit : str
         SI unit of ``measured``.
-    rel_noise : numpy.ndarray or None, shape (n,)
-        Relative standard deviation of each measured value [-]; None when the file gives none.
+    noise : numpy.ndarray or None, shape (n,)
+        Standard deviation of each measured value in the units of the residual: relative [-]
+        for ``residual == "log"``, absolute [unit] for ``"linear"``; None when not given.
     inputs : dict of str to numpy.ndarray, shape (n,) each
         Model inputs per point (SI; NaN where not measured).
     descriptors : dict of str to numpy.ndarray, shape (n,) each
@@ -116,6 +117,12 @@ class Observations:
         Rows of the file that the model cannot address.
     notes : tuple of str
         How missing inputs were obtained (estimates, assumptions).
+    residual : {"log", "linear"}
+        ``log``: the loop fits ``ln(pred / meas)`` (relative errors: pressure drop, mass flow);
+        ``linear``: ``pred - meas`` (velocities that reach zero near walls).
+    owners : tuple of str
+        Owner of each point's calibration parameters (the material, or the case of a profile);
+        empty: the material.
     """
 
     quantity: str
@@ -124,11 +131,18 @@ class Observations:
     groups: tuple[str, ...]
     measured: np.ndarray
     unit: str
-    rel_noise: np.ndarray | None
+    noise: np.ndarray | None
     inputs: dict[str, np.ndarray]
     descriptors: dict[str, np.ndarray]
     skipped: tuple[tuple[str, str], ...] = ()
     notes: tuple[str, ...] = ()
+    residual: str = "log"
+    owners: tuple[str, ...] = ()
+
+    @property
+    def owner_of(self) -> tuple[str, ...]:
+        """Owner of each point's calibration parameters (``owners`` or the materials)."""
+        return self.owners or self.materials
 
     @property
     def n(self) -> int:
@@ -146,11 +160,13 @@ class Observations:
             groups=pick(self.groups),
             measured=self.measured[idx],
             unit=self.unit,
-            rel_noise=None if self.rel_noise is None else self.rel_noise[idx],
+            noise=None if self.noise is None else self.noise[idx],
             inputs={k: v[idx] for k, v in self.inputs.items()},
             descriptors={k: v[idx] for k, v in self.descriptors.items()},
             skipped=self.skipped,
             notes=self.notes,
+            residual=self.residual,
+            owners=pick(self.owners) if self.owners else (),
         )
 
 
@@ -344,7 +360,7 @@ class PressureDropModel:
         """Equivalent diameter sphericity x d50, porosity measured or calibrated."""
         eps = obs.inputs["eps_measured"].copy()
         for p, value in zip(self.parameters(obs), theta, strict=True):
-            eps[np.array([m == p.material for m in obs.materials])] = value
+            eps[np.array([m == p.owner for m in obs.materials])] = value
         n = obs.n
         return BedTerms(
             d_eff=obs.inputs["sphericity"] * obs.inputs["d50"],
@@ -416,13 +432,13 @@ def pressure_drop_observations(data: MeasuredData) -> Observations:
         cols["trial_index"].append(math.nan if p.trial_index is None else float(p.trial_index))
         noise.append(math.nan if p.dp_std_Pa_m is None else p.dp_std_Pa_m / p.dp_per_m_Pa_m)
     inputs = {k: np.asarray(v, dtype=float) for k, v in cols.items()}
-    rel_noise = np.asarray(noise)
-    if np.any(~np.isfinite(rel_noise) | (rel_noise <= 0.0)):
-        if np.any(np.isfinite(rel_noise)):
+    rel = np.asarray(noise)
+    if np.any(~np.isfinite(rel) | (rel <= 0.0)):
+        if np.any(np.isfinite(rel)):
             notes.append("pressure-drop noise not given for every row: noise treated as unknown")
-        rel_noise_opt = None
+        noise_opt = None
     else:
-        rel_noise_opt = rel_noise
+        noise_opt = rel
     eps_for_re = np.where(np.isnan(inputs["eps_measured"]), inputs["eps_estimate"],
                           inputs["eps_measured"])  # fmt: skip
     descriptors = {
@@ -455,7 +471,7 @@ def pressure_drop_observations(data: MeasuredData) -> Observations:
         ),
         measured=np.array([p.dp_per_m_Pa_m for p in rows]),
         unit="Pa/m",
-        rel_noise=rel_noise_opt,
+        noise=noise_opt,
         inputs=inputs,
         descriptors=descriptors,
         skipped=skipped,
@@ -600,7 +616,7 @@ def discharge_observations(data: MeasuredData) -> Observations:
         ),
         measured=np.array([q.mass_flow_kg_s for q, _ in rows]),
         unit="kg/s",
-        rel_noise=None,
+        noise=None,
         inputs=inputs,
         descriptors=descriptors,
         skipped=tuple(skipped),

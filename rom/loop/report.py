@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rom.loop.engine import ERROR_METRIC, ERROR_METRIC_DEFINITION, Dependence, LoopResult
+from rom.loop.engine import Dependence, LoopResult, error_metric, relative_residual
 from rom.measured import MeasuredData
 
 
@@ -60,9 +60,10 @@ def quantity_json(r: LoopResult) -> dict[str, object]:
             }
         )
     obs = r.obs
+    metric, definition = error_metric(obs)
     return {
-        "error_metric": ERROR_METRIC,
-        "error_metric_definition": ERROR_METRIC_DEFINITION,
+        "error_metric": metric,
+        "error_metric_definition": definition,
         "unit": r.unit,
         "n_points": obs.n,
         "cv_scheme": r.cv_scheme,
@@ -72,7 +73,7 @@ def quantity_json(r: LoopResult) -> dict[str, object]:
         "cv_error_after": _num(r.cv_error_after),
         "cv_points": int(np.isfinite(r.baseline_cv).sum()),
         "noise": "relative standard deviation from the file"
-        if obs.rel_noise is not None
+        if obs.noise is not None
         else "not given in the file",
         "noise_chi2_p_before": _num(r.noise_chi2_p_before),
         "noise_chi2_p_after": _num(r.noise_chi2_p_after),
@@ -157,10 +158,11 @@ def quantity_markdown(r: LoopResult, plot: str | None) -> list[str]:
     noise = (
         f"noise from the file; chi-square p of the held-out misfit {_g(r.noise_chi2_p_before)} "
         f"before, {_g(r.noise_chi2_p_after)} after"
-        if obs.rel_noise is not None
+        if obs.noise is not None
         else "noise not given in the file"
     )
-    lines += ["", f"Error metric: {ERROR_METRIC} = {ERROR_METRIC_DEFINITION}; {noise}.", ""]
+    metric, definition = error_metric(obs)
+    lines += ["", f"Error metric: {metric} = {definition}; {noise}.", ""]
     base = r.baseline_fit
     if base.names:
         lines.append(
@@ -239,7 +241,7 @@ def quantity_markdown(r: LoopResult, plot: str | None) -> list[str]:
 
 
 def residual_plot(r: LoopResult, path: str | Path) -> Path:
-    """Relative residual ``meas / pred - 1`` against each descriptor, before and after."""
+    """Relative residual against each descriptor, before and after (Agg backend, PNG)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -250,15 +252,19 @@ def residual_plot(r: LoopResult, path: str | Path) -> Path:
     ncol = min(3, len(names))
     nrow = math.ceil(len(names) / ncol)
     fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.2 * nrow), squeeze=False)
-    before = 100.0 * (obs.measured / r.baseline_fit.predicted - 1.0)
-    after = 100.0 * (obs.measured / r.final_fit.predicted - 1.0)
+    before = 100.0 * relative_residual(obs, r.baseline_fit.predicted)
+    after = 100.0 * relative_residual(obs, r.final_fit.predicted)
     for ax, name in zip(axes.flat, names, strict=False):
         x = obs.descriptors.get(name, np.arange(obs.n, dtype=float))
         ax.axhline(0.0, color="k", lw=0.6)
         ax.plot(x, before, "o", color="0.6", ms=4, label="baseline")
         ax.plot(x, after, "x", color="C0", ms=5, label="after the loop")
         ax.set_xlabel(name)
-        ax.set_ylabel("measured / predicted - 1 [%]")
+        ax.set_ylabel(
+            "measured / predicted - 1 [%]"
+            if obs.residual == "log"
+            else "(measured - predicted) / mean [%]"
+        )
     for ax in list(axes.flat)[len(names) :]:
         ax.set_visible(False)
     axes.flat[0].legend(fontsize=8)
@@ -314,7 +320,7 @@ def summary_lines(results: Mapping[str, LoopResult]) -> list[str]:
     for q, r in results.items():
         added = ", ".join(f"{e.name} ({e.category})" for e in r.added) or "none"
         out.append(
-            f"{q}: {r.obs.n} points; {ERROR_METRIC} in-sample {_pct(r.error_before)} -> "
+            f"{q}: {r.obs.n} points; {error_metric(r.obs)[0]} in-sample {_pct(r.error_before)} -> "
             f"{_pct(r.error_after)}, held-out {_pct(r.cv_error_before)} -> "
             f"{_pct(r.cv_error_after)}; effects added: {added}"
         )

@@ -20,6 +20,7 @@ OUTLET = "outlet"
 TOP = "top"
 GAS_INLET = "gas_inlet"
 INTERNAL = "internal"
+AXIS = "axis"
 #: Tags the solvers understand; other tags are allowed and treated as walls by the solid solver.
 KNOWN_TAGS = (WALL, OUTLET, TOP, GAS_INLET, INTERNAL)
 
@@ -168,5 +169,18 @@ def rectangle(
     return Domain2D(
         vertices=((x0_m, z0_m), (x1, z0_m), (x1, z1), (x0_m, z1)),
         segment_tags=tags,
+        refine_tags=(),
+    )
+
+
+def tube_domain(radius_m: float, height_m: float) -> Domain2D:
+    """The (r, z) half-plane of a vertical tube for axisymmetric solves.
+
+    Tags: ``gas_inlet`` (bottom, z = 0), ``wall`` (r = radius), ``top`` (bed surface) and
+    ``axis`` (r = 0, a natural symmetry boundary for the gas solver).
+    """
+    return Domain2D(
+        vertices=((0.0, 0.0), (radius_m, 0.0), (radius_m, height_m), (0.0, height_m)),
+        segment_tags=(GAS_INLET, WALL, TOP, AXIS),
         refine_tags=(),
     )

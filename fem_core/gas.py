@@ -165,8 +165,8 @@ class GasResult:
     pressure : ndarray
         P2 pressure coefficients (Pa), gauge against the outlet.
     inflow : float
-        Imposed inflow (m^2/s per unit depth in plane 2D, m^3/s per radian in axisymmetric
-        coordinates: multiply by 2 pi for the whole tube).
+        Imposed inflow (m^2/s per unit depth in plane 2D; m^3/s for the whole tube in
+        axisymmetric coordinates).
     outflow : float
         Sum of the positive outward fluxes through the pressure boundaries, from the discrete
         residual (same unit): equals the inflow to solver precision (mass conservation).
@@ -197,6 +197,23 @@ class GasResult:
     axisymmetric: bool
     bed: PackedBed
     gas: GasProperties
+
+    def cell_velocity(self) -> np.ndarray:
+        """Superficial gas velocity ``-K grad p`` averaged over each triangle (m/s), (ne, 2)."""
+        g_vec = np.asarray(self.basis.interpolate(self.pressure).grad)  # (2, ne, nq)
+        xq = np.asarray(self.basis.global_coordinates())
+        eps = porosity_field(self.mesh, self.bed, xq)
+        a, b = ergun_coefficients(eps, self.bed.particle_diameter_m, self.gas)
+        g = np.sqrt(np.sum(g_vec**2, axis=0))
+        u = -(2.0 / (a + np.sqrt(a * a + 4.0 * b * g)))[None] * g_vec
+        dx = np.asarray(self.basis.dx)
+        return (np.sum(u * dx[None], axis=2) / np.sum(dx, axis=1)[None]).T
+
+    def pressure_drops(self, taps: Mapping[str, tuple[float, float]]) -> dict[str, float]:
+        """Pressure drop (Pa) between consecutive taps, keyed ``"lower-upper"``."""
+        p = self.taps(taps)
+        names = list(taps)
+        return {f"{a}-{b}": p[a] - p[b] for a, b in zip(names[:-1], names[1:], strict=True)}
 
     def pressure_at(self, points: np.ndarray) -> np.ndarray:
         """Pressure (Pa) at points of shape (2, n)."""
@@ -309,6 +326,7 @@ def solve_gas_on_mesh(
     def conductance(dp, v, w):
         return w["r"] * w["k"] * dot(grad(dp), grad(v))
 
+    free = np.setdiff1d(np.arange(basis.N), fixed)
     history: list[float] = []
     for _ in range(num.max_iterations):
         g_vec = basis.interpolate(p).grad
@@ -323,7 +341,6 @@ def solve_gas_on_mesh(
         res = kmat @ p - load
         jff, rf = condense(jmat, res, D=fixed, expand=False)[:2]
         dp = spla.splu(jff.tocsc()).solve(-rf)
-        free = np.setdiff1d(np.arange(basis.N), fixed)
         p[free] += dp
         change = float(np.linalg.norm(dp) / max(np.linalg.norm(p), 1e-300))
         history.append(change)
@@ -338,10 +355,13 @@ def solve_gas_on_mesh(
     g_vec = basis.interpolate(p).grad
     k = 2.0 / (a + np.sqrt(a * a + 4.0 * b * np.sqrt(np.sum(g_vec**2, axis=0))))
     res = conductance.assemble(basis, k=k, r=weight) @ p - load
+    # Axisymmetric integrals above are per radian: the whole tube is 2 pi times that.
+    turn = 2.0 * np.pi if axisymmetric else 1.0
+    inflow *= turn
     per_tag = {}
     for tag in pressure_Pa:
         d = basis.get_dofs(mesh.boundaries[tag]).all()
-        per_tag[tag] = -float(res[d].sum())
+        per_tag[tag] = -turn * float(res[d].sum())
     outflow = sum(v for v in per_tag.values() if v > 0.0)
     return GasResult(
         boundary_outflow=per_tag,
@@ -366,6 +386,7 @@ def solve_gas(
     gas: GasProperties,
     inlet_flux_m2_s: float,
     numerics: GasNumerics | None = None,
+    axisymmetric: bool = False,
 ) -> GasResult:
     """Gas flow in a 2D cross-section: inflow through ``gas_inlet``, outlet ``top`` at p = 0.
 
@@ -376,7 +397,11 @@ def solve_gas(
     bed, gas : PackedBed, GasProperties
         Bed and gas.
     inlet_flux_m2_s : float
-        Total inflow per unit depth (m^2/s), spread uniformly over all ``gas_inlet`` segments.
+        Total inflow per unit depth (m^2/s), spread uniformly over all ``gas_inlet`` segments;
+        with ``axisymmetric`` the total flow of the tube (m^3/s), the domain being the (r, z)
+        half-plane with the axis at x = 0.
+    axisymmetric : bool
+        Treat x as the radius.
     numerics : GasNumerics, optional
         Mesh and Newton settings.
     """
@@ -384,6 +409,15 @@ def solve_gas(
     inlets = domain.segments(GAS_INLET)
     if not inlets or not domain.segments(TOP):
         raise ValueError("solve_gas needs 'gas_inlet' and 'top' boundaries")
-    length = sum(float(np.hypot(b[0] - a[0], b[1] - a[1])) for a, b in inlets)
+    if axisymmetric:
+        # Area of each inlet segment swept around the axis: 2 pi int r ds.
+        length = sum(
+            float(np.pi * (a[0] + b[0]) * np.hypot(b[0] - a[0], b[1] - a[1])) for a, b in inlets
+        )
+    else:
+        length = sum(float(np.hypot(b[0] - a[0], b[1] - a[1])) for a, b in inlets)
     mesh = build_mesh(domain, num.mesh, cache_dir=num.cache_dir)
-    return solve_gas_on_mesh(mesh, bed, gas, {GAS_INLET: inlet_flux_m2_s / length}, {TOP: 0.0}, num)
+    return solve_gas_on_mesh(
+        mesh, bed, gas, {GAS_INLET: inlet_flux_m2_s / length}, {TOP: 0.0}, num,
+        axisymmetric=axisymmetric,
+    )  # fmt: skip

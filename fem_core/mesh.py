@@ -21,7 +21,7 @@ from fem_core.domain import INTERNAL, Domain2D
 
 #: Bump when the cache file layout changes.
 _CACHE_FORMAT = 1
-#: Points per quarter circle handed to gmsh are implicit (arcs); the mesher discretises them.
+#: Default cache folder (overridden by $SHAFTROM_MESH_CACHE or a cache_dir argument).
 _DEFAULT_CACHE = Path("~/.cache/shaftrom/meshes")
 
 
@@ -208,7 +208,8 @@ def _gmsh_triangulate(
             nodes = np.concatenate(chunks).astype(np.int64)
             edges[tag] = index[nodes].reshape(-1, 2).T.copy()
     finally:
-        gmsh.model.remove() if gmsh.isInitialized() else None
+        if gmsh.isInitialized():
+            gmsh.model.remove()
         if owns:
             gmsh.finalize()
 

@@ -15,8 +15,9 @@ Farinas 2014, J. Comput. Phys. 256:748, doi:10.1016/j.jcp.2013.09.023): no penet
 
 and the tangential traction ``t.sigma.n = -(mu / beta) u.t`` enters as the Robin term
 ``int (mu / beta)(u.t)(v.t)``. ``beta = inf`` is free slip; ``beta = 0`` (no slip) switches the
-tangential part to Nitsche as well. ``mu_pen`` is a fixed large viscosity (the largest of the
-current field), not the local one, so that rigid zones do not loosen the constraint.
+tangential part to Nitsche as well. ``mu_pen`` is a fixed large viscosity (the solver passes
+the zero-shear-rate viscosity at the largest yield pressure), not the local one, so that rigid
+zones do not loosen the constraint (FEM_NOTES pitfall 4).
 """
 
 from __future__ import annotations

@@ -12,7 +12,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from fem_core.domain import GAS_INLET, OUTLET, TOP, WALL, CircleHole, Domain2D, PolygonHole
+from fem_core.domain import (
+    GAS_INLET,
+    OUTLET,
+    TOP,
+    WALL,
+    CircleHole,
+    Domain2D,
+    PolygonHole,
+    tube_domain,
+)
 from fem_core.gas import GasProperties, PackedBed
 from fem_core.rheology import BinghamPapanastasiou
 from fem_core.solid import SolidParams
@@ -139,7 +148,7 @@ def fem_inputs(case: Case) -> FemInputs:
     ------
     TypeError
         For a tube case (the tube rig is a gas-only axisymmetric problem, see
-        :func:`tube_bed`).
+        :func:`tube_inputs`).
     ValueError
         If the material's bulk density is unknown.
     """
@@ -182,14 +191,52 @@ def fem_inputs(case: Case) -> FemInputs:
     )
 
 
-def tube_bed(case: Case) -> tuple[TubeGeometry, PackedBed, GasProperties, float]:
-    """Tube-rig gas inputs: geometry, bed, gas and superficial velocity (m/s)."""
+@dataclass(frozen=True)
+class TubeInputs:
+    """Axisymmetric gas-flow inputs of the tube rig.
+
+    Attributes
+    ----------
+    domain : Domain2D
+        (r, z) half-plane of the bed: inlet at the bottom, wall, top, axis.
+    bed : PackedBed
+        Packed bed.
+    gas : GasProperties
+        Gas state.
+    gas_flow_m3_s : float
+        Gas flow through the tube (m^3/s).
+    taps : dict of str to (float, float)
+        Wall pressure taps ``tap_<height>`` at (r = R, z) (m), from the bottom up.
+    """
+
+    domain: Domain2D
+    bed: PackedBed
+    gas: GasProperties
+    gas_flow_m3_s: float
+    taps: dict[str, tuple[float, float]]
+
+
+def tube_inputs(case: Case) -> TubeInputs:
+    """Translate a tube-rig case into axisymmetric gas-flow inputs.
+
+    Raises
+    ------
+    TypeError
+        For a shaft case.
+    ValueError
+        If the material's porosity is not measured.
+    """
     geo = case.geometry
     if not isinstance(geo, TubeGeometry):
-        raise TypeError("tube_bed needs a TubeGeometry case")
+        raise TypeError("tube_inputs needs a TubeGeometry case")
     mat, op = case.material, case.operating
     if mat.bulk_porosity is None:
         raise ValueError(f"material {mat.name!r} has no measured porosity")
-    bed = PackedBed(mat.effective_diameter_m, mat.bulk_porosity)
-    gas = GasProperties(op.gas_density_kg_m3, op.gas_viscosity_Pa_s)
-    return geo, bed, gas, op.gas_flow_m3_s / geo.cross_section_m2
+    radius = 0.5 * geo.inner_diameter_m
+    return TubeInputs(
+        domain=tube_domain(radius, geo.fill_height_m),
+        bed=PackedBed(mat.effective_diameter_m, mat.bulk_porosity),
+        gas=GasProperties(op.gas_density_kg_m3, op.gas_viscosity_Pa_s),
+        gas_flow_m3_s=op.gas_flow_m3_s,
+        taps={f"tap_{z:.3f}": (radius, z) for z in geo.tap_heights_m},
+    )

@@ -57,3 +57,33 @@ def test_default_demonstrator_solid_and_gas_solve(tmp_path) -> None:
         GasNumerics(MeshOptions(0.1), cache_dir=str(tmp_path)),
     )
     assert abs(gas.outflow - gas.inflow) < 1e-8 * gas.inflow
+
+
+def test_tube_case_gas_solve_matches_rom_ergun(tmp_path) -> None:
+    """Independent check: fem_core's axisymmetric solve on the gmsh tube mesh against the
+    toolkit's closed-form Ergun (rom.correlations) between the wall taps."""
+    import numpy as np
+
+    from fem_core import GasNumerics, MeshOptions, solve_gas
+    from rom.correlations import ergun_pressure_gradient
+    from rom.defaults import tube_case
+    from rom.fem_bridge import tube_inputs
+
+    case = tube_case("dr_pellet", gas_flow_m3_s=0.05)
+    inputs = tube_inputs(case)
+    result = solve_gas(
+        inputs.domain, inputs.bed, inputs.gas, inputs.gas_flow_m3_s,
+        GasNumerics(MeshOptions(0.05), cache_dir=str(tmp_path)), axisymmetric=True,
+    )  # fmt: skip
+    assert result.inflow == pytest.approx(inputs.gas_flow_m3_s, rel=1e-12)
+    assert abs(result.outflow - result.inflow) < 1e-8 * result.inflow
+    (drop,) = result.pressure_drops(inputs.taps).values()
+    z = [zt for _, zt in inputs.taps.values()]
+    u0 = inputs.gas_flow_m3_s / case.geometry.cross_section_m2
+    expected = ergun_pressure_gradient(
+        u0, inputs.bed.particle_diameter_m, inputs.bed.porosity,
+        inputs.gas.density_kg_m3, inputs.gas.viscosity_Pa_s,
+    )  # fmt: skip
+    assert drop / (z[1] - z[0]) == pytest.approx(float(expected), rel=5e-3)
+    u = result.cell_velocity()
+    assert np.allclose(u[:, 1], u0, rtol=1e-6) and np.allclose(u[:, 0], 0.0, atol=1e-6 * u0)

@@ -49,8 +49,8 @@ def test_tube_reproduces_ergun_and_conserves_mass(u0: float) -> None:
     expected = ergun_pressure_gradient(u0, PELLETS.porosity, PELLETS.particle_diameter_m, AIR)
     assert taps["bottom"] / HEIGHT == pytest.approx(expected, rel=5e-3)
     assert taps["mid"] / (HEIGHT - 0.7) == pytest.approx(expected, rel=5e-3)
-    # Axisymmetric fluxes are per radian: inflow = u0 R^2 / 2.
-    assert result.inflow == pytest.approx(u0 * RADIUS**2 / 2, rel=1e-12)
+    # Axisymmetric fluxes are for the whole tube: inflow = u0 pi R^2.
+    assert result.inflow == pytest.approx(u0 * np.pi * RADIUS**2, rel=1e-12)
     assert abs(result.outflow - result.inflow) < 1e-8 * result.inflow
 
 
@@ -73,7 +73,7 @@ def test_wall_porosity_tube_matches_parallel_channel_integral() -> None:
     eps = np.minimum(0.42 * (1 + 1.36 * np.exp(-5.0 * y / 0.0134)), 0.99)
     a, b = ergun_coefficients(eps, 0.0134, AIR)
     u = ergun_velocity(dp / HEIGHT, a, b)
-    flux = np.trapezoid(u * r, r)  # per radian
+    flux = 2 * np.pi * np.trapezoid(u * r, r)
     assert result.outflow == pytest.approx(flux, rel=5e-3)
     uniform = solve_gas_on_mesh(
         tube_mesh(30, 4), PELLETS, AIR, {}, {"inlet": dp, "top": 0.0}, axisymmetric=True

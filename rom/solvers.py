@@ -166,8 +166,96 @@ class KinematicSolver:
                            {"b_over_d": str(b)})  # fmt: skip
 
 
+class FemSolver:
+    """The scikit-fem continuum solver (:mod:`rom.fem_run`) as a dataset solver.
+
+    Outputs: descent profiles on the evaluation levels (fixed folded x grid), discharge,
+    residence-time mean and CV, continuity error, stagnant fraction, and the gas pressure at the
+    axis of every level against the bed surface (zero without gas flow) with its maximum
+    ``dp_total_Pa``. Numerics: ``mesh_size_m``. A run that does not converge fails the sample
+    with the solver's message (the sweep goes on).
+    """
+
+    name = "fem"
+    _allowed: dict[str, type] = {"mesh_size_m": float}
+
+    def check_numerics(self, numerics: dict[str, object]) -> None:
+        _check_keys(self.name, numerics, self._allowed)
+        size = numerics.get("mesh_size_m")
+        if isinstance(size, float) and not 0.005 <= size <= 0.5:
+            raise ValueError(f"fem: numerics.mesh_size_m = {size} m outside [0.005, 0.5] m")
+
+    @staticmethod
+    def _grid(case: Case) -> np.ndarray:
+        from rom.fem_run import profile_grid
+
+        if not isinstance(case.geometry, ShaftGeometry):
+            raise CaseError("the fem solver needs a shaft case")
+        return profile_grid(0.5 * case.geometry.width_m)
+
+    def outputs(self, case: Case, numerics: dict[str, object]) -> tuple[OutputSpec, ...]:
+        n_levels = len(case.geometry.evaluation_levels)  # type: ignore[union-attr]
+        nx = len(self._grid(case))
+        return (
+            OutputSpec("profiles_m_s", (n_levels, nx), "m/s",
+                       "downward velocity per evaluation level on grid x_m (folded); NaN inside "
+                       "internals"),
+            OutputSpec("discharge_m3_s", (), "m3/s", "bulk volume discharge (imposed)"),
+            OutputSpec("rtd_mean_s", (), "s", "mean residence time, surface to outlet"),
+            OutputSpec("rtd_cv", (), "-", "coefficient of variation of the residence time"),
+            OutputSpec("continuity_error", (), "-", "largest relative level-flux error"),
+            OutputSpec("stagnant_fraction", (), "-", "area fraction slower than 1 % of descent"),
+            OutputSpec("tap_pressure_Pa", (n_levels,), "Pa",
+                       "gas pressure on the axis at each level against the bed surface"),
+            OutputSpec("dp_total_Pa", (), "Pa", "largest tap pressure: gas pressure drop"),
+        )  # fmt: skip
+
+    def grids(self, case: Case, numerics: dict[str, object]) -> dict[str, np.ndarray]:
+        g = case.geometry
+        return {"x_m": self._grid(case),
+                "level_z_m": np.array([lv.z_m for lv in g.evaluation_levels])}  # type: ignore[union-attr]  # fmt: skip
+
+    def solve(self, case: Case, numerics: dict[str, object], seed: int) -> SolveOutput:
+        from rom.fem_run import run_fem
+
+        size = numerics.get("mesh_size_m")
+        run = run_fem(case, mesh_size_m=None if size is None else float(size))  # type: ignore[arg-type]
+        taps = np.array([run.tap_pressure_Pa.get(name, 0.0) for name, _ in run.levels])
+        vals = {
+            "profiles_m_s": run.profiles_m_s, "discharge_m3_s": np.asarray(run.discharge_m3_s),
+            "rtd_mean_s": np.asarray(run.rtd_mean_s), "rtd_cv": np.asarray(run.rtd_cv),
+            "continuity_error": np.asarray(run.continuity_error),
+            "stagnant_fraction": np.asarray(run.stagnant_fraction),
+            "tap_pressure_Pa": taps, "dp_total_Pa": np.asarray(float(np.max(taps))),
+        }  # fmt: skip
+        solid = run.solid
+        prov = {
+            "dofs": str(getattr(solid, "dofs", "")),
+            "iterations": str(getattr(solid, "iterations", "")),
+            "discharge_source": run.discharge_source,
+            "mesh_hash": _mesh_hash(solid), "solid_numerics": repr(getattr(solid, "numerics", "")),
+        }  # fmt: skip
+        return SolveOutput(vals, prov)
+
+
+def _mesh_hash(solid: object) -> str:
+    """SHA-256 of the mesh points and triangles actually used."""
+    import hashlib
+
+    mesh = getattr(solid, "mesh", None)
+    if mesh is None:
+        return ""
+    h = hashlib.sha256(np.ascontiguousarray(mesh.p).tobytes())
+    h.update(np.ascontiguousarray(mesh.t).tobytes())
+    return h.hexdigest()
+
+
 #: Registered solvers by name.
-SOLVERS: dict[str, Solver] = {"closed_form": ClosedFormSolver(), "kinematic": KinematicSolver()}
+SOLVERS: dict[str, Solver] = {
+    "closed_form": ClosedFormSolver(),
+    "kinematic": KinematicSolver(),
+    "fem": FemSolver(),
+}
 
 
 def get_solver(name: str) -> Solver:

@@ -1,0 +1,139 @@
+"""One FEM run of a shaft case: solid descent, post-processing, and the gas solve when gas flows.
+
+The single place where a case becomes FEM results (profiles on the evaluation levels on the
+fixed x grid, discharge, continuity, residence times, stagnant fraction, tap pressures). The
+``shaftrom fem solve`` command and the dataset solver ``fem`` both call :func:`run_fem`.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from rom.case import Case
+
+#: Spacing of the fixed x grid of the descent profiles [m], from the axis towards the wall.
+PROFILE_SPACING_M = 0.025
+#: Speed below which material counts as stagnant, as a fraction of the mean surface descent.
+STAGNANT_FRACTION_OF_DESCENT = 0.01
+
+
+def profile_grid(half_width_m: float) -> np.ndarray:
+    """The fixed, folded x grid [m]: 0, 0.025, ... below the half width."""
+    return np.round(np.arange(0.0, half_width_m, PROFILE_SPACING_M), 9)
+
+
+@dataclass
+class FemRun:
+    """Results of :func:`run_fem` (SI units; per-unit-depth flows converted to the rig depth).
+
+    Attributes
+    ----------
+    levels : tuple of (name, z_m)
+        Evaluation levels.
+    x_m : ndarray
+        Profile grid (folded distance from the axis).
+    profiles_m_s : ndarray
+        Downward velocity (levels, x), folded as the measurement (median of both halves);
+        NaN inside internals.
+    discharge_m3_s, discharge_source : float, str
+        Imposed bulk discharge and where it came from.
+    level_flux_m3_s : dict
+        Volume flux through each level (continuity check).
+    continuity_error : float
+        Largest relative deviation of a level flux from the discharge.
+    rtd_mean_s, rtd_cv, rtd_arrived_fraction : float
+        Residence-time statistics of material points traced from the surface.
+    stagnant_fraction : float
+        Area fraction moving slower than 1 % of the mean surface descent.
+    tap_pressure_Pa : dict
+        Gas pressure on the axis at each level against the bed surface (empty without gas).
+    solid, gas
+        The engine results (``fem_core.SolidResult``, ``fem_core.GasResult`` or None).
+    """
+
+    levels: tuple[tuple[str, float], ...]
+    x_m: np.ndarray
+    profiles_m_s: np.ndarray
+    discharge_m3_s: float
+    discharge_source: str
+    level_flux_m3_s: dict[str, float]
+    continuity_error: float
+    rtd_mean_s: float
+    rtd_cv: float
+    rtd_arrived_fraction: float
+    stagnant_fraction: float
+    tap_pressure_Pa: dict[str, float] = field(default_factory=dict)
+    solid: object = None
+    gas: object = None
+    wall_s: float = 0.0
+
+
+def run_fem(case: Case, mesh_size_m: float | None = None, cache_dir: str | None = None) -> FemRun:
+    """Solve a shaft case with ``fem_core`` and post-process it.
+
+    Parameters
+    ----------
+    case : Case
+        A shaft case (the tube rig is a gas-only problem).
+    mesh_size_m : float, optional
+        Element size [m] (default: the solver's 0.07 m).
+    cache_dir : str, optional
+        Mesh cache folder.
+
+    Raises
+    ------
+    ValueError
+        When the case cannot be translated (e.g. unknown bulk density), or gas flows through a
+        material without a known porosity.
+    fem_core.ConvergenceError
+        When the solver does not converge (with the residual history).
+    """
+    from fem_core import GasNumerics, MeshOptions, SolidNumerics, solve_gas, solve_solid
+    from fem_core.post import (
+        VelocityEvaluator,
+        descent_profile,
+        level_flux,
+        residence_times,
+        stagnant_fraction,
+    )
+    from rom.fem_bridge import fem_inputs
+
+    t0 = time.perf_counter()
+    inputs = fem_inputs(case)
+    numerics = SolidNumerics(cache_dir=cache_dir)
+    if mesh_size_m is not None:
+        numerics = SolidNumerics(mesh=MeshOptions(mesh_size_m), cache_dir=cache_dir)
+    solid = solve_solid(inputs.domain, inputs.solid, numerics)
+    ev = VelocityEvaluator(solid)
+    hw, q2d = inputs.half_width_m, inputs.solid.outlet_flux_m2_s
+    x_grid = profile_grid(hw)
+    profiles = np.full((len(inputs.levels), len(x_grid)), np.nan)
+    fluxes = {}
+    for i, (name, z) in enumerate(inputs.levels):
+        profiles[i] = descent_profile(ev, name, z, x_grid).v_m_s
+        fluxes[name] = level_flux(ev, z, -hw, hw) * inputs.depth_m
+    q = q2d * inputs.depth_m
+    continuity = max(abs(f / q - 1.0) for f in fluxes.values()) if fluxes else 0.0
+    rtd = residence_times(solid, inputs.fill_height_m, -hw, hw)
+    descent = q2d / (2.0 * hw)
+    run = FemRun(
+        levels=inputs.levels, x_m=x_grid, profiles_m_s=profiles,
+        discharge_m3_s=inputs.discharge_m3_s, discharge_source=inputs.discharge_source,
+        level_flux_m3_s=fluxes, continuity_error=continuity, rtd_mean_s=rtd.mean_s,
+        rtd_cv=rtd.cv, rtd_arrived_fraction=rtd.arrived_fraction,
+        stagnant_fraction=stagnant_fraction(solid, STAGNANT_FRACTION_OF_DESCENT * descent),
+        solid=solid,
+    )  # fmt: skip
+    if case.operating.gas_flow_m3_s > 0.0:
+        if inputs.bed is None:
+            raise ValueError(f"material {case.material.name!r} has no porosity: no gas solve")
+        gas = solve_gas(inputs.domain, inputs.bed, inputs.gas, inputs.gas_inflow_m2_s,
+                        GasNumerics(mesh=numerics.mesh))  # fmt: skip
+        # taps on the axis at the evaluation levels; the bed surface is the 0 Pa reference
+        run.tap_pressure_Pa = gas.taps({name: (0.0, z) for name, z in inputs.levels})
+        run.gas = gas
+    run.wall_s = time.perf_counter() - t0
+    return run

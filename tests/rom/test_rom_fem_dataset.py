@@ -1,0 +1,47 @@
+"""The FEM as a dataset solver: a tiny real sweep through the job runner."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from rom import jobs
+from rom.store import OK
+from rom.sweep import parse_spec
+
+SPEC = """
+name = "fem_tiny"
+solver = "fem"
+case = "demonstrator"
+samples = 3
+seed = 1
+sampler = "lhs"
+[parameters.slide_opening_m]
+range = [0.09, 0.14]
+[parameters.gas_flow_m3_s]
+range = [0.1, 0.3]
+[numerics]
+mesh_size_m = 0.12
+"""
+
+
+def test_fem_sweep_outputs_and_provenance(tmp_path):
+    spec = parse_spec(SPEC)
+    ds = jobs.generate(spec, tmp_path / "fem.h5", workers=0, progress=False, log=lambda m: None)
+    assert (ds.status == OK).all(), ds.error
+    prof = ds.outputs["profiles_m_s"]
+    assert prof.shape == (3, 4, len(ds.grids["x_m"]))
+    # the imposed discharge passes every level: within 3 % on this coarse mesh (2.1 % seen;
+    # the default 0.07 m mesh gives below 1 %, see tests/fem_core)
+    assert np.all(ds.outputs["continuity_error"] < 0.03)
+    q = spec.case.operating.discharge_rate_m3_s
+    np.testing.assert_allclose(ds.outputs["discharge_m3_s"], q)
+    # descent is downward and of the order of the mean surface descent q / (W D)
+    mean_descent = q / (1.2 * 0.3)
+    assert np.nanmax(prof) < 10 * mean_descent and np.nanmedian(prof) > 0.2 * mean_descent
+    # more gas, more pressure drop (Ergun: monotonic in the flow)
+    order = np.argsort(ds.inputs["gas_flow_m3_s"])
+    assert np.all(np.diff(ds.outputs["dp_total_Pa"][order]) > 0)
+    prov = json.loads(ds.provenance[0])
+    assert len(prov["mesh_hash"]) == 64 and int(prov["dofs"]) > 1000

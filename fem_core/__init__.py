@@ -7,7 +7,7 @@ weak Navier slip (:mod:`fem_core.stokes`), the viscoplastic solid-flow solver
 (Ergun) gas solver (:mod:`fem_core.gas`). It never imports ``rom`` or ``dem_core``.
 """
 
-from fem_core.domain import CircleHole, Domain2D, PolygonHole
+from fem_core.domain import CircleHole, Domain2D, PolygonHole, rectangle, tube_domain
 from fem_core.errors import ConvergenceError
 from fem_core.gas import GasNumerics, GasProperties, GasResult, PackedBed, WallPorosity, solve_gas
 from fem_core.mesh import MeshOptions, build_mesh, channel_mesh
@@ -42,4 +42,6 @@ __all__ = [
     "solve_gas",
     "solve_solid",
     "solve_viscoplastic",
+    "rectangle",
+    "tube_domain",
 ]

@@ -243,7 +243,8 @@ def solve_viscoplastic(
     numerics : SolidNumerics, optional
         Iteration settings.
     plate_friction : PlateFriction, optional
-        Quasi-2D plate friction.
+        Quasi-2D plate friction. Its normal stress is the yield pressure: the initial
+        (lithostatic) estimate without pressure feedback, the solved pressure with it.
     velocity_scale_m_s : float
         Typical velocity (m/s), scales the plate-friction regularisation.
     pin_pressure : bool
@@ -355,13 +356,13 @@ def solve_viscoplastic(
                 friction = (
                     2.0
                     * plate_friction.coefficient
-                    * p_y
+                    * np.maximum(p_y, 0.0)  # Anderson extrapolation may dip below zero
                     / (plate_friction.gap_m * np.maximum(speed, floor))
                 )
             matrix = system.assemble(
                 mu, mu_f, friction, penalty_viscosity=rheology.max_viscosity(p_scale, m_p)
             )
-            x_new = system.solve(matrix, rhs, reuse=num.reuse_factorisation, rtol=1e-6)
+            x_new = system.solve(matrix, rhs, reuse=num.reuse_factorisation, rtol=_KRYLOV_RTOL)
             u = x_new[: system.nu]
             change = _rel_change(u, x[: system.nu]) if have_x else 1.0
             x, have_x = x_new, True
@@ -404,6 +405,11 @@ def solve_viscoplastic(
         seconds_per_iteration=t_iter / max(len(history), 1),
         numerics=num,
     )
+
+
+#: Relative residual of the reused-factorisation GMRES solves: two orders below the Picard
+#: tolerance on the velocity change, so that linear-solve error does not pollute it.
+_KRYLOV_RTOL = 1e-6
 
 
 def _anderson_update(

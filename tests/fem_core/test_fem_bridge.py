@@ -87,3 +87,32 @@ def test_tube_case_gas_solve_matches_rom_ergun(tmp_path) -> None:
     assert drop / (z[1] - z[0]) == pytest.approx(float(expected), rel=5e-3)
     u = result.cell_velocity()
     assert np.allclose(u[:, 1], u0, rtol=1e-6) and np.allclose(u[:, 0], 0.0, atol=1e-6 * u0)
+
+
+@pytest.mark.slow
+def test_descent_profile_mesh_convergence(tmp_path) -> None:
+    """Descent profiles on the four levels at h = 0.07 m and 0.05 m.
+
+    Measured: relative L2 difference 1.5 %, largest pointwise difference 3.7 % of the peak
+    (iteration error about 0.1 %). Issue 3 asks for 1 %: not met yet (the shear layers of a
+    local rheology are set by the mesh); this test guards the present level.
+    """
+    import numpy as np
+
+    from fem_core import MeshOptions, SolidNumerics, solve_solid
+    from fem_core.post import VelocityEvaluator, descent_profile
+
+    inputs = fem_inputs(demonstrator_case())
+    x = np.arange(0.0, inputs.half_width_m, 0.025)
+    profiles = []
+    for h in (0.07, 0.05):
+        result = solve_solid(
+            inputs.domain, inputs.solid, SolidNumerics(mesh=MeshOptions(h), cache_dir=str(tmp_path))
+        )
+        ev = VelocityEvaluator(result)
+        profiles.append(
+            np.concatenate([descent_profile(ev, n, z, x).v_m_s for n, z in inputs.levels])
+        )
+    a, b = profiles
+    ok = ~np.isnan(a) & ~np.isnan(b)
+    assert np.linalg.norm(a[ok] - b[ok]) / np.linalg.norm(b[ok]) < 0.025

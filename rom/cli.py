@@ -283,11 +283,28 @@ def optimise_cmd(model_dir: str, objectives: tuple[str, ...], level: str,
     help="Measured-data folder (default: the repository's datasets/measured).",
 )  # fmt: skip
 @click.option("--case", "case_file", default=None, type=click.Path(dir_okay=False))
-def demo(out: str, measured_dir: str | None, case_file: str | None) -> None:
-    """Main job on embedded defaults: what exists of the pipeline, end to end, with a report."""
-    from rom.mainjob import run_main_job
+@click.option("--spec", default=None, type=click.Path(dir_okay=False),
+              help="FEM sweep spec (default: datasets/specs/default_fem.toml).")  # fmt: skip
+@click.option("--workers", default=2, show_default=True, type=click.IntRange(min=0))
+@click.option("--check-n", default=8, show_default=True, type=click.IntRange(min=2),
+              help="Fresh FEM points for the held-out check.")  # fmt: skip
+@click.option("--trials", default=120, show_default=True, type=click.IntRange(min=2))
+@click.option("--max-epochs", default=3000, show_default=True, type=click.IntRange(min=10))
+@click.option("--rounds", default=2, show_default=True, type=click.IntRange(min=1),
+              help="Verify-and-retrain rounds of the optimisation.")  # fmt: skip
+def demo(
+    out: str, measured_dir: str | None, case_file: str | None, spec: str | None, workers: int,
+    check_n: int, trials: int, max_epochs: int, rounds: int,
+) -> None:  # fmt: skip
+    """Main job: case, FEM dataset, surrogate, verified optimum, measured loop, report."""
+    from rom.mainjob import DEFAULT_SPEC, MainJobSettings, run_main_job
 
-    run_main_job(out=out, measured_dir=measured_dir, case_file=case_file, echo=click.echo)
+    settings = MainJobSettings(
+        spec=Path(spec) if spec else DEFAULT_SPEC, workers=workers, check_n=check_n,
+        trials=trials, max_epochs=max_epochs, rounds=rounds,
+    )  # fmt: skip
+    run_main_job(out=out, measured_dir=measured_dir, case_file=case_file, echo=click.echo,
+                 settings=settings)  # fmt: skip
 
 
 def _register_engine_commands() -> None:

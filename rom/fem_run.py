@@ -65,6 +65,8 @@ class FemRun:
     rtd_cv: float
     rtd_arrived_fraction: float
     stagnant_fraction: float
+    rtd_times_s: np.ndarray = field(default_factory=lambda: np.empty(0))
+    rtd_weights: np.ndarray = field(default_factory=lambda: np.empty(0))
     tap_pressure_Pa: dict[str, float] = field(default_factory=dict)
     solid: object = None
     gas: object = None
@@ -124,6 +126,7 @@ def run_fem(case: Case, mesh_size_m: float | None = None, cache_dir: str | None 
         discharge_m3_s=inputs.discharge_m3_s, discharge_source=inputs.discharge_source,
         level_flux_m3_s=fluxes, continuity_error=continuity, rtd_mean_s=rtd.mean_s,
         rtd_cv=rtd.cv, rtd_arrived_fraction=rtd.arrived_fraction,
+        rtd_times_s=np.asarray(rtd.times_s), rtd_weights=np.asarray(rtd.weights),
         stagnant_fraction=stagnant_fraction(solid, STAGNANT_FRACTION_OF_DESCENT * descent),
         solid=solid,
     )  # fmt: skip

@@ -203,7 +203,8 @@ def _run_dask(ds, path, todo, cases, solver, numerics, workers, scheduler, take)
             os.environ.setdefault(var, "1")
         cluster = LocalCluster(
             n_workers=workers, threads_per_worker=1, processes=True,
-            dashboard_address=None, silence_logs=logging.ERROR,
+            # any free port: the default 8787 clashes with a second job on the same host
+            dashboard_address=":0", silence_logs=logging.ERROR,
         )  # fmt: skip
         client = Client(cluster)
     else:

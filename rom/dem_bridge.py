@@ -78,6 +78,7 @@ def tube_simulation(
     *,
     fill_height_m: float | None = None,
     density_kg_m3: float | None = None,
+    contact_from=None,
     numerics: dc.Numerics | None = None,
     seed: int = 0,
     threads: int = 1,
@@ -94,6 +95,9 @@ def tube_simulation(
         is lower (the lattice is looser than the packing).
     density_kg_m3 : float, optional
         Particle density [kg/m^3]; required if the material has none (wood_15).
+    contact_from : rom.case.Material, optional
+        Take the DEM contact parameters from this material (wood_15 has none: the issue uses
+        the wood row, i.e. wood_12's).
     numerics : dem_core.Numerics, optional
     seed : int
         Random seed for sizes, jitter and initial velocities.
@@ -104,8 +108,9 @@ def tube_simulation(
     if not isinstance(geo, TubeGeometry):
         raise CaseError("the DEM tube run needs a case with TubeGeometry")
     mat = case.material
-    if mat.contact_pp is None or mat.contact_pw is None:
-        raise CaseError(f"material {mat.name} has no DEM contact parameters")
+    src = contact_from if contact_from is not None else mat
+    if src.contact_pp is None or src.contact_pw is None:
+        raise CaseError(f"material {src.name} has no DEM contact parameters: pass contact_from")
     rho = density_kg_m3 if density_kg_m3 is not None else mat.particle_density_kg_m3
     if rho is None:
         raise CaseError(f"material {mat.name} has no particle density: pass density_kg_m3")
@@ -132,8 +137,8 @@ def tube_simulation(
     )  # fmt: skip
     sim = dc.Simulation(
         radius_m=0.5 * d, density_kg_m3=rho, positions_m=x,
-        velocities_m_s=rng.uniform(-0.1, 0.1, x.shape), contact_pp=contact_law(mat.contact_pp),
-        contact_pw=contact_law(mat.contact_pw), walls=walls, numerics=num,
+        velocities_m_s=rng.uniform(-0.1, 0.1, x.shape), contact_pp=contact_law(src.contact_pp),
+        contact_pw=contact_law(src.contact_pw), walls=walls, numerics=num,
         removal_box_m=((-1e3, -1e3, -0.3), (1e3, 1e3, 1e3)),
     )  # fmt: skip
     return TubeSetup(sim, 2, 2.0 * r_o, h)
@@ -164,6 +169,7 @@ def tube_discharge(
     transient_s: float = 0.5,
     measure_s: float = 1.5,
     density_kg_m3: float | None = None,
+    contact_from=None,
     seed: int = 0,
     threads: int = 1,
 ) -> TubeDischarge:
@@ -174,7 +180,7 @@ def tube_discharge(
     diameter while measuring) and lasts longer than ``transient_s + measure_s``.
     """
     setup = tube_simulation(case, fill_height_m=fill_height_m, density_kg_m3=density_kg_m3,
-                            seed=seed, threads=threads)  # fmt: skip
+                            contact_from=contact_from, seed=seed, threads=threads)  # fmt: skip
     sim = setup.simulation
     d50 = case.material.d50_m
     m_mean = float(np.mean(sim.array("mass")))

@@ -12,7 +12,16 @@ not when a jitted callee in another file does. After editing a kernel, delete
 
 from __future__ import annotations
 
-import numba
+import os
+
+# The prange build runs on numba's OpenMP layer. libgomp's default wait policy spins at every
+# barrier; on a host whose cores are shared with other jobs that made the 2-thread build up to
+# 10x slower than 1 thread (measured here, and by the LAMMPS runs in RESULTS.md), while
+# "passive" costs only a futex wake-up per parallel region (two per step). Set before numba
+# starts its threading layer; an explicit user setting wins.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import numba  # noqa: E402
 
 JIT_OPTIONS: dict[str, object] = {
     "cache": True,

@@ -29,3 +29,11 @@ def test_bench_slab_silo_small(tmp_path):
 def test_bench_rejects_unknown_case(tmp_path):
     res = CliRunner().invoke(dem, ["bench", "nope", "--json", str(tmp_path / "x.json")])
     assert res.exit_code == 2
+
+
+def test_tube_reports_missing_parameters_as_usage_error(tmp_path):
+    res = CliRunner().invoke(
+        dem, ["tube", "--material", "wood_15", "--orifice", "0.09", "--json", str(tmp_path / "t")]
+    )
+    assert res.exit_code == 2
+    assert "no DEM contact parameters" in res.output

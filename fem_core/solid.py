@@ -92,6 +92,8 @@ class SolidParams:
         Gravitational acceleration, acting in -z (m/s^2).
     plate_friction : PlateFriction or None
         Optional quasi-2D plate friction.
+    slip_viscosity : {"slip_layer", "bulk"}
+        Viscosity of the Navier slip law, see :class:`fem_core.stokes.SlipWall`.
     """
 
     rheology: BinghamPapanastasiou
@@ -100,6 +102,7 @@ class SolidParams:
     slip_length_m: float = 0.0
     gravity_m_s2: float = G_STANDARD
     plate_friction: PlateFriction | None = None
+    slip_viscosity: str = "slip_layer"
 
     def __post_init__(self) -> None:
         if not self.bulk_density_kg_m3 > 0.0:
@@ -270,32 +273,51 @@ def solve_viscoplastic(
     # Largest yield pressure: scales the Nitsche penalty and the pressure part of the state.
     p_scale = max(float(np.abs(p_yield).max()), rheology.cohesion_Pa, 1e-300)
     tags = list(system.slip)
+    # Slip walls whose Navier term uses the slip-layer shear rate |u_t| / beta.
+    layer = [
+        t for t in tags if system.slip_laws[t] == "slip_layer" and 0.0 < system.slip[t][0] < np.inf
+    ]
     fps = {t: system.slip[t][2] for t in tags}
     history: list[float] = []
     stage_log: list[tuple[float, bool, int]] = []
     t_iter = 0.0
 
-    def pack(mu, mu_f, p_y=None, p_yf=None) -> np.ndarray:
-        parts = [np.log(mu).ravel()] + [np.log(mu_f[t]).ravel() for t in tags]
-        if p_y is not None:
-            parts += [p_y.ravel() / p_scale] + [p_yf[t].ravel() / p_scale for t in tags]
+    # The fixed-point state: log-viscosities (elements, wall facets, slip layers) and, with
+    # pressure feedback, the yield pressure scaled to O(1).
+    keys = [("mu", None)] + [("mu_f", t) for t in tags] + [("mu_s", t) for t in layer]
+    p_keys = [("p", None)] + [("p_f", t) for t in tags]
+    shapes = {("mu", None): p_yield.shape, ("p", None): p_yield.shape}
+    for t in tags:
+        shapes["mu_f", t] = shapes["mu_s", t] = shapes["p_f", t] = p_yield_f[t].shape
+
+    def pack(fields: dict, with_p: bool) -> np.ndarray:
+        parts = [np.log(fields[k]).ravel() for k in keys]
+        if with_p:
+            parts += [fields[k].ravel() / p_scale for k in p_keys]
         return np.concatenate(parts)
 
-    def unpack(y: np.ndarray, with_p: bool):
-        shapes = [p_yield.shape] + [p_yield_f[t].shape for t in tags]
-        sizes = [int(np.prod(sh)) for sh in shapes]
-        cut = np.cumsum([0] + sizes * (2 if with_p else 1))
-        blocks = [
-            y[cut[i] : cut[i + 1]].reshape(shapes[i % len(shapes)]) for i in range(len(cut) - 1)
-        ]
-        mu = np.exp(blocks[0])
-        mu_f = {t: np.exp(blocks[1 + i]) for i, t in enumerate(tags)}
+    def unpack(y: np.ndarray, with_p: bool) -> dict:
+        out, start = {}, 0
+        for k in keys + (p_keys if with_p else []):
+            n = int(np.prod(shapes[k]))
+            block = y[start : start + n].reshape(shapes[k])
+            out[k] = np.exp(block) if k[0].startswith("mu") else block * p_scale
+            start += n
         if not with_p:
-            return mu, mu_f, p_yield, p_yield_f
-        n = len(shapes)
-        p_y = blocks[n] * p_scale
-        p_yf = {t: blocks[n + 1 + i] * p_scale for i, t in enumerate(tags)}
-        return mu, mu_f, p_y, p_yf
+            out["p", None] = p_yield
+            out.update({("p_f", t): p_yield_f[t] for t in tags})
+        return out
+
+    def targets(u: np.ndarray, p_el: np.ndarray, p_f: dict, m_p: float) -> dict:
+        """Viscosities of the velocity ``u`` for the yield pressures given."""
+        gd = _shear_rate_from_strain(system.velocity_gradient(u))
+        out = {("mu", None): rheology.apparent_viscosity(gd, p_el, m_p)}
+        for t in tags:
+            out["mu_f", t] = rheology.apparent_viscosity(system.facet_shear_rate(t, u), p_f[t], m_p)
+        for t in layer:
+            rate = system.slip_speed(t, u) / system.slip[t][0]
+            out["mu_s", t] = rheology.apparent_viscosity(rate, p_f[t], m_p)
+        return out
 
     x = np.zeros(system.ndofs)
     have_x = False
@@ -308,33 +330,26 @@ def solve_viscoplastic(
     if feedback_on:
         m_list.append((m_final, True))
 
-    zero = np.zeros_like(p_yield)
-    mu0 = rheology.apparent_viscosity(zero, p_yield, m_list[0][0])
-    mu0_f = {
-        t: rheology.apparent_viscosity(np.zeros_like(v), v, m_list[0][0])
-        for t, v in p_yield_f.items()
-    }
-    y = pack(mu0, mu0_f)
+    # Start from the zero-shear-rate viscosity everywhere.
+    m0 = m_list[0][0]
+    start = {("mu", None): rheology.apparent_viscosity(np.zeros_like(p_yield), p_yield, m0)}
+    for t in tags:
+        v = rheology.apparent_viscosity(np.zeros_like(p_yield_f[t]), p_yield_f[t], m0)
+        start["mu_f", t] = v
+        if t in layer:
+            start["mu_s", t] = v
+    start["p", None] = p_yield
+    start.update({("p_f", t): p_yield_f[t] for t in tags})
+    y = pack(start, m_list[0][1])
 
     for s_index, (m_p, feedback) in enumerate(m_list):
         tol = num.tolerance if s_index == len(m_list) - 1 else num.stage_tolerance
-        if feedback:
-            # The yield pressure joins the accelerated state, scaled to O(1).
-            y = np.concatenate(
-                [y, p_yield.ravel() / p_scale] + [p_yield_f[t].ravel() / p_scale for t in tags]
-            )
-        else:
-            # A new m_p changes the target viscosity: restart from the current field.
-            mu_c, mu_fc, _, _ = unpack(y, False)
-            if have_x:
-                u = x[: system.nu]
-                gd = _shear_rate_from_strain(system.velocity_gradient(u))
-                mu_c = rheology.apparent_viscosity(gd, p_yield, m_p)
-                mu_fc = {
-                    t: rheology.apparent_viscosity(system.facet_shear_rate(t, u), p_yield_f[t], m_p)
-                    for t in tags
-                }
-            y = pack(mu_c, mu_fc)
+        if have_x:
+            # A new stage changes the target: restart the mixing from the current field.
+            fields = targets(x[: system.nu], p_yield, p_yield_f, m_p)
+            fields["p", None] = p_yield
+            fields.update({("p_f", t): p_yield_f[t] for t in tags})
+            y = pack(fields, feedback)
         ys: list[np.ndarray] = []
         fs: list[np.ndarray] = []
         it_stage = 0
@@ -347,7 +362,8 @@ def solve_viscoplastic(
                     history,
                 )
             ti = time.perf_counter()
-            mu, mu_f, p_y, p_yf = unpack(y, feedback)
+            state = unpack(y, feedback)
+            p_y = state["p", None]
             friction = None
             if plate_friction is not None and plate_friction.coefficient > 0.0 and have_x:
                 speed = np.sqrt(
@@ -360,13 +376,18 @@ def solve_viscoplastic(
                     / (plate_friction.gap_m * np.maximum(speed, floor))
                 )
             matrix = system.assemble(
-                mu, mu_f, friction, penalty_viscosity=rheology.max_viscosity(p_scale, m_p)
+                state["mu", None],
+                {t: state["mu_f", t] for t in tags},
+                friction,
+                penalty_viscosity=rheology.max_viscosity(p_scale, m_p),
+                slip_viscosity={
+                    t: state["mu_s", t] if t in layer else state["mu_f", t] for t in tags
+                },
             )
             x_new = system.solve(matrix, rhs, reuse=num.reuse_factorisation, rtol=_KRYLOV_RTOL)
             u = x_new[: system.nu]
             change = _rel_change(u, x[: system.nu]) if have_x else 1.0
             x, have_x = x_new, True
-            gd = _shear_rate_from_strain(system.velocity_gradient(u))
             if feedback:
                 p = x[system.nu : system.nu + system.np_]
                 p_new = np.maximum(np.asarray(system.pb.interpolate(p)), 0.0)
@@ -374,21 +395,22 @@ def solve_viscoplastic(
                 dp_rel = float(np.linalg.norm(p_new - p_y) / max(np.linalg.norm(p_new), 1e-300))
                 change = max(change, dp_rel)
             else:
-                p_new, p_new_f = p_y, p_yf
-            mu_t = rheology.apparent_viscosity(gd, p_new, m_p)
-            mu_tf = {
-                t: rheology.apparent_viscosity(system.facet_shear_rate(t, u), p_new_f[t], m_p)
-                for t in tags
-            }
-            g = pack(mu_t, mu_tf, *((p_new, p_new_f) if feedback else ()))
-            y = _anderson_update(y, g, ys, fs, num.anderson_depth, num.relaxation)
+                p_new, p_new_f = p_y, {t: state["p_f", t] for t in tags}
+            fields = targets(u, p_new, p_new_f, m_p)
+            fields["p", None] = p_new
+            fields.update({("p_f", t): p_new_f[t] for t in tags})
+            y = _anderson_update(
+                y, pack(fields, feedback), ys, fs, num.anderson_depth, num.relaxation
+            )
             t_iter += time.perf_counter() - ti
             history.append(float(change))
             it_stage += 1
             if it_stage >= 2 and change < tol:
                 break
         if feedback:
-            _, _, p_yield, p_yield_f = unpack(y, True)
+            state = unpack(y, True)
+            p_yield = state["p", None]
+            p_yield_f = {t: state["p_f", t] for t in tags}
         stage_log.append((float(m_p), feedback, it_stage))
 
     wall = time.perf_counter() - t0
@@ -519,7 +541,7 @@ def solve_solid(
     }
     for tag in mesh.boundaries:
         if tag not in (OUTLET, TOP):
-            conditions[tag] = SlipWall(params.slip_length_m)
+            conditions[tag] = SlipWall(params.slip_length_m, params.slip_viscosity)
     z_top = max(z for seg in domain.segments(TOP) for _, z in seg)
     rho_g = params.bulk_density_kg_m3 * params.gravity_m_s2
 

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 import scipy.sparse as sp
@@ -53,19 +54,33 @@ VectorField = Callable[[np.ndarray], np.ndarray]
 
 @dataclass(frozen=True)
 class SlipWall:
-    """Navier slip with no penetration.
+    """Navier slip with no penetration: ``t.sigma.n = -(mu / beta) u.t``.
 
     Parameters
     ----------
     slip_length_m : float
         beta (m): 0 is no slip, ``inf`` is free slip.
+    viscosity : {"slip_layer", "bulk"}
+        Which viscosity ``mu`` the slip law uses (for a viscoplastic solver; a Newtonian one
+        ignores it). ``"bulk"``: the apparent viscosity of the bulk shear rate at the wall.
+        ``"slip_layer"``: the apparent viscosity at the shear rate ``|u.t| / beta`` of a slip
+        layer of thickness beta, so the wall traction is
+        ``tau_y (1 - exp(-m_p |u_t| / beta)) + mu_p |u_t| / beta``, bounded by the yield
+        stress: a regularised Coulomb wall with friction ``sin(phi)`` plus a viscous part.
+        With ``"bulk"`` the near-rigid zones (apparent viscosity ``tau_y m_p``) make the wall
+        traction unbounded and the walls hang the bed in tension (FEM_NOTES pitfall 4).
     """
 
     slip_length_m: float
+    viscosity: str = "slip_layer"
+
+    VISCOSITIES: ClassVar[tuple[str, ...]] = ("slip_layer", "bulk")
 
     def __post_init__(self) -> None:
         if not self.slip_length_m >= 0.0:
             raise ValueError("slip_length_m must be >= 0 (inf for free slip)")
+        if self.viscosity not in self.VISCOSITIES:
+            raise ValueError(f"viscosity must be one of {self.VISCOSITIES}, got {self.viscosity!r}")
 
 
 @dataclass(frozen=True)
@@ -159,6 +174,7 @@ class StokesSystem:
 
         # Slip walls: one facet-basis pair per tag (beta is constant per tag).
         self.slip = {}
+        self.slip_laws: dict[str, str] = {}
         self._facet: dict[str, _FacetTensors] = {}
         for tag, bc in conditions.items():
             if isinstance(bc, SlipWall) and mesh.boundaries[tag].size:
@@ -172,6 +188,7 @@ class StokesSystem:
                     mesh, ElementTriP1(), facets=mesh.boundaries[tag], quadrature=fu.quadrature
                 )
                 self.slip[tag] = (bc.slip_length_m, fu, fp, self._coupling(fu, fp))
+                self.slip_laws[tag] = bc.viscosity
                 self._facet[tag] = _FacetTensors(fu)
 
         self._bt_total = self._b.T.tocsr()
@@ -227,6 +244,13 @@ class StokesSystem:
         coef = u[self.ub.element_dofs]  # (nbf, ne)
         return np.einsum("ie,iceq->ceq", coef, self.sym)
 
+    def slip_speed(self, tag: str, u: np.ndarray) -> np.ndarray:
+        """Tangential velocity magnitude ``|u.t|`` (m/s) at the facet quadrature points."""
+        fu = self.slip[tag][1]
+        v = np.asarray(fu.interpolate(u))
+        n = np.asarray(fu.normals)
+        return np.abs(v[1] * n[0] - v[0] * n[1])
+
     def facet_shear_rate(self, tag: str, u: np.ndarray) -> np.ndarray:
         """Shear rate ``sqrt(2 D:D)`` (1/s) at the facet quadrature points of a slip tag."""
         from fem_core.rheology import shear_rate
@@ -239,6 +263,7 @@ class StokesSystem:
         mu_facets: Mapping[str, np.ndarray],
         friction: np.ndarray | None = None,
         penalty_viscosity: float | None = None,
+        slip_viscosity: Mapping[str, np.ndarray] | None = None,
     ) -> sp.csr_matrix:
         """Assemble the full saddle-point matrix.
 
@@ -253,6 +278,9 @@ class StokesSystem:
         penalty_viscosity : float, optional
             Fixed viscosity scaling the Nitsche penalty (Pa s); default the largest of ``mu``.
             Keeping it fixed across a nonlinear iteration keeps the Newton Jacobian exact.
+        slip_viscosity : mapping of str to ndarray, optional
+            Viscosity of the Navier (Robin) term per slip tag (Pa s), when it differs from the
+            bulk viscosity at the wall that the Nitsche consistency terms use.
         """
         # The tensors' last axis runs over (component, quadrature point): tile mu to match.
         tw = self._tvis * np.tile(mu, (1, 3))[:, None, :]
@@ -264,7 +292,8 @@ class StokesSystem:
         data, rows, cols = [ke.ravel()], [self._rows], [self._cols]
         for tag, (beta, _fu, _fp, _pv) in self.slip.items():
             ft = self._facet[tag]
-            data.append(ft.nitsche(mu_facets[tag], mu_pen, beta).ravel())
+            mu_s = None if slip_viscosity is None else slip_viscosity[tag]
+            data.append(ft.nitsche(mu_facets[tag], mu_pen, beta, mu_s).ravel())
             rows.append(ft.rows)
             cols.append(ft.cols)
         k = sp.coo_matrix(
@@ -492,8 +521,13 @@ class _FacetTensors:
         self.rows = np.broadcast_to(dofs.T[:, :, None], (nf, nb, nb)).ravel()
         self.cols = np.broadcast_to(dofs.T[:, None, :], (nf, nb, nb)).ravel()
 
-    def nitsche(self, mu_f: np.ndarray, mu_pen: float, beta: float) -> np.ndarray:
-        """Local matrices (nf, 12, 12) of the Nitsche and Robin wall terms (rows test)."""
+    def nitsche(
+        self, mu_f: np.ndarray, mu_pen: float, beta: float, mu_slip: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Local matrices (nf, 12, 12) of the Nitsche and Robin wall terms (rows test).
+
+        ``mu_slip`` (default ``mu_f``) is the viscosity of the Robin (slip) term only.
+        """
         pen = NITSCHE_GAMMA * mu_pen / self.h
         w = self.dx
         two_mu = 2.0 * mu_f * w
@@ -505,7 +539,8 @@ class _FacetTensors:
             ke += kt + kt.transpose(0, 2, 1)
             ke += np.einsum("fq,ifq,jfq->fij", pen * w, self.vt, self.vt)
         elif not np.isinf(beta):
-            ke += np.einsum("fq,ifq,jfq->fij", mu_f * w / beta, self.vt, self.vt)
+            robin = mu_f if mu_slip is None else mu_slip
+            ke += np.einsum("fq,ifq,jfq->fij", robin * w / beta, self.vt, self.vt)
         return ke
 
     def newton(self, u: np.ndarray, tangent: np.ndarray, beta: float) -> np.ndarray:

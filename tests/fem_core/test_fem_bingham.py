@@ -64,3 +64,28 @@ def test_non_convergence_raises_with_history() -> None:
         _solve(SolidNumerics(tolerance=1e-8, max_iterations=3))
     assert info.value.history.size == 3
     assert info.value.history[0] == 1.0
+
+
+@pytest.mark.parametrize("law", ["slip_layer", "bulk"])
+def test_bingham_channel_wall_slip(law: str) -> None:
+    """Yielded material at a Navier wall slips by u_w = beta (tau_w - tau_y) / mu_p for both
+    slip laws (tau_w = G W / 2 from the momentum balance); the profile is the no-slip one
+    shifted by u_w."""
+    beta = 0.1
+    mesh = channel_mesh(0.5, WIDTH, 4, 24)
+    conditions = _conditions()
+    conditions["wall"] = SlipWall(beta, law)
+    rheology = BinghamPapanastasiou(0.0, MU_P, 1e3, cohesion_Pa=YIELD)
+    result = solve_viscoplastic(
+        mesh,
+        conditions,
+        rheology,
+        lambda x: np.array([GRADIENT + 0.0 * x[0], 0.0 * x[0]]),
+        lambda x: 0.0 * x[0],
+        SolidNumerics(tolerance=1e-6, stage_tolerance=1e-3),
+    )
+    u_wall = beta * (GRADIENT * WIDTH / 2 - YIELD) / MU_P
+    y = np.linspace(-0.499, 0.499, 999)
+    u = VelocityEvaluator(result)(np.vstack([np.full_like(y, 0.25), y]))[0]
+    assert u[0] == pytest.approx(u_wall + exact(y[:1])[0], rel=0.01)
+    assert np.sqrt(np.mean((u - exact(y) - u_wall) ** 2)) < 0.01 * (exact(np.zeros(1))[0] + u_wall)

@@ -93,9 +93,10 @@ def test_tube_case_gas_solve_matches_rom_ergun(tmp_path) -> None:
 def test_descent_profile_mesh_convergence(tmp_path) -> None:
     """Descent profiles on the four levels at h = 0.07 m and 0.05 m.
 
-    Measured: relative L2 difference 1.5 %, largest pointwise difference 3.7 % of the peak
-    (iteration error about 0.1 %). Issue 3 asks for 1 %: not met yet (the shear layers of a
-    local rheology are set by the mesh); this test guards the present level.
+    Measured (slip-layer wall law): relative L2 difference 1.7 %, largest pointwise difference
+    3.2 % of the peak (iteration error about 0.1 %; the bulk wall law gives 1.5 % and 3.7 %).
+    Issue 3 asks for 1 %: not met yet (the shear layers of a local rheology are set by the
+    mesh); this test guards the present level.
     """
     import numpy as np
 

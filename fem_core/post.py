@@ -190,9 +190,10 @@ def residence_times(
 ) -> ResidenceTimes:
     """Trace material points from the bed surface to the outlet through the steady field.
 
-    Each path starts slightly below the surface (half a step), moves with second-order
-    Runge-Kutta (Heun) steps of fixed length ``step_m`` (so slow zones take long steps in time),
-    and stops below ``z_outlet_m``. Weights are the surface descent velocity times the spacing,
+    Each path starts half a step below the surface (the time for that half step is added),
+    moves with second-order Runge-Kutta (Heun) steps of fixed length ``step_m`` (so slow zones
+    take long steps in time), and stops where it crosses ``z_outlet_m`` (the last step is cut
+    at the plane). Weights are the surface descent velocity times the spacing,
     so the mean is the flux-weighted mean residence time.
 
     Parameters
@@ -222,7 +223,9 @@ def residence_times(
     u0 = ev(pos)
     weights = np.maximum(-np.nan_to_num(u0[1]), 0.0)
     weights = weights / max(weights.sum(), 1e-300)
-    t = np.zeros(n_paths)
+    # Time spent in the half step between the surface and the start points.
+    speed0 = np.sqrt(np.sum(np.nan_to_num(u0) ** 2, axis=0))
+    t = np.where(speed0 > 0.0, 0.5 * ds / np.maximum(speed0, 1e-300), 0.0)
     active = np.ones(n_paths, dtype=bool)
     done = np.zeros(n_paths, dtype=bool)
     speed_floor = ds / max_time_s  # slower than this cannot arrive in time
@@ -239,9 +242,13 @@ def residence_times(
         u2 = np.where(np.isnan(u2), u1, u2)
         p_new = p + 0.5 * (u1 + u2) * dt
         idx = np.flatnonzero(active)
-        t[idx] += dt
-        pos[:, idx] = p_new
         arrived = p_new[1] < z_outlet_m
+        # Arriving paths stop at the outlet plane: keep only the fraction of the last step
+        # above it (linear in the step).
+        drop = p[1] - p_new[1]
+        share = np.where(arrived, (p[1] - z_outlet_m) / np.where(drop > 0, drop, 1.0), 1.0)
+        t[idx] += dt * np.clip(share, 0.0, 1.0)
+        pos[:, idx] = p_new
         lost = ~arrived & (np.isnan(u1).any(axis=0) | (s1 < speed_floor) | (t[idx] > max_time_s))
         done[idx[arrived]] = True
         active[idx[arrived | lost]] = False

@@ -53,5 +53,35 @@ def test_plate_friction_gives_janssen_pressure() -> None:
     assert result.stages[-1][1] is True
 
 
+def test_plug_flow_residence_time_is_exact() -> None:
+    from fem_core.post import residence_times
+
+    mesh = MeshTri.init_tensor(
+        np.linspace(-WIDTH / 2, WIDTH / 2, 5), np.linspace(0.0, HEIGHT, 11)
+    ).with_boundaries(
+        {
+            "bottom": lambda x: x[1] < 1e-9,
+            "top": lambda x: x[1] > HEIGHT - 1e-9,
+            "wall": lambda x: np.abs(np.abs(x[0]) - WIDTH / 2) < 1e-9,
+        }
+    )
+    conditions = {
+        "bottom": VelocityBC(lambda x: np.array([0 * x[0], -DESCENT + 0 * x[0]])),
+        "wall": SlipWall(np.inf),
+    }
+    result = solve_viscoplastic(
+        mesh,
+        conditions,
+        BinghamPapanastasiou(np.radians(30.0), 10.0, 10.0),
+        lambda x: np.array([0 * x[0], -RHO * G + 0 * x[0]]),
+        lambda x: RHO * G * (HEIGHT - x[1]),
+    )
+    rtd = residence_times(result, HEIGHT, -WIDTH / 2, WIDTH / 2, n_paths=11)
+    assert rtd.arrived_fraction == pytest.approx(1.0)
+    # Heun steps are exact in a uniform field; the first half step and the cut last step too.
+    assert rtd.mean_s == pytest.approx(HEIGHT / DESCENT, rel=1e-9)
+    assert rtd.cv < 1e-9
+
+
 def test_without_friction_pressure_is_lithostatic() -> None:
     assert janssen_2d(np.array([1e-6]))[0] == pytest.approx(RHO * G * 1e-6, rel=1e-5)

@@ -84,12 +84,13 @@ def test_continuity_between_levels_and_symmetry(solved) -> None:
 def test_rtd_stagnant_zone_and_export(solved, tmp_path) -> None:
     result, flux = solved
     rtd = residence_times(result, FILL, -HALF, HALF, n_paths=41)
-    plug_time = (2 * HALF * FILL) / flux  # volume / discharge, an order-of-magnitude scale
-    assert rtd.arrived_fraction > 0.5
-    assert 0.05 * plug_time < rtd.mean_s < 5.0 * plug_time
-    assert rtd.cv > 0.0
     frac = stagnant_fraction(result, 0.01 * flux / (2 * HALF))
-    assert 0.0 <= frac < 0.5
+    assert 0.0 <= frac < 0.01
+    # Mean residence time theorem: the flux-weighted mean transit time of a steady flow
+    # without stagnant zones is volume / flow rate.
+    assert rtd.arrived_fraction > 0.99
+    assert rtd.mean_s == pytest.approx(shaft().area_m2 / flux, rel=0.03)
+    assert 0.1 < rtd.cv < 1.0  # the centre runs ahead of the walls
     path = export_vtu(result, tmp_path / "solid.vtu")
     import meshio
 

@@ -22,6 +22,7 @@ zones do not loosen the constraint (FEM_NOTES pitfall 4).
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import ClassVar
@@ -46,8 +47,10 @@ INTORDER = 4
 #: Nitsche penalty constant gamma (-); 10 is safely above the inverse-inequality bound for P2.
 NITSCHE_GAMMA = 10.0
 
-#: GMRES iterations allowed with a reused factorisation before the matrix is refactorised.
+#: Most GMRES iterations allowed with a reused factorisation before the matrix is refactorised.
 REUSE_MAX_ITERATIONS = 20
+#: A reuse attempt may cost at most this fraction of a fresh factorisation (in LU solves).
+KRYLOV_BUDGET = 0.5
 
 VectorField = Callable[[np.ndarray], np.ndarray]
 
@@ -216,6 +219,7 @@ class StokesSystem:
             self.fixed_values = np.zeros(0)
         self.free = np.setdiff1d(np.arange(self.ndofs), self.fixed)
         self._lu: spla.SuperLU | None = None
+        self._krylov_limit = REUSE_MAX_ITERATIONS
         self._last: np.ndarray | None = None
         self.factorisations = 0
         self.krylov_iterations = 0
@@ -430,8 +434,9 @@ class StokesSystem:
 
         With ``reuse`` the last factorisation preconditions GMRES on the new matrix (a Picard
         sequence changes the matrix little from one iteration to the next); the matrix is
-        refactorised only when GMRES needs more than :data:`REUSE_MAX_ITERATIONS` iterations to
-        reach the relative residual ``rtol``. ``self.factorisations`` and
+        refactorised when GMRES does not reach the relative residual ``rtol`` within a budget
+        of iterations worth :data:`KRYLOV_BUDGET` factorisations (measured on this system,
+        at most :data:`REUSE_MAX_ITERATIONS`). ``self.factorisations`` and
         ``self.krylov_iterations`` count the work.
         """
         x = np.zeros(self.ndofs)
@@ -445,9 +450,15 @@ class StokesSystem:
                 x[self.free] = sol
                 self._last = sol
                 return x
+        t0 = time.perf_counter()
         self._lu = spla.splu(aff, permc_spec="COLAMD")
-        self.factorisations += 1
+        t1 = time.perf_counter()
         sol = self._lu.solve(b)
+        t2 = time.perf_counter()
+        self.factorisations += 1
+        # Krylov budget: iterations that cost a fraction of one factorisation.
+        ratio = (t1 - t0) / max(t2 - t1, 1e-9)
+        self._krylov_limit = int(np.clip(KRYLOV_BUDGET * ratio, 2, REUSE_MAX_ITERATIONS))
         self._last = sol
         x[self.free] = sol
         return x
@@ -469,7 +480,7 @@ class StokesSystem:
             x0=z0,
             rtol=rtol,
             atol=0.0,
-            restart=REUSE_MAX_ITERATIONS,
+            restart=self._krylov_limit,
             maxiter=1,
             callback=tick,
             callback_type="pr_norm",

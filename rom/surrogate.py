@@ -196,8 +196,13 @@ class OutputCodec:
         if log:
             z = np.log(z)
         mean = z.mean(axis=0)
-        scale = z.std(axis=0)
-        scale = np.where(scale > 1e-12 * np.maximum(np.abs(mean), 1e-300), scale, 1.0)
+        if design == "pod" and z.shape[1] > 1:
+            # one global scale: the modes then rank physical energy; per-point scaling would
+            # blow up near-constant points (e.g. a stagnation point) into leading noisy modes
+            scale = np.full(z.shape[1], float(np.std(z - mean)) or 1.0)
+        else:
+            scale = z.std(axis=0)
+            scale = np.where(scale > 1e-12 * np.maximum(np.abs(mean), 1e-300), scale, 1.0)
         codec = cls(name, shape, unit, design, mask, log, mean, scale)
         if design == "pod" and z.shape[1] > 1:
             zc = (z - mean) / scale
@@ -207,7 +212,9 @@ class OutputCodec:
             codec.basis = vt[:r]
             c = zc @ codec.basis.T
             codec.coef_mean = c.mean(axis=0)
-            codec.coef_scale = np.where(c.std(axis=0) > 0, c.std(axis=0), 1.0)
+            # one scale for all modes (that of the leading one): the loss on the coefficients is
+            # then the reconstruction error of the profile, not dominated by noisy minor modes
+            codec.coef_scale = np.full(c.shape[1], float(c[:, 0].std()) or 1.0)
         elif design == "pod":
             codec.design = "direct"  # a scalar has nothing to reduce
         return codec

@@ -41,12 +41,16 @@ def save_state(path, arrays: dict, scalars: dict, provenance: dict) -> None:
             g.attrs[k] = v
 
 
-def load_state(path, array_names, scalar_names) -> tuple[dict, dict]:
-    """Read a file written by :func:`save_state`; returns ``(arrays, scalars)``."""
+def load_state(path, array_names, scalar_names, optional=()) -> tuple[dict, dict]:
+    """Read a file written by :func:`save_state`; returns ``(arrays, scalars)``.
+
+    Names in ``optional`` may be missing (files written before they existed)."""
     with h5py.File(path, "r") as f:
         if f.attrs.get("format") != FORMAT:
             raise ValueError(f"{path}: not a {FORMAT} file")
         g = f["state"]
-        arrays = {k: np.ascontiguousarray(g[k][()]) for k in array_names}
+        arrays = {
+            k: np.ascontiguousarray(g[k][()]) for k in array_names if k in g or k not in optional
+        }
         scalars = {k: g.attrs[k].item() for k in scalar_names}
     return arrays, scalars

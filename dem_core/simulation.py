@@ -24,6 +24,7 @@ _STATE = (
     "x", "v", "w", "force", "torque", "radius", "mass", "inv_mass", "inertia", "inv_inertia",
     "alive", "xref", "row", "nbr", "hist", "wmask", "whist", "wall_kind", "wall_f", "wall_law",
     "wall_on", "wall_off", "wall_active", "pp_law", "gravity", "box_lo", "box_hi", "counters",
+    "pbox",
 )  # fmt: skip
 _SCALARS = ("dt", "skin", "damp_rate", "density", "threads")
 
@@ -73,6 +74,10 @@ class Simulation:
         ``(lo, hi)`` [m]: particles leaving the box are removed at the next list rebuild.
     viscous_damping_time_s : float, optional
         Global viscous damping ``F -= (m / tau) v``, ``T -= (I / tau) w`` (settling only).
+    periodic_m : sequence of three (lo, hi) pairs or None, optional
+        Periodic boundaries: ``periodic_m[a] = (lo, hi)`` makes axis ``a`` periodic with period
+        ``hi - lo`` [m] (at least 3 list cutoffs); None for a bounded axis. Walls are not
+        repeated across a periodic boundary.
     """
 
     def __init__(
@@ -90,6 +95,7 @@ class Simulation:
         numerics: Numerics | None = None,
         removal_box_m=None,
         viscous_damping_time_s: float | None = None,
+        periodic_m=None,
     ) -> None:
         numerics = numerics or Numerics()
         walls = list(walls)
@@ -123,13 +129,27 @@ class Simulation:
         s["box_lo"] = np.asarray(lo, dtype=float).reshape(3)
         s["box_hi"] = np.asarray(hi, dtype=float).reshape(3)
         s["counters"] = np.zeros(3, dtype=np.int64)
+        s["pbox"] = np.zeros((2, 3))
+        self.skin = numerics.skin_fraction * 2.0 * float(radius.max())
+        for a, span in enumerate(periodic_m or (None, None, None)):
+            if span is None:
+                continue
+            lo_a, hi_a = float(span[0]), float(span[1])
+            cutoff = 2.0 * float(radius.max()) + self.skin
+            if hi_a - lo_a < 3.0 * cutoff:
+                raise ValueError(
+                    f"periodic axis {a}: period {hi_a - lo_a:g} m is shorter than 3 list "
+                    f"cutoffs ({3.0 * cutoff:g} m)"
+                )
+            s["pbox"][0, a] = hi_a - lo_a
+            s["pbox"][1, a] = lo_a
+            s["box_lo"][a], s["box_hi"][a] = -np.inf, np.inf
         s["row"] = np.zeros(n + 1, dtype=np.int64)
         s["nbr"] = np.zeros(0, dtype=np.int32)
         s["hist"] = np.zeros((0, hw))
         s["wmask"] = np.zeros(n, dtype=np.int64)
         self._s = s
         self.dt = time_step(laws, numerics)
-        self.skin = numerics.skin_fraction * 2.0 * float(radius.max())
         self.damp_rate = 0.0
         self.density = float(density_kg_m3)
         self.threads = int(numerics.threads)
@@ -150,7 +170,7 @@ class Simulation:
         s["row"], s["nbr"], s["hist"], s["wmask"], removed = k_step.rebuild(
             s["x"], s["v"], s["w"], s["force"], s["torque"], s["radius"], s["alive"], s["xref"],
             self.skin, s["row"], s["nbr"], s["hist"], s["whist"], s["wall_kind"], s["wall_f"],
-            s["box_lo"], s["box_hi"],
+            s["box_lo"], s["box_hi"], s["pbox"],
         )  # fmt: skip
         s["counters"][2] += removed
 
@@ -160,8 +180,8 @@ class Simulation:
             self.dt, s["x"], s["v"], s["w"], s["force"], s["torque"], s["radius"], s["mass"],
             s["inv_mass"], s["inertia"], s["inv_inertia"], s["alive"], s["xref"], s["row"],
             s["nbr"], s["hist"], s["wmask"], s["whist"], s["wall_kind"], s["wall_f"],
-            s["wall_law"], s["wall_active"], s["pp_law"], s["gravity"], self.damp_rate,
-            self._fbuf, self._tbuf,
+            s["wall_law"], s["wall_active"], s["pp_law"], s["pbox"], s["gravity"],
+            self.damp_rate, self._fbuf, self._tbuf,
         )  # fmt: skip
 
     # ---- public ---------------------------------------------------------------------------
@@ -240,8 +260,8 @@ class Simulation:
             s["torque"], s["radius"], s["mass"], s["inv_mass"], s["inertia"], s["inv_inertia"],
             s["alive"], s["xref"], s["row"], s["nbr"], s["hist"], s["wmask"], s["whist"],
             s["wall_kind"], s["wall_f"], s["wall_law"], s["wall_on"], s["wall_off"],
-            s["wall_active"], s["pp_law"], s["gravity"], self.damp_rate, s["box_lo"],
-            s["box_hi"], self._fbuf, self._tbuf,
+            s["wall_active"], s["pp_law"], s["pbox"], s["gravity"], self.damp_rate,
+            s["box_lo"], s["box_hi"], self._fbuf, self._tbuf,
         )  # fmt: skip
 
     def contacts(self) -> ContactCount:
@@ -249,7 +269,7 @@ class Simulation:
         s = self._s
         p, w = k_step.count_contacts(
             s["x"], s["radius"], s["alive"], s["row"], s["nbr"], s["wmask"], s["wall_kind"],
-            s["wall_f"], s["wall_active"],
+            s["wall_f"], s["wall_active"], s["pbox"],
         )  # fmt: skip
         return ContactCount(int(p), int(w), self.n_particles)
 
@@ -284,7 +304,8 @@ class Simulation:
         """Restore a simulation written by :meth:`save`."""
         from .io import load_state
 
-        arrays, scalars = load_state(path, _STATE, _SCALARS)
+        arrays, scalars = load_state(path, _STATE, _SCALARS, optional=("pbox",))
+        arrays.setdefault("pbox", np.zeros((2, 3)))  # checkpoints from before periodic axes
         sim = cls.__new__(cls)
         sim._s = arrays
         for k in _SCALARS:

@@ -19,60 +19,93 @@ _MAX_CELLS_PER_PARTICLE = 8
 
 
 @jit
-def _cell_grid(x, alive, cell_size):
-    """Grid origin, cell size and cell counts covering the live particles."""
+def _cell_grid(x, alive, cell_size, period, origin):
+    """Grid origin, cell sizes and cell counts, each shape (3,), covering the live particles.
+
+    A periodic axis (``period[a] > 0``) is cut into a whole number of cells spanning exactly
+    one period from ``origin[a]``; the other axes cover the particles' bounding box.
+    """
     n = x.shape[0]
-    lo0 = 1e300
-    lo1 = 1e300
-    lo2 = 1e300
-    hi0 = -1e300
-    hi1 = -1e300
-    hi2 = -1e300
+    lo = np.full(3, 1e300)
+    hi = np.full(3, -1e300)
     n_alive = 0
     for i in range(n):
         if alive[i]:
             n_alive += 1
-            lo0 = min(lo0, x[i, 0])
-            lo1 = min(lo1, x[i, 1])
-            lo2 = min(lo2, x[i, 2])
-            hi0 = max(hi0, x[i, 0])
-            hi1 = max(hi1, x[i, 1])
-            hi2 = max(hi2, x[i, 2])
+            for a in range(3):
+                lo[a] = min(lo[a], x[i, a])
+                hi[a] = max(hi[a], x[i, a])
+    cs = np.full(3, cell_size)
+    nc = np.ones(3, dtype=np.int64)
     if n_alive == 0:
-        return 0.0, 0.0, 0.0, cell_size, 1, 1, 1
+        lo[:] = 0.0
+        return lo, cs, nc
+    scale = 1.0
     # coarsen the grid if stray particles would make it huge (memory O(N), not O(volume))
-    cs = cell_size
     while True:
-        n0 = int((hi0 - lo0) / cs) + 1
-        n1 = int((hi1 - lo1) / cs) + 1
-        n2 = int((hi2 - lo2) / cs) + 1
-        if n0 * n1 * n2 <= _MAX_CELLS_PER_PARTICLE * n_alive + 64:
-            return lo0, lo1, lo2, cs, n0, n1, n2
-        cs *= 1.5
+        for a in range(3):
+            if period[a] > 0.0:
+                lo[a] = origin[a]
+                nc[a] = max(int(period[a] / (cell_size * scale)), 1)
+                cs[a] = period[a] / nc[a]
+            else:
+                cs[a] = cell_size * scale
+                nc[a] = int((hi[a] - lo[a]) / cs[a]) + 1
+        if nc[0] * nc[1] * nc[2] <= _MAX_CELLS_PER_PARTICLE * n_alive + 64:
+            return lo, cs, nc
+        scale *= 1.5
 
 
 @jit
-def _scan_row(i, tmp, tmpd, x, radius, skin, cell, count, order, n0, n1, n2):
+def min_image(d, length):
+    """Minimum-image component of a separation ``d`` for a period ``length`` (> 0)."""
+    return d - length * np.floor(d / length + 0.5)
+
+
+@jit
+def _scan_row(i, tmp, tmpd, x, radius, skin, cell, count, order, nc, period):
     """Partners j > i of particle i in the 27 surrounding cells, sorted by distance.
 
     Writes them to ``tmp`` (squared distances to ``tmpd``) and returns their number. Sorting
     puts touching pairs first in every row, so that the contact test in the force loop
     branches in a regular pattern (measured: -16 % pair-loop time against random order).
+    Periodic axes wrap the stencil and use minimum-image distances (at least 3 cells there).
     """
     c = cell[i]
     if c < 0:
         return 0
+    n0 = nc[0]
+    n1 = nc[1]
+    n2 = nc[2]
     c0 = c % n0
     c1 = (c // n0) % n1
     c2 = c // (n0 * n1)
     xi0 = x[i, 0]
     xi1 = x[i, 1]
     xi2 = x[i, 2]
+    p0 = period[0]
+    p1 = period[1]
+    p2 = period[2]
     ri = radius[i] + skin
     k = 0
-    for d2 in range(max(c2 - 1, 0), min(c2 + 2, n2)):
-        for d1 in range(max(c1 - 1, 0), min(c1 + 2, n1)):
-            for d0 in range(max(c0 - 1, 0), min(c0 + 2, n0)):
+    for o2 in range(-1, 2):
+        d2 = c2 + o2
+        if p2 > 0.0:
+            d2 %= n2
+        elif d2 < 0 or d2 >= n2:
+            continue
+        for o1 in range(-1, 2):
+            d1 = c1 + o1
+            if p1 > 0.0:
+                d1 %= n1
+            elif d1 < 0 or d1 >= n1:
+                continue
+            for o0 in range(-1, 2):
+                d0 = c0 + o0
+                if p0 > 0.0:
+                    d0 %= n0
+                elif d0 < 0 or d0 >= n0:
+                    continue
                 cc = (d2 * n1 + d1) * n0 + d0
                 for p in range(count[cc], count[cc + 1]):
                     j = order[p]
@@ -81,6 +114,12 @@ def _scan_row(i, tmp, tmpd, x, radius, skin, cell, count, order, n0, n1, n2):
                     a = x[j, 0] - xi0
                     b = x[j, 1] - xi1
                     e = x[j, 2] - xi2
+                    if p0 > 0.0:
+                        a = min_image(a, p0)
+                    if p1 > 0.0:
+                        b = min_image(b, p1)
+                    if p2 > 0.0:
+                        e = min_image(e, p2)
                     cut = ri + radius[j]
                     dd = a * a + b * b + e * e
                     if dd < cut * cut:
@@ -97,7 +136,7 @@ def _scan_row(i, tmp, tmpd, x, radius, skin, cell, count, order, n0, n1, n2):
 
 
 @jit
-def build_half_list(x, radius, alive, skin, old_row, old_nbr, old_hist):
+def build_half_list(x, radius, alive, skin, old_row, old_nbr, old_hist, period, origin):
     """Build the half neighbour list (CSR layout) and carry the pair histories over.
 
     Parameters
@@ -114,6 +153,9 @@ def build_half_list(x, radius, alive, skin, old_row, old_nbr, old_hist):
         Previous row offsets: row i is ``old_nbr[old_row[i]:old_row[i + 1]]``.
     old_nbr : ndarray of int32, shape (M_old,)
         Previous partner indices.
+    period, origin : ndarray, shape (3,)
+        Period [m] of each axis (0: not periodic) and the periodic domain's lower bound [m];
+        positions must already be wrapped into ``[origin, origin + period)``.
     old_hist : ndarray, shape (M_old, H)
         Previous contact histories (H = 3: tangential elongation [m]; H = 6: plus the EPSD
         rolling torque [N m]).
@@ -130,15 +172,18 @@ def build_half_list(x, radius, alive, skin, old_row, old_nbr, old_hist):
     for i in range(n):
         if alive[i]:
             rmax = max(rmax, radius[i])
-    lo0, lo1, lo2, cs, n0, n1, n2 = _cell_grid(x, alive, 2.0 * rmax + skin)
+    lo, cs, nc = _cell_grid(x, alive, 2.0 * rmax + skin, period, origin)
+    n0 = nc[0]
+    n1 = nc[1]
+    n2 = nc[2]
     ncell = n0 * n1 * n2
     cell = np.empty(n, dtype=np.int64)
     count = np.zeros(ncell + 1, dtype=np.int64)
     for i in range(n):
         if alive[i]:
-            c0 = min(int((x[i, 0] - lo0) / cs), n0 - 1)
-            c1 = min(int((x[i, 1] - lo1) / cs), n1 - 1)
-            c2 = min(int((x[i, 2] - lo2) / cs), n2 - 1)
+            c0 = min(max(int((x[i, 0] - lo[0]) / cs[0]), 0), n0 - 1)
+            c1 = min(max(int((x[i, 1] - lo[1]) / cs[1]), 0), n1 - 1)
+            c2 = min(max(int((x[i, 2] - lo[2]) / cs[2]), 0), n2 - 1)
             c = (c2 * n1 + c1) * n0 + c0
             cell[i] = c
             count[c + 1] += 1
@@ -163,7 +208,7 @@ def build_half_list(x, radius, alive, skin, old_row, old_nbr, old_hist):
     nbr = np.empty(cap, dtype=np.int32)
     m = 0
     for i in range(n):
-        k = _scan_row(i, tmp, tmpd, x, radius, skin, cell, count, order, n0, n1, n2)
+        k = _scan_row(i, tmp, tmpd, x, radius, skin, cell, count, order, nc, period)
         if m + k > nbr.shape[0]:
             bigger = np.empty(2 * (m + k), dtype=np.int32)
             bigger[:m] = nbr[:m]

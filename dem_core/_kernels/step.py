@@ -19,8 +19,9 @@ inertia, inv_inertia`` (N,) [m, kg, 1/kg, kg m^2, 1/(kg m^2)]; ``alive`` (N,) ui
 candidate walls; ``whist`` (N, n_walls, 3) [m];
 ``wall_kind`` (n_walls,) int64, ``wall_f`` (n_walls, WALL_FLOATS) [m], ``wall_law``
 (n_walls, LAW_SIZE), ``wall_on``, ``wall_off`` (n_walls,) [s], ``wall_active`` (n_walls,) uint8;
-``pp_law`` (LAW_SIZE,); ``gravity`` (3,) [m/s^2]; ``box_lo``, ``box_hi`` (3,) [m]: particles
-leaving this box are removed at the next rebuild; ``fbuf, tbuf`` (n_chunks, N, 3).
+``pp_law`` (LAW_SIZE,); ``pbox`` (2, 3): period of each axis [m] (0: not periodic) and the
+periodic domain's lower corner [m]; ``gravity`` (3,) [m/s^2]; ``box_lo``, ``box_hi`` (3,) [m]:
+particles leaving this box are removed at the next rebuild; ``fbuf, tbuf`` (n_chunks, N, 3).
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from numba import prange
 
 from ._jit import jit, jit_parallel
 from .contact import ROLL_EPSD, ROLL_MODEL, contact_force, wall_geometry
-from .neighbors import build_half_list, wall_candidates
+from .neighbors import build_half_list, min_image, wall_candidates
 
 
 @jit
@@ -56,6 +57,7 @@ def force_rows(
     wall_law,
     wall_active,
     pp_law,
+    pbox,
     fbuf,
     tbuf,
 ):
@@ -68,6 +70,9 @@ def force_rows(
     nw = wall_kind.shape[0]
     hw = hist.shape[1]
     epsd = hw > 3
+    p0 = pbox[0, 0]
+    p1 = pbox[0, 1]
+    p2 = pbox[0, 2]
     for i in range(r0, r1):
         xi0 = x[i, 0]
         xi1 = x[i, 1]
@@ -91,6 +96,12 @@ def force_rows(
             dx = xi0 - x[j, 0]
             dy = xi1 - x[j, 1]
             dz = xi2 - x[j, 2]
+            if p0 > 0.0:
+                dx = min_image(dx, p0)
+            if p1 > 0.0:
+                dy = min_image(dy, p1)
+            if p2 > 0.0:
+                dz = min_image(dz, p2)
             d2 = dx * dx + dy * dy + dz * dz
             rj = radius[j]
             rs = ri + rj
@@ -378,13 +389,16 @@ def rebuild(
     wall_f,
     box_lo,
     box_hi,
+    pbox,
 ):
-    """Remove particles outside the box, rebuild the lists, reset the reference positions.
+    """Remove particles outside the box, wrap periodic axes, rebuild the lists, reset the
+    reference positions.
 
     Returns ``(row, nbr, hist, wmask, n_removed)``.
     """
     n = x.shape[0]
     removed = 0
+    has_period = pbox[0, 0] > 0.0 or pbox[0, 1] > 0.0 or pbox[0, 2] > 0.0
     for i in range(n):
         if not alive[i]:
             continue
@@ -400,7 +414,12 @@ def rebuild(
                 w[i, a] = 0.0
                 force[i, a] = 0.0
                 torque[i, a] = 0.0
-    row, nbr, hist = build_half_list(x, radius, alive, skin, row, nbr, hist)
+        elif has_period:
+            # wrap into [origin, origin + period): the list and min-image assume it
+            for a in range(3):
+                if pbox[0, a] > 0.0:
+                    x[i, a] = pbox[1, a] + (x[i, a] - pbox[1, a]) % pbox[0, a]
+    row, nbr, hist = build_half_list(x, radius, alive, skin, row, nbr, hist, pbox[0], pbox[1])
     wmask = wall_candidates(x, radius, alive, 0.5 * skin, wall_kind, wall_f, whist)
     for i in range(n):
         for a in range(3):
@@ -454,6 +473,7 @@ def _make_driver(parallel):
         wall_off,
         wall_active,
         pp_law,
+        pbox,
         gravity,
         damp_rate,
         box_lo,
@@ -520,6 +540,7 @@ def _make_driver(parallel):
                     wall_f,
                     box_lo,
                     box_hi,
+                    pbox,
                 )
                 counters[1] += 1
                 counters[2] += removed
@@ -548,6 +569,7 @@ def _make_driver(parallel):
                     wall_law,
                     wall_active,
                     pp_law,
+                    pbox,
                     fbuf,
                     tbuf,
                 )
@@ -613,6 +635,7 @@ def setup_forces(
     wall_law,
     wall_active,
     pp_law,
+    pbox,
     gravity,
     damp_rate,
     fbuf,
@@ -642,6 +665,7 @@ def setup_forces(
         wall_law,
         wall_active,
         pp_law,
+        pbox,
         fbuf,
         tbuf,
     )
@@ -672,7 +696,7 @@ def setup_forces(
 
 
 @jit
-def count_contacts(x, radius, alive, row, nbr, wmask, wall_kind, wall_f, wall_active):
+def count_contacts(x, radius, alive, row, nbr, wmask, wall_kind, wall_f, wall_active, pbox):
     """Numbers of touching pairs (centre distance < r_i + r_j) and of wall contacts."""
     n = x.shape[0]
     npair = 0
@@ -684,7 +708,10 @@ def count_contacts(x, radius, alive, row, nbr, wmask, wall_kind, wall_f, wall_ac
             j = nbr[k]
             d2 = 0.0
             for a in range(3):
-                d2 += (x[i, a] - x[j, a]) ** 2
+                d = x[i, a] - x[j, a]
+                if pbox[0, a] > 0.0:
+                    d = min_image(d, pbox[0, a])
+                d2 += d * d
             rs = radius[i] + radius[j]
             if d2 < rs * rs:
                 npair += 1

@@ -144,14 +144,24 @@ def forces(x, v, w, radius, mass, pp_law, hist, walls, whist, dt):
     return f, t, new_h, new_wh
 
 
-def neighbour_pairs(x, radius, skin):
+def separation(a, b, period=None):
+    """``a - b`` with the minimum-image convention on axes with ``period[k] > 0``."""
+    d = a - b
+    if period is not None:
+        for k in range(3):
+            if period[k] > 0:
+                d[k] -= period[k] * np.round(d[k] / period[k])
+    return d
+
+
+def neighbour_pairs(x, radius, skin, period=None):
     """All pairs ``(i, j)``, ``i < j``, closer than ``r_i + r_j + skin``."""
     n = len(x)
     return {
         (i, j)
         for i in range(n)
         for j in range(i + 1, n)
-        if np.linalg.norm(x[i] - x[j]) < radius[i] + radius[j] + skin
+        if np.linalg.norm(separation(x[i], x[j], period)) < radius[i] + radius[j] + skin
     }
 
 

@@ -21,6 +21,7 @@ PP = dc.ContactParameters(
     friction=0.4, collision_time_s=1e-3, restitution=0.6, stiffness_ratio=0.3, rolling_friction=0.1
 )
 PW = dc.ContactParameters(friction=0.7, collision_time_s=1.4e-3, restitution=0.5)
+NO_PERIOD = (np.zeros(3), np.zeros(3))
 
 
 def _walls():
@@ -88,7 +89,7 @@ def test_neighbour_list_and_history_carry_over():
     alive = np.ones(len(x), dtype=np.uint8)
     alive[5] = 0
     skin = 0.002
-    row, nbr, hist = kn.build_half_list(x, radius, alive, skin, *_empty_list(len(x)))
+    row, nbr, hist = kn.build_half_list(x, radius, alive, skin, *_empty_list(len(x)), *NO_PERIOD)
     got = _pairs(row, nbr)
     ref = {p for p in naive.neighbour_pairs(x, radius, skin) if 5 not in p}
     assert set(got) == ref and len(ref) > 50
@@ -102,7 +103,7 @@ def test_neighbour_list_and_history_carry_over():
     for (i, j), p in got.items():
         hist[p] = (i, j, 1.0)
     x2 = x + rng.normal(0.0, 0.002, x.shape)
-    row2, nbr2, hist2 = kn.build_half_list(x2, radius, alive, skin, row, nbr, hist)
+    row2, nbr2, hist2 = kn.build_half_list(x2, radius, alive, skin, row, nbr, hist, *NO_PERIOD)
     kept = 0
     for (i, j), p in _pairs(row2, nbr2).items():
         if (i, j) in got:
@@ -118,7 +119,9 @@ def _kernel_forces(x, v, w, radius, mass, hist_dict, whist_dict, table, dt, n_ch
     alive = np.ones(n, dtype=np.uint8)
     skin = 0.001
     row0, nbr0, _ = _empty_list(n)
-    row, nbr, hist = kn.build_half_list(x, radius, alive, skin, row0, nbr0, np.zeros((0, hw)))
+    row, nbr, hist = kn.build_half_list(
+        x, radius, alive, skin, row0, nbr0, np.zeros((0, hw)), *NO_PERIOD
+    )
     slots = _pairs(row, nbr)
     for key, p in slots.items():
         hist[p] = hist_dict.get(key, 0.0)
@@ -135,7 +138,7 @@ def _kernel_forces(x, v, w, radius, mass, hist_dict, whist_dict, table, dt, n_ch
         ks.force_rows(bounds[c], bounds[c + 1], c, True, dt, x, v, w, radius, mass,
                       0.4 * mass * radius**2, row, nbr,
                       hist, wmask, whist, table.kind, table.floats, table.law, active,
-                      law.as_array(), fbuf, tbuf)  # fmt: skip
+                      law.as_array(), np.zeros((2, 3)), fbuf, tbuf)  # fmt: skip
     hist_out = {key: hist[p].copy() for key, p in slots.items()}
     return fbuf.sum(axis=0), tbuf.sum(axis=0), hist_out, whist
 
@@ -236,3 +239,17 @@ def test_parallel_build_matches_serial():
     assert ser.contacts().pairs > 10
     np.testing.assert_allclose(par.array("x"), ser.array("x"), rtol=0, atol=1e-12)
     np.testing.assert_allclose(par.array("v"), ser.array("v"), rtol=0, atol=1e-8)
+
+
+def test_periodic_neighbour_list_uses_minimum_image():
+    rng = np.random.default_rng(9)
+    n = 150
+    radius = rng.uniform(0.003, 0.005, n)
+    x = rng.uniform(0.0, 0.06, (n, 3))
+    period = np.array([0.06, 0.0, 0.06])
+    alive = np.ones(n, dtype=np.uint8)
+    skin = 0.002
+    row, nbr, _ = kn.build_half_list(x, radius, alive, skin, *_empty_list(n), period, np.zeros(3))
+    ref = naive.neighbour_pairs(x, radius, skin, period)
+    assert set(_pairs(row, nbr)) == ref
+    assert len(ref) > len(naive.neighbour_pairs(x, radius, skin)) + 10  # images really counted

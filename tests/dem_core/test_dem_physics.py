@@ -359,3 +359,25 @@ def test_epsd_sphere_on_incline_held_below_tan_theta_mu_r(tan_theta, rolls):
         assert (v2 - v1) / (t2 - t1) == pytest.approx(a, rel=0.01)
     else:
         assert abs(x2 - x1) < 1e-7
+
+
+def test_collision_across_a_periodic_boundary():
+    """Two spheres approaching through the periodic boundary x = 0 = L rebound with e."""
+    e = 0.7
+    law = dc.ContactParameters(friction=0.5, collision_time_s=2e-4, restitution=e)
+    r = 0.003
+    sim = dc.Simulation(
+        radius_m=[r, r], density_kg_m3=RHO, contact_pp=law, contact_pw=law,
+        positions_m=[[0.0035, 0.01, 0.01], [0.0465, 0.01, 0.01]],
+        velocities_m_s=[[-0.5, 0.0, 0.0], [0.5, 0.0, 0.0]], gravity_m_s2=(0.0, 0.0, 0.0),
+        numerics=dc.Numerics(steps_per_collision=200), periodic_m=((0.0, 0.05), None, None),
+    )  # fmt: skip
+    sim.run(round(0.004 / sim.dt))
+    v = sim.array("v")
+    assert v[0, 0] == pytest.approx(0.5 * e, rel=0.01)
+    assert v[1, 0] == pytest.approx(-0.5 * e, rel=0.01)
+    x = sim.array("x")
+    assert np.all((x[:, 0] >= -0.002) & (x[:, 0] < 0.052))  # wrapped (within half a skin)
+    with pytest.raises(ValueError, match="shorter than 3 list cutoffs"):
+        dc.Simulation(radius_m=[r], density_kg_m3=RHO, contact_pp=law, contact_pw=law,
+                      positions_m=[[0, 0, 0]], periodic_m=((0.0, 0.02), None, None))  # fmt: skip

@@ -166,7 +166,13 @@ def dataset_info(file: str) -> None:
 @click.option("--design", default="auto", show_default=True,
               type=click.Choice(["auto", "pod", "direct"]))  # fmt: skip
 @click.option("--output", "outputs", multiple=True, help="Output to learn (repeat; default all).")
-@click.option("--max-epochs", default=3000, show_default=True, type=click.IntRange(min=10))
+@click.option(
+    "--max-epochs",
+    default=300,
+    show_default=True,
+    type=click.IntRange(min=10),
+    help="Adam warm-up epochs before the L-BFGS refinement.",
+)
 def train_cmd(dataset_file: str, out: str, members: int, seed: int, design: str,
               outputs: tuple[str, ...], max_epochs: int) -> None:  # fmt: skip
     """Train a surrogate (deep ensemble, conformal intervals) on DATASET_FILE."""
@@ -289,7 +295,13 @@ def optimise_cmd(model_dir: str, objectives: tuple[str, ...], level: str,
 @click.option("--check-n", default=8, show_default=True, type=click.IntRange(min=2),
               help="Fresh FEM points for the held-out check.")  # fmt: skip
 @click.option("--trials", default=120, show_default=True, type=click.IntRange(min=2))
-@click.option("--max-epochs", default=3000, show_default=True, type=click.IntRange(min=10))
+@click.option(
+    "--max-epochs",
+    default=300,
+    show_default=True,
+    type=click.IntRange(min=10),
+    help="Adam warm-up epochs before the L-BFGS refinement.",
+)
 @click.option("--rounds", default=2, show_default=True, type=click.IntRange(min=1),
               help="Verify-and-retrain rounds of the optimisation.")  # fmt: skip
 def demo(

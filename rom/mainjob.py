@@ -47,7 +47,7 @@ class MainJobSettings:
     check_n: int = 8
     trials: int = 120
     level: str = "level_1"
-    max_epochs: int = 3000
+    max_epochs: int = 300
     rounds: int = 2
 
 

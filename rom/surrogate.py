@@ -57,8 +57,11 @@ class TrainConfig:
         Ensemble size (>= 5 for the uncertainty estimate).
     width, depth : int
         Hidden layer width and number of hidden layers.
-    max_epochs, patience : int
-        Full-batch Adam epochs and early-stopping patience on the member's validation split.
+    max_epochs : int
+        Full-batch Adam warm-up epochs.
+    lbfgs_steps, patience : int
+        L-BFGS steps (20 iterations each) and the early-stopping patience in steps on the
+        member's validation split.
     lr, weight_decay : float
         Adam learning rate and L2 weight decay.
     val_fraction, cal_fraction : float
@@ -75,8 +78,9 @@ class TrainConfig:
     members: int = 5
     width: int = 64
     depth: int = 3
-    max_epochs: int = 3000
-    patience: int = 200
+    max_epochs: int = 300
+    lbfgs_steps: int = 100
+    patience: int = 10
     lr: float = 3e-3
     weight_decay: float = 0.0
     val_fraction: float = 0.15
@@ -284,7 +288,13 @@ def _mlp(n_in: int, n_out: int, width: int, depth: int) -> torch.nn.Sequential:
 def _fit_member(
     x: np.ndarray, t: np.ndarray, cfg: TrainConfig, seed: int
 ) -> tuple[torch.nn.Sequential, float, int]:
-    """Train one network on (x, t) with its own validation split; return net, val loss, epochs."""
+    """Train one network on (x, t) with its own validation split; return net, val loss, steps.
+
+    Full-batch Adam for ``max_epochs`` (the warm-up), then L-BFGS with a strong-Wolfe line
+    search, which converges far tighter on the small, smooth regression problems of solver
+    sweeps; the state with the lowest validation loss is kept (early stopping after
+    ``patience`` L-BFGS steps without improvement).
+    """
     rng = np.random.default_rng(seed)
     n = len(x)
     perm = rng.permutation(n)
@@ -292,22 +302,45 @@ def _fit_member(
     val, tr = perm[:n_val], perm[n_val:]
     torch.manual_seed(seed)
     net = _mlp(x.shape[1], t.shape[1], cfg.width, cfg.depth)
-    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    sched = torch.optim.lr_scheduler.ReduceLROnPlateau(opt, factor=0.5, patience=cfg.patience // 3)
     xt, tt = _f32(x[tr]), _f32(t[tr])
     xv, tv = _f32(x[val]), _f32(t[val])
-    best, best_state, since, epochs = math.inf, None, 0, 0
-    for epochs in range(1, cfg.max_epochs + 1):  # noqa: B007 - the count is returned
+    best, best_state = math.inf, None
+
+    def keep_if_best() -> bool:
+        nonlocal best, best_state
+        with torch.no_grad():
+            vloss = (
+                float(torch.mean((net(xv) - tv) ** 2))
+                if n_val
+                else float(torch.mean((net(xt) - tt) ** 2))
+            )
+        if vloss < best * (1.0 - 1e-6):
+            best = vloss
+            best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
+            return True
+        return False
+
+    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    for _ in range(cfg.max_epochs):
         opt.zero_grad()
         loss = torch.mean((net(xt) - tt) ** 2)
         loss.backward()
         opt.step()
-        with torch.no_grad():
-            vloss = float(torch.mean((net(xv) - tv) ** 2)) if n_val else float(loss)
-        sched.step(vloss)
-        if vloss < best * (1.0 - 1e-6):
-            best, since = vloss, 0
-            best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
+    keep_if_best()
+    lbfgs = torch.optim.LBFGS(net.parameters(), lr=1.0, max_iter=20, history_size=50,
+                              line_search_fn="strong_wolfe")  # fmt: skip
+
+    def closure() -> torch.Tensor:
+        lbfgs.zero_grad()
+        loss = torch.mean((net(xt) - tt) ** 2)
+        loss.backward()
+        return loss
+
+    since, steps = 0, 0
+    for steps in range(1, cfg.lbfgs_steps + 1):  # noqa: B007 - the count is returned
+        lbfgs.step(closure)
+        if keep_if_best():
+            since = 0
         else:
             since += 1
             if since >= cfg.patience:
@@ -315,7 +348,7 @@ def _fit_member(
     assert best_state is not None
     net.load_state_dict(best_state)
     net.eval()
-    return net, best, epochs
+    return net, best, cfg.max_epochs + steps
 
 
 def _predict_nets(nets: list[torch.nn.Sequential], x: np.ndarray) -> np.ndarray:

@@ -37,7 +37,15 @@ nx = 13
 """
 
 FAST = TrainConfig(
-    members=5, width=32, depth=2, max_epochs=600, patience=80, lr=1e-2, cv_folds=2, seed=1
+    members=5,
+    width=32,
+    depth=2,
+    max_epochs=200,
+    lbfgs_steps=30,
+    patience=5,
+    lr=1e-2,
+    cv_folds=2,
+    seed=1,
 )
 
 

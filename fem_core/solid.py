@@ -136,7 +136,10 @@ class SolidNumerics:
     m_factor : float
         Growth of m_p per continuation stage (-), > 1.
     pressure_feedback : bool
-        Feed the solved pressure back into the yield stress after the continuation.
+        Feed the solved pressure back into the yield stress after the continuation. Off by
+        default: it converges at small m_p (tested at 10 s) but on the demonstrator at
+        m_p >= 100 s the fed-back pressure keeps oscillating (FEM_NOTES pitfall 2) and the
+        solver raises :class:`~fem_core.errors.ConvergenceError`.
     friction_velocity_floor : float
         Regularisation of ``|u|`` in the plate friction, as a fraction of the mean surface
         descent (-).

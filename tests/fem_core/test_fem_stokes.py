@@ -134,3 +134,38 @@ def test_newton_jacobian_matches_finite_differences() -> None:
     eps = 1e-6  # central differences: truncation O(eps^2), round-off O(1e-16 / eps)
     fd = (residual(x + eps * d) - residual(x - eps * d)) / (2 * eps)
     assert np.linalg.norm(fd - jac @ d) < 1e-7 * np.linalg.norm(fd)
+
+
+def test_enclosed_channel_with_pinned_pressure() -> None:
+    """Velocity given on both ends: the pressure is only fixed by the mean-zero constraint."""
+    beta = 0.05
+    mesh = channel_mesh(LENGTH, WIDTH, 16, 8)
+
+    def profile(x):
+        return np.array([exact_profile(x[1], beta), 0.0 * x[1]])
+
+    conditions = {
+        "wall": SlipWall(beta),
+        "inlet": VelocityBC(profile),
+        "outlet": VelocityBC(profile),
+    }
+    system = StokesSystem(
+        mesh,
+        conditions,
+        lambda x: np.array([FORCE * np.cos(WAVENUMBER * x[1]), 0.0 * x[1]]),
+        pin_pressure=True,
+    )
+    mu = np.full(system.ub.dx.shape, MU)
+    mu_f = {t: np.full(v[1].dx.shape, MU) for t, v in system.slip.items()}
+    x = system.solve(system.assemble(mu, mu_f), system.full_rhs())
+
+    @Functional
+    def sq(w):
+        return (w["u"][0] - exact_profile(w.x[1], beta)) ** 2 + w["u"][1] ** 2
+
+    err = np.sqrt(sq.assemble(system.ub, u=system.ub.interpolate(x[: system.nu])))
+    # Same P2 discretisation error as the open channel on this mesh (about 1.1e-4 relative).
+    assert err < 2e-4 * np.max(np.abs(exact_profile(np.zeros(1), beta)))
+    p = x[system.nu : system.nu + system.np_]
+    assert abs(system._pin @ p) < 1e-10 * np.abs(p).max() + 1e-14
+    assert np.abs(p).max() < 1e-3 * FORCE * WIDTH  # exact pressure is zero

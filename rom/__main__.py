@@ -4,4 +4,5 @@ import sys
 
 from rom.cli import main
 
-sys.exit(main())
+if __name__ == "__main__":  # worker processes spawned by Dask re-import this module
+    sys.exit(main())

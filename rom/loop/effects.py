@@ -16,6 +16,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from rom.loop.models import BedTerms, Observations, OrificeTerms, Parameter, Terms
+from rom.loop.profiles import ProfileTerms
 
 #: Effect categories (issue 8).
 CATEGORIES = (
@@ -232,6 +233,57 @@ def apply_wear_orifice(terms: Terms, obs: Observations, phi: np.ndarray) -> Term
     return replace(terms, d=terms.d * np.exp(-float(phi[0]) * obs.inputs["trial_index"]))
 
 
+# --------------------------------------------------------------------------------------------
+# Descent profiles
+# --------------------------------------------------------------------------------------------
+
+#: Thickness of the wall layer in which rough walls retard the descent, in d50 [-]: about five
+#: particle diameters in the PARDEM DEM study (reference README section 6).
+WALL_LAYER_DIAMETERS = 5.0
+
+
+def apply_wall_retardation(terms: Terms, obs: Observations, phi: np.ndarray) -> Terms:
+    """Wall friction: descent slowed near rough side walls, ``1 - f exp(-(W - x) / (5 d))``.
+
+    Rationale: DEM and continuum models over-predict the near-wall descent in a layer of about
+    five particle diameters; a wall of fixed particles (a rough wall) slows it by 40-60 %, which
+    a kinematic model without wall friction cannot show (PARDEM study and D2.3, reference README
+    section 6; the kinematic model: Nedderman & Tuzun, Powder Technol. 22 (1979) 243,
+    doi:10.1016/0032-5910(79)80030-3). The flux of each level is kept, so the core speeds up.
+
+    Parameters
+    ----------
+    phi : numpy.ndarray, shape (1,)
+        ``f``, fraction of the velocity lost at the wall [-], in [0, 1).
+    """
+    assert isinstance(terms, ProfileTerms)
+    return replace(
+        terms,
+        wall_retardation=terms.wall_retardation + float(phi[0]),
+        wall_layer=WALL_LAYER_DIAMETERS * obs.inputs["d50"],
+    )
+
+
+def apply_sauter_diffusion(terms: Terms, obs: Observations, phi: np.ndarray) -> Terms:
+    """Size distribution: the diffusion length follows the Sauter diameter, ``B (d32/d50)^a``.
+
+    Rationale: the kinematic diffusion length is a few particle diameters (Nedderman & Tuzun,
+    Powder Technol. 22 (1979) 243, doi:10.1016/0032-5910(79)80030-3); in a broad distribution
+    the fines fill the voids and segregate, so the bed deforms on the scale of a smaller size
+    than d50; using a mean size instead of the distribution biases the predicted descent
+    (PARDEM: an 18 % smaller diameter gave a 50 % higher peak velocity; reference README
+    section 6).
+
+    Parameters
+    ----------
+    phi : numpy.ndarray, shape (1,)
+        Exponent ``a`` [-].
+    """
+    assert isinstance(terms, ProfileTerms)
+    ratio = obs.inputs["d32"] / obs.inputs["d50"]
+    return replace(terms, diffusion_length=terms.diffusion_length * ratio ** float(phi[0]))
+
+
 def _first_line(f: Callable[..., object]) -> str:
     return (f.__doc__ or "").strip().splitlines()[0]
 
@@ -295,6 +347,16 @@ def library() -> tuple[Effect, ...]:
             "shape_annulus", "particle_shape", "discharge",
             (Parameter("annulus_shape_coefficient", 0.0, 0.0, 20.0),),
             apply_shape_annulus, "sphericity",
+        ),
+        _effect(
+            "rough_wall_retardation", "wall_friction", "descent_profile",
+            (Parameter("wall_velocity_loss", 0.0, 0.0, 0.95),),
+            apply_wall_retardation, "wall_distance_over_d",
+        ),
+        _effect(
+            "sauter_diffusion_length", "size_distribution", "descent_profile",
+            (Parameter("sauter_exponent", 0.0, 0.0, 3.0),),
+            apply_sauter_diffusion, "size_spread",
         ),
         _effect(
             "wear_size_drift", "particle_wear", "discharge",

@@ -36,7 +36,7 @@ from rom.gas import air_density, air_viscosity
 from rom.measured import MeasuredData
 
 #: Quantities the loop knows.
-QUANTITIES = ("pressure_drop", "discharge")
+QUANTITIES = ("pressure_drop", "discharge", "descent_profile")
 
 #: State of the air in the discharge runs, which tube_discharge.csv does not record [K], [Pa].
 #: Used only for the gas pressure gradient of the counterflow effect; 20 degC and 1 atm.
@@ -630,6 +630,10 @@ def observations(data: MeasuredData, quantity: str) -> Observations:
         return pressure_drop_observations(data)
     if quantity == "discharge":
         return discharge_observations(data)
+    if quantity == "descent_profile":
+        from rom.loop.profiles import profile_observations
+
+        return profile_observations(data)
     raise LoopError(f"unknown quantity {quantity!r}; known: {', '.join(QUANTITIES)}")
 
 
@@ -639,6 +643,10 @@ def baseline_model(quantity: str) -> QuantityModel:
         return PressureDropModel()
     if quantity == "discharge":
         return DischargeModel()
+    if quantity == "descent_profile":
+        from rom.loop.profiles import ProfileModel
+
+        return ProfileModel()
     raise LoopError(f"unknown quantity {quantity!r}; known: {', '.join(QUANTITIES)}")
 
 
@@ -649,6 +657,8 @@ def available_quantities(data: MeasuredData) -> tuple[str, ...]:
         out.append("pressure_drop")
     if data.discharge:
         out.append("discharge")
+    if data.descent_profiles:
+        out.append("descent_profile")
     return tuple(out)
 
 

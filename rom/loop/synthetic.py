@@ -398,3 +398,151 @@ __all__ = [
     "write_discharge_folder",
     "write_pressure_drop_folder",
 ]
+
+
+# --------------------------------------------------------------------------------------------
+# Descent profiles
+# --------------------------------------------------------------------------------------------
+
+PROFILE_EFFECTS = ("wall_friction", "size_distribution")
+#: True diffusion length over the diameter that sets it [-] (Nedderman & Tuzun: B = 2-3 d).
+TRUE_DIFFUSION_RATIO = 2.5
+#: True wall retardation: velocity lost at the wall [-] over a linear layer of this many d50.
+TRUE_WALL_LOSS, TRUE_WALL_LAYER = 0.5, 6.0
+
+
+def kinematic_fd(
+    x: np.ndarray, z: float | np.ndarray, half_width: float, outlet_half_width: float, b: float,
+    n_nodes: int = 301, dz: float = 1e-3,
+) -> np.ndarray:  # fmt: skip
+    """``v / V`` of the kinematic model by finite differences, independent of the cosine series.
+
+    Solves ``dv/dz = B d2v/dx2`` on ``[0, W]`` with zero flux at both ends (mirror nodes),
+    marching up from a uniform outflow through ``x < a`` at ``z = 0``: ten backward-Euler steps
+    damp the start discontinuity, then Crank-Nicolson (Nedderman & Tuzun, Powder Technol. 22
+    (1979) 243, doi:10.1016/0032-5910(79)80030-3).
+
+    Returns
+    -------
+    numpy.ndarray
+        The profile interpolated at ``x``: shape (len(x),) for a scalar ``z``, else
+        (len(z), len(x)).
+    """
+    from scipy.linalg import solve_banded
+
+    levels = np.atleast_1d(np.asarray(z, dtype=float))
+    h = half_width / (n_nodes - 1)
+    xs = np.linspace(0.0, half_width, n_nodes)
+    # cell-average of the top hat so that the discrete flux is exact
+    lo_edge = np.clip(xs - 0.5 * h, 0.0, half_width)
+    hi_edge = np.clip(xs + 0.5 * h, 0.0, half_width)
+    inside = np.clip(np.minimum(hi_edge, outlet_half_width) - lo_edge, 0.0, None)
+    v = inside / (hi_edge - lo_edge) * half_width / outlet_half_width
+    lap = np.zeros((3, n_nodes))  # banded second difference with mirror ends
+    lap[0, 1:] = 1.0
+    lap[1, :] = -2.0
+    lap[2, :-1] = 1.0
+    lap[0, 1] = 2.0
+    lap[2, -2] = 2.0
+    lap /= h * h
+    out = np.empty((levels.size, np.size(x)))
+    z_now, i = 0.0, 0
+    for j in np.argsort(levels):
+        steps = max(int(math.ceil((levels[j] - z_now) / dz)), 1)
+        step = (levels[j] - z_now) / steps
+        for _ in range(steps):
+            theta = 1.0 if i < 10 else 0.5
+            a_band = -theta * step * b * lap
+            a_band[1] += 1.0
+            rhs = v
+            if theta < 1.0:
+                lv = lap[1] * v
+                lv[:-1] += lap[0, 1:] * v[1:]
+                lv[1:] += lap[2, :-1] * v[:-1]
+                rhs = v + (1.0 - theta) * step * b * lv
+            v = solve_banded((1, 1), a_band, rhs)
+            i += 1
+        z_now = levels[j]
+        out[j] = np.interp(x, xs, v)
+    return out[0] if np.ndim(z) == 0 else out
+
+
+def write_profile_folder(
+    folder: str | Path,
+    effects: tuple[str, ...] = (),
+    *,
+    seed: int = 0,
+    n_materials: int = 4,
+    slide_openings_m: tuple[float, ...] = (0.06, 0.10),
+    levels_m: tuple[float, ...] = (1.0, 1.6, 2.2),
+    x_m: tuple[float, ...] = (0.0, 0.1, 0.2, 0.3, 0.4, 0.48, 0.53, 0.56, 0.58, 0.59),
+    half_width_m: float = 0.6,
+    noise: float = 0.01,
+) -> Truth:
+    """A measured-like descent_profile.csv with hidden ``effects`` (true law by finite differences).
+
+    Parameters
+    ----------
+    folder : str or Path
+        Created if missing.
+    effects : tuple of str
+        Any of :data:`PROFILE_EFFECTS`: ``wall_friction`` (a linear retardation layer of
+        :data:`TRUE_WALL_LAYER` d50, flux kept), ``size_distribution`` (B from d32, not d50).
+    seed : int
+        Seed of materials, velocities and noise.
+    n_materials : int
+        Materials; each is run at every slide opening (one case each).
+    slide_openings_m, levels_m, x_m : tuple of float
+        Outlet widths, level heights above the outlet and distances from the axis [m].
+    half_width_m : float
+        Half-width of the shaft [m] (that of the demonstrator: 0.6 m).
+    noise : float
+        Standard deviation of the noise as a fraction of the case's mean velocity [-], written
+        as ``v_std_m_s``.
+    """
+    bad = set(effects) - set(PROFILE_EFFECTS)
+    if bad:
+        raise ValueError(f"unknown profile effects {sorted(bad)}")
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    mats = random_materials(rng, n_materials, d_range=(0.005, 0.016), unreported_porosity=0)
+    write_materials(folder, mats)
+    x = np.asarray(x_m, dtype=float)
+    grid = (np.arange(400) + 0.5) * half_width_m / 400
+    rows = []
+    k = 0
+    for m in mats:
+        size = m.d32_m if "size_distribution" in effects else m.d50_m
+        b = TRUE_DIFFUSION_RATIO * size
+        for opening in slide_openings_m:
+            case = f"P{k:02d}"
+            k += 1
+            mean_v = float(rng.uniform(0.002, 0.008))
+            both = kinematic_fd(np.concatenate([x, grid]), np.array(levels_m), half_width_m,
+                                0.5 * opening, b)  # fmt: skip
+            for level, row in zip(levels_m, both, strict=True):
+                shape, shape_g = row[: x.size], row[x.size :]
+                if "wall_friction" in effects:
+                    layer = TRUE_WALL_LAYER * m.d50_m
+
+                    def slow(xx: np.ndarray, layer: float = layer) -> np.ndarray:
+                        return 1.0 - TRUE_WALL_LOSS * np.clip(
+                            1.0 - (half_width_m - xx) / layer, 0.0, 1.0
+                        )
+
+                    shape = shape * slow(x) / float(np.mean(shape_g * slow(grid)))
+                for xi, s in zip(x, shape, strict=True):
+                    v = mean_v * s + noise * mean_v * rng.standard_normal()
+                    rows.append(
+                        [
+                            case, m.name, f"{opening:.4f}", "0", f"level_{level:g}",
+                            f"{level:.4f}", f"{xi:.4f}", f"{v:.6g}", f"{noise * mean_v:.4g}",
+                        ]
+                    )  # fmt: skip
+    header = [
+        "case_id", "material", "slide_opening_m", "gas_flow_m3_h", "level", "level_height_m",
+        "x_m", "v_m_s", "v_std_m_s",
+    ]  # fmt: skip
+    _write(folder / "descent_profile.csv", header, rows)
+    return Truth("descent_profile", tuple(effects), mats, len(rows), noise)

@@ -24,7 +24,13 @@ from rom.loop.models import (
     observations,
     wall_layer_pressure_gradient,
 )
-from rom.loop.synthetic import write_discharge_folder, write_pressure_drop_folder
+from rom.loop.profiles import ProfileTerms, _mean_retardation, kinematic_shape
+from rom.loop.synthetic import (
+    kinematic_fd,
+    write_discharge_folder,
+    write_pressure_drop_folder,
+    write_profile_folder,
+)
 from rom.measured import load_measured
 
 # ---------------------------------------------------------------------------------------------
@@ -40,6 +46,13 @@ def pd_control(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
+def prof_control(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("prof_control")
+    write_profile_folder(folder, (), seed=11)
+    return load_measured(folder)
+
+
+@pytest.fixture(scope="module")
 def dis_control(tmp_path_factory):
     folder = tmp_path_factory.mktemp("dis_control")
     write_discharge_folder(folder, (), seed=11)
@@ -50,7 +63,7 @@ def test_every_effect_has_category_parameters_rationale_and_reference():
     effects = library()
     assert {e.category for e in effects} >= {
         "wall_channelling", "size_distribution", "particle_shape", "gas_counterflow",
-        "particle_wear",
+        "particle_wear", "wall_friction",
     }  # fmt: skip
     for e in effects:
         assert e.category in CATEGORIES
@@ -61,10 +74,11 @@ def test_every_effect_has_category_parameters_rationale_and_reference():
     assert len({(e.quantity, e.name) for e in effects}) == len(effects)
 
 
-@pytest.mark.parametrize("which", ["pd", "dis"])
-def test_effects_are_off_at_their_initial_values(which, pd_control, dis_control):
-    data = pd_control if which == "pd" else dis_control
-    q = "pressure_drop" if which == "pd" else "discharge"
+@pytest.mark.parametrize("q", ["pressure_drop", "discharge", "descent_profile"])
+def test_effects_are_off_at_their_initial_values(q, pd_control, dis_control, prof_control):
+    data = {"pressure_drop": pd_control, "discharge": dis_control, "descent_profile": prof_control}[
+        q
+    ]
     obs = observations(data, q)
     model = baseline_model(q)
     theta = np.array([p.initial for p in model.parameters(obs)])
@@ -102,6 +116,38 @@ def test_wall_layer_model_reduces_to_ergun_and_conserves_flow():
         return (-b + np.sqrt(b * b + 4 * a * grad)) / (2 * a)
 
     np.testing.assert_allclose((1 - f_w) * u_of(g, eps) + f_w * u_of(g, eps + 0.15), u0, rtol=1e-9)
+
+
+def test_kinematic_series_matches_an_independent_finite_difference_solve():
+    x = np.linspace(0.0, 0.6, 25)
+    for z, b, a in ((0.6, 0.015, 0.03), (1.4, 0.04, 0.05), (2.2, 0.03, 0.02)):
+        one = np.ones_like(x)
+        series = kinematic_shape(x, z * one, 0.6 * one, a * one, b * one)
+        np.testing.assert_allclose(series, kinematic_fd(x, z, 0.6, a, b), atol=2e-4)
+        # continuity: the width mean is the outlet flux over the width
+        xg = (np.arange(4000) + 0.5) * 0.6 / 4000
+        g1 = np.ones_like(xg)
+        assert np.mean(kinematic_shape(xg, z * g1, 0.6 * g1, a * g1, b * g1)) == pytest.approx(
+            1.0, abs=1e-6
+        )
+
+
+def test_wall_retardation_keeps_the_flux_in_closed_form(prof_control):
+    obs = observations(prof_control, "descent_profile").subset(np.arange(3))
+    t = ProfileTerms(
+        np.array([0.02, 0.03, 0.04]), np.ones(3), np.array([0.5, 0.3, 0.8]),
+        np.array([0.05, 0.07, 0.03]),
+    )  # fmt: skip
+    closed = _mean_retardation(obs, t)
+    xg = (np.arange(20000) + 0.5) * 0.6 / 20000
+    one = np.ones_like(xg)
+    for i in range(3):
+        s = kinematic_shape(
+            xg, one * obs.inputs["z"][i], one * 0.6, one * obs.inputs["outlet_half_width"][i],
+            one * t.diffusion_length[i],
+        )  # fmt: skip
+        g = 1.0 - t.wall_retardation[i] * np.exp(-(0.6 - xg) / t.wall_layer[i])
+        assert closed[i] == pytest.approx(np.mean(s * g), rel=1e-6)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -152,6 +198,12 @@ PRESSURE_CASES = [
     ("particle_wear",),
     ("wall_channelling", "size_distribution"),
 ]
+PROFILE_CASES = [
+    (),
+    ("wall_friction",),
+    ("size_distribution",),
+    ("wall_friction", "size_distribution"),
+]
 DISCHARGE_CASES = [
     (),
     ("gas_counterflow",),
@@ -191,6 +243,16 @@ def test_discharge_loop_finds_the_hidden_effect(hidden, tmp_path):
     if "gas_counterflow" in hidden:
         beta = result.parameters()["orifice_gradient_ratio"]
         assert beta[1] > 0.0  # an uncertainty is reported
+
+
+@pytest.mark.parametrize("hidden", PROFILE_CASES, ids=lambda h: "+".join(h) or "control")
+def test_profile_loop_finds_the_hidden_effect(hidden, tmp_path):
+    truth = write_profile_folder(tmp_path, hidden, seed=5)
+    data = load_measured(tmp_path)
+    assert not data.warnings()
+    result = run_measured(data, ["descent_profile"])["descent_profile"]
+    assert result.obs.n == truth.n_points and result.obs.residual == "linear"
+    _check_detection(result, hidden)
 
 
 # ---------------------------------------------------------------------------------------------

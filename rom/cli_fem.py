@@ -1,14 +1,13 @@
 """``shaftrom fem``: continuum solves of the demonstrator (solid descent and gas flow).
 
-The lead's ``rom.cli`` registers the :data:`fem` group. ``fem solve`` translates the case with
-:mod:`rom.fem_bridge`, runs :func:`fem_core.solve_solid` (and :func:`fem_core.solve_gas` when
-gas flows) and writes ``summary.json``, ``result.h5`` and ``solid.vtu`` into ``--out``.
+``rom.cli`` registers the :data:`fem` group. ``fem solve`` runs the case through
+:func:`rom.fem_run.run_fem` (solid descent, post-processing, and the gas solve when gas flows)
+and writes ``summary.json``, ``result.h5`` and ``solid.vtu`` into ``--out``.
 """
 
 from __future__ import annotations
 
 import json
-import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -19,10 +18,6 @@ from rom.case import Case, CaseError, ShaftGeometry
 
 #: Seconds per hour, for the gas flow given in m^3/h on the command line.
 SECONDS_PER_HOUR = 3600.0
-#: Spacing of the fixed x grid of the descent profiles (m), from the axis to the wall.
-PROFILE_SPACING_M = 0.025
-#: Speed below which material counts as stagnant, as a fraction of the mean surface descent.
-STAGNANT_FRACTION_OF_DESCENT = 0.01
 
 
 def _case(case_file: str | None, material: str | None, opening: float | None, gas: float | None):
@@ -69,67 +64,46 @@ def solve(
     out: str,
 ) -> None:
     """Solve the steady descent (and the gas flow) of a shaft case."""
-    from fem_core import GasNumerics, MeshOptions, SolidNumerics, solve_gas, solve_solid
-    from fem_core.post import (
-        VelocityEvaluator,
-        descent_profile,
-        export_vtu,
-        level_flux,
-        residence_times,
-        stagnant_fraction,
-    )
-    from rom.fem_bridge import fem_inputs
+    from fem_core import ConvergenceError
+    from fem_core.post import export_vtu
+    from rom.fem_run import run_fem
 
     if mesh_size is not None and not mesh_size > 0.0:
         raise click.BadParameter("must be positive", param_hint="--mesh-size")
     case = _case(case_file, material, opening, gas_m3_h)
     try:
-        inputs = fem_inputs(case)
+        run = run_fem(case, mesh_size_m=mesh_size)
     except ValueError as err:
         raise click.UsageError(str(err)) from err
-    t0 = time.perf_counter()
-    numerics = SolidNumerics() if mesh_size is None else SolidNumerics(mesh=MeshOptions(mesh_size))
-    solid = solve_solid(inputs.domain, inputs.solid, numerics)
-    ev = VelocityEvaluator(solid)
-    hw, q2d = inputs.half_width_m, inputs.solid.outlet_flux_m2_s
-    x_grid = np.round(np.arange(0.0, hw, PROFILE_SPACING_M), 9)  # exact decimal grid values
-    profiles, fluxes = {}, {}
-    for name, z in inputs.levels:
-        prof = descent_profile(ev, name, z, x_grid)
-        profiles[name] = {"z_m": z, "x_m": prof.x_m.tolist(), "v_m_s": _nan_none(prof.v_m_s)}
-        fluxes[name] = level_flux(ev, z, -hw, hw)
-    continuity = max(abs(f / q2d - 1.0) for f in fluxes.values()) if fluxes else 0.0
-    rtd = residence_times(solid, inputs.fill_height_m, -hw, hw)
-    descent = q2d / (2.0 * hw)
+    except ConvergenceError as err:
+        raise click.ClickException(f"the FEM did not converge: {err}") from err
+    solid, gas = run.solid, run.gas
+    profiles = {
+        name: {"z_m": z, "x_m": run.x_m.tolist(), "v_m_s": _nan_none(run.profiles_m_s[i])}
+        for i, (name, z) in enumerate(run.levels)
+    }
     summary = {
         "case": case.name,
         "case_hash": case.hash,
         "profiles": profiles,
-        "discharge_m3_s": inputs.discharge_m3_s,
-        "discharge_source": inputs.discharge_source,
-        "level_flux_m3_s": {k: v * inputs.depth_m for k, v in fluxes.items()},
-        "continuity_error": continuity,
-        "rtd_mean_s": rtd.mean_s,
-        "rtd_cv": rtd.cv,
-        "rtd_arrived_fraction": rtd.arrived_fraction,
-        "stagnant_fraction": stagnant_fraction(solid, STAGNANT_FRACTION_OF_DESCENT * descent),
+        "discharge_m3_s": run.discharge_m3_s,
+        "discharge_source": run.discharge_source,
+        "level_flux_m3_s": run.level_flux_m3_s,
+        "continuity_error": run.continuity_error,
+        "rtd_mean_s": run.rtd_mean_s,
+        "rtd_cv": run.rtd_cv,
+        "rtd_arrived_fraction": run.rtd_arrived_fraction,
+        "stagnant_fraction": run.stagnant_fraction,
         "iterations": solid.iterations,
         "dofs": int(solid.dofs),
         "solid_wall_s": solid.wall_s,
     }
-    gas = None
-    if case.operating.gas_flow_m3_s > 0.0:
-        if inputs.bed is None:
-            raise click.UsageError(f"material {case.material.name!r} has no porosity: no gas solve")
-        gas = solve_gas(
-            inputs.domain, inputs.bed, inputs.gas, inputs.gas_inflow_m2_s,
-            GasNumerics(mesh=numerics.mesh),
-        )  # fmt: skip
+    if gas is not None:
         # Taps on the axis at the evaluation levels; the bed surface is the 0 Pa reference.
-        summary["dp_Pa"] = gas.taps({name: (0.0, z) for name, z in inputs.levels})
+        summary["dp_Pa"] = run.tap_pressure_Pa
         summary["gas_dofs"] = int(gas.dofs)
         summary["gas_iterations"] = gas.iterations
-    summary["wall_s"] = time.perf_counter() - t0
+    summary["wall_s"] = run.wall_s
 
     folder = Path(out)
     folder.mkdir(parents=True, exist_ok=True)
@@ -140,7 +114,7 @@ def solve(
     export_vtu(solid, folder / "solid.vtu")
     click.echo(
         f"{case.name}: {solid.dofs} dofs, {solid.iterations} iterations, "
-        f"{summary['wall_s']:.1f} s, continuity {continuity:.2%}, wrote {folder}"
+        f"{summary['wall_s']:.1f} s, continuity {run.continuity_error:.2%}, wrote {folder}"
     )
 
 

@@ -134,7 +134,7 @@ def run_fem(case: Case, mesh_size_m: float | None = None, cache_dir: str | None 
         if inputs.bed is None:
             raise ValueError(f"material {case.material.name!r} has no porosity: no gas solve")
         gas = solve_gas(inputs.domain, inputs.bed, inputs.gas, inputs.gas_inflow_m2_s,
-                        GasNumerics(mesh=numerics.mesh))  # fmt: skip
+                        GasNumerics(mesh=numerics.mesh, cache_dir=cache_dir))  # fmt: skip
         # taps on the axis at the evaluation levels; the bed surface is the 0 Pa reference
         run.tap_pressure_Pa = gas.taps({name: (0.0, z) for name, z in inputs.levels})
         run.gas = gas

@@ -2,7 +2,9 @@
 
 ``run_measured(data)`` runs the loop for every quantity with rows in a measured-data folder:
 
-- :mod:`rom.loop.models`: observations and baseline models per quantity;
+- :mod:`rom.loop.models`: observations and baseline models per quantity (Ergun for the tube
+  pressure drop, Beverloo for the tube discharge);
+- :mod:`rom.loop.profiles`: the kinematic (Nedderman-Tuzun) baseline of descent profiles;
 - :mod:`rom.loop.effects`: the effects library (model extensions with a rationale, a reference
   and a category);
 - :mod:`rom.loop.engine`: calibrate, residual structure, trace, add, refit, held-out check;

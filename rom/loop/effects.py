@@ -4,8 +4,11 @@ An :class:`Effect` is one physical mechanism that the baseline of a quantity lac
 two parameters, a rationale and a reference, and a category from :data:`CATEGORIES`. It acts
 on the terms of a model (:mod:`rom.loop.models`): a modified diameter, porosity, Beverloo
 constant or a multiplier. At its parameters' ``initial`` values every effect is switched off,
-so the baseline is the effect's null model. An effect only exists for quantities where it is
-meaningful, and says when the data cannot identify it (``applicable``).
+so the baseline is the effect's null model. Parameters are bounded to the sign in which the
+mechanism acts (a wall layer is more open, wear shrinks particles, counterflow slows the
+discharge), so the loop cannot use an effect as a free correction in the opposite direction.
+An effect only exists for quantities where it is meaningful, and says when the data cannot
+identify it (``applicable``).
 """
 
 from __future__ import annotations
@@ -18,7 +21,8 @@ import numpy as np
 from rom.loop.models import BedTerms, Observations, OrificeTerms, Parameter, Terms
 from rom.loop.profiles import ProfileTerms
 
-#: Effect categories (issue 8).
+#: Effect categories (issue 8). ``front_back_friction`` (quasi-2D plates) has no effect yet: the
+#: kinematic profile baseline has no stress field for a plate-friction law to act on.
 CATEGORIES = (
     "wall_channelling",
     "size_distribution",

@@ -135,7 +135,9 @@ def _pct(x: float) -> str:
 
 
 def _g(x: float) -> str:
-    return "n/a" if not math.isfinite(x) else f"{x:.4g}"
+    if not math.isfinite(x):
+        return "n/a"
+    return "0" if abs(x) < 1e-12 else f"{x:.4g}"
 
 
 def _table(headers: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:

@@ -223,7 +223,11 @@ def fit(
             fun, x0, bounds=(lower, upper), method="trf", x_scale="jac", xtol=1e-12,
             ftol=1e-12, gtol=1e-12, max_nfev=400,
         )  # fmt: skip
-        theta, success = res.x, bool(res.success)
+        # the optimiser keeps iterates strictly inside the bounds: snap those at a bound onto it
+        span = upper - lower
+        theta = np.where(np.abs(res.x - lower) <= 1e-9 * span, lower, res.x)
+        theta = np.where(np.abs(upper - theta) <= 1e-9 * span, upper, theta)
+        success = bool(res.success)
     else:
         theta, success = x0, True
     z = fun(theta)

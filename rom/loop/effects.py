@@ -19,10 +19,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from rom.loop.models import BedTerms, Observations, OrificeTerms, Parameter, Terms
-from rom.loop.profiles import ProfileTerms
+from rom.loop.profiles import JANSSEN_LENGTH_M, ProfileTerms
 
-#: Effect categories (issue 8). ``front_back_friction`` (quasi-2D plates) has no effect yet: the
-#: kinematic profile baseline has no stress field for a plate-friction law to act on.
+#: Effect categories (issue 8).
 CATEGORIES = (
     "wall_channelling",
     "size_distribution",
@@ -268,6 +267,27 @@ def apply_wall_retardation(terms: Terms, obs: Observations, phi: np.ndarray) -> 
     )
 
 
+def apply_plate_friction(terms: Terms, obs: Observations, phi: np.ndarray) -> Terms:
+    """Front/back plate friction: the layer seen at the plate lags, more so deeper in the bed.
+
+    ``v_plate = v (1 - c (1 - exp(-depth / L)))`` with ``L = D_h / (4 mu_w K)`` the Janssen
+    length (Janssen, Z. Ver. Dtsch. Ing. 39 (1895) 1045; Nedderman 1992, ch. 3). Rationale: the
+    quasi-2D rig is 0.3 m deep and its profiles are filmed through the front plate; Coulomb
+    friction on the plates, proportional to the plate normal stress, which grows with depth
+    below the surface towards its Janssen limit, slows the particles that the camera sees
+    relative to the depth mean (FEM_NOTES pitfall 5; the depth-averaged friction term
+    ``-2 mu_w p u / (W |u|)`` of quasi-2D continuum models). The depth-mean flux is unchanged.
+
+    Parameters
+    ----------
+    phi : numpy.ndarray, shape (1,)
+        ``c``, fraction of the velocity lost at the plate at the Janssen limit stress [-].
+    """
+    assert isinstance(terms, ProfileTerms)
+    stress = 1.0 - np.exp(-obs.inputs["depth"] / JANSSEN_LENGTH_M)
+    return replace(terms, plate_factor=terms.plate_factor * (1.0 - float(phi[0]) * stress))
+
+
 def apply_sauter_diffusion(terms: Terms, obs: Observations, phi: np.ndarray) -> Terms:
     """Size distribution: the diffusion length follows the Sauter diameter, ``B (d32/d50)^a``.
 
@@ -356,6 +376,11 @@ def library() -> tuple[Effect, ...]:
             "rough_wall_retardation", "wall_friction", "descent_profile",
             (Parameter("wall_velocity_loss", 0.0, 0.0, 0.95),),
             apply_wall_retardation, "wall_distance_over_d",
+        ),
+        _effect(
+            "plate_friction_lag", "front_back_friction", "descent_profile",
+            (Parameter("plate_velocity_loss", 0.0, 0.0, 0.9),),
+            apply_plate_friction, "level_height_m",
         ),
         _effect(
             "sauter_diffusion_length", "size_distribution", "descent_profile",

@@ -86,12 +86,15 @@ class ProfileTerms:
         Fraction ``f`` by which the velocity at the side wall is slowed [-] (0: none).
     wall_layer : numpy.ndarray
         Decay length of the retardation away from the wall [m].
+    plate_factor : numpy.ndarray
+        Ratio of the velocity seen at the front plate to the depth mean [-] (1: none).
     """
 
     diffusion_length: np.ndarray
     mean_velocity: np.ndarray
     wall_retardation: np.ndarray
     wall_layer: np.ndarray
+    plate_factor: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -125,6 +128,7 @@ class ProfileModel:
             mean_velocity=np.asarray(theta[1:], dtype=float)[inverse],
             wall_retardation=np.zeros(obs.n),
             wall_layer=np.ones(obs.n),
+            plate_factor=np.ones(obs.n),
         )
 
     def evaluate(self, obs: Observations, terms: Terms) -> np.ndarray:
@@ -135,7 +139,7 @@ class ProfileModel:
         shape = kinematic_shape(x, z, w, a, terms.diffusion_length)
         if np.any(terms.wall_retardation != 0.0):
             shape = shape * _retardation(x, w, terms) / _mean_retardation(obs, terms)
-        return terms.mean_velocity * shape
+        return terms.mean_velocity * shape * terms.plate_factor
 
 
 def _cases(obs: Observations) -> tuple[np.ndarray, np.ndarray]:
@@ -176,6 +180,12 @@ def _modes(z: np.ndarray, half_width: np.ndarray, diffusion_length: np.ndarray) 
     return int(min(N_MODES, math.ceil(k_max * float(np.max(half_width)) / math.pi) + 1))
 
 
+#: Janssen length of the plate normal stress, ``D_h / (4 mu_w K)`` [m]: hydraulic diameter
+#: 0.48 m of the 1.2 m x 0.3 m section, wall friction 0.3 and K = 0.4 (FEM_NOTES, pitfall 5;
+#: assumed values, the same for every material).
+JANSSEN_LENGTH_M = 0.48 / (4.0 * 0.3 * 0.4)
+
+
 def profile_observations(data: MeasuredData, half_width_m: float | None = None) -> Observations:
     """Observations of descent_profile.csv, joined with the materials.
 
@@ -199,14 +209,20 @@ def profile_observations(data: MeasuredData, half_width_m: float | None = None) 
     if not rows:
         raise LoopError(f"{data.folder}: no usable rows in descent_profile.csv")
     notes = []
-    if half_width_m is None:
-        from rom.defaults import demonstrator_case
+    from rom.defaults import demonstrator_case
 
-        half_width_m = 0.5 * demonstrator_case().geometry.width_m
+    geometry = demonstrator_case().geometry
+    fill_height = geometry.fill_height_m
+    if half_width_m is None:
+        half_width_m = 0.5 * geometry.width_m
         notes.append(
             f"shaft width not in descent_profile.csv: half-width {half_width_m:g} m of the "
             "demonstrator case used; kinematic baseline without hopper and internals"
         )
+    notes.append(
+        f"fill height not in descent_profile.csv: {fill_height:g} m of the demonstrator case "
+        "used for the depth below the surface (plate-friction effect)"
+    )
     d50 = np.array([data.materials[p.material].d50_m for p in rows])
     d32 = np.array([data.materials[p.material].sauter_diameter_m for p in rows])
     x = np.array([p.x_m for p in rows])
@@ -219,6 +235,7 @@ def profile_observations(data: MeasuredData, half_width_m: float | None = None) 
         "outlet_half_width": np.array([0.5 * p.slide_opening_m for p in rows]),
         "d50": d50,
         "d32": d32,
+        "depth": np.clip(fill_height - np.array([p.level_height_m for p in rows]), 0.0, None),
         "trial_index": np.array(
             [math.nan if p.trial_index is None else float(p.trial_index) for p in rows]
         ),

@@ -404,11 +404,15 @@ __all__ = [
 # Descent profiles
 # --------------------------------------------------------------------------------------------
 
-PROFILE_EFFECTS = ("wall_friction", "size_distribution")
+PROFILE_EFFECTS = ("wall_friction", "size_distribution", "front_back_friction")
 #: True diffusion length over the diameter that sets it [-] (Nedderman & Tuzun: B = 2-3 d).
 TRUE_DIFFUSION_RATIO = 2.5
 #: True wall retardation: velocity lost at the wall [-] over a linear layer of this many d50.
 TRUE_WALL_LOSS, TRUE_WALL_LAYER = 0.5, 6.0
+#: True plate lag at the limit stress [-], fill height [m] and Janssen constants of the plate
+#: stress (a slice balance with K = 0.5, mu_w = 0.25 over the 0.48 m hydraulic diameter).
+TRUE_PLATE_LOSS, FILL_HEIGHT_M = 0.35, 2.3
+TRUE_JANSSEN_LENGTH_M = 0.48 / (4.0 * 0.25 * 0.5)
 
 
 def kinematic_fd(
@@ -487,7 +491,8 @@ def write_profile_folder(
         Created if missing.
     effects : tuple of str
         Any of :data:`PROFILE_EFFECTS`: ``wall_friction`` (a linear retardation layer of
-        :data:`TRUE_WALL_LAYER` d50, flux kept), ``size_distribution`` (B from d32, not d50).
+        :data:`TRUE_WALL_LAYER` d50, flux kept), ``size_distribution`` (B from d32, not d50),
+        ``front_back_friction`` (the plate layer lags by a Janssen-stress fraction).
     seed : int
         Seed of materials, velocities and noise.
     n_materials : int
@@ -532,6 +537,10 @@ def write_profile_folder(
                         )
 
                     shape = shape * slow(x) / float(np.mean(shape_g * slow(grid)))
+                if "front_back_friction" in effects:
+                    depth = max(FILL_HEIGHT_M - level, 0.0)
+                    stress = 1.0 - math.exp(-depth / TRUE_JANSSEN_LENGTH_M)
+                    shape = shape * (1.0 - TRUE_PLATE_LOSS * stress)
                 for xi, s in zip(x, shape, strict=True):
                     v = mean_v * s + noise * mean_v * rng.standard_normal()
                     rows.append(

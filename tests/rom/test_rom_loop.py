@@ -63,7 +63,7 @@ def test_every_effect_has_category_parameters_rationale_and_reference():
     effects = library()
     assert {e.category for e in effects} >= {
         "wall_channelling", "size_distribution", "particle_shape", "gas_counterflow",
-        "particle_wear", "wall_friction",
+        "particle_wear", "wall_friction", "front_back_friction",
     }  # fmt: skip
     for e in effects:
         assert e.category in CATEGORIES
@@ -136,7 +136,7 @@ def test_wall_retardation_keeps_the_flux_in_closed_form(prof_control):
     obs = observations(prof_control, "descent_profile").subset(np.arange(3))
     t = ProfileTerms(
         np.array([0.02, 0.03, 0.04]), np.ones(3), np.array([0.5, 0.3, 0.8]),
-        np.array([0.05, 0.07, 0.03]),
+        np.array([0.05, 0.07, 0.03]), np.ones(3),
     )  # fmt: skip
     closed = _mean_retardation(obs, t)
     xg = (np.arange(20000) + 0.5) * 0.6 / 20000
@@ -202,6 +202,7 @@ PROFILE_CASES = [
     (),
     ("wall_friction",),
     ("size_distribution",),
+    ("front_back_friction",),
     ("wall_friction", "size_distribution"),
 ]
 DISCHARGE_CASES = [

@@ -92,22 +92,26 @@ def main(argv=None) -> int:
     runs = []
     for r in range(a.repeat):  # interleave codes and thread counts: host drift hits all alike
         for t in a.threads:
+            load0 = os.getloadavg()[0]
             res = phase_b(path, t, a.steps)
             res["code"] = "dem_core"
+            res["loadavg_1min"] = (load0, os.getloadavg()[0])
             runs.append(res)
             print(
                 f"run {r} dem_core threads {t}: {res['particle_steps_per_s'] / 1e6:.3f} M"
                 f" particle-steps/s ({res['wall_s']:.2f} s), Z_pp {res['mean_contacts']:.4f},"
                 f" discharged {res['discharged_particles']} ({res['discharged_kg']:.5f} kg),"
-                f" rebuilds {res['rebuilds']}",
+                f" rebuilds {res['rebuilds']}, load {load0:.1f}",
                 flush=True,
             )
             if a.lammps:
+                load0 = os.getloadavg()[0]
                 lm = lammps_phase_b(a.n, t, a.steps)
+                lm["loadavg_1min"] = (load0, os.getloadavg()[0])
                 runs.append(lm)
                 print(
                     f"run {r} lammps ranks {t}: {lm['particle_steps_per_s'] / 1e6:.3f} M"
-                    f" particle-steps/s; {lm['loop']}; {' '.join(lm['end_b'])}",
+                    f" particle-steps/s; {lm['loop']}; {' '.join(lm['end_b'])}; load {load0:.1f}",
                     flush=True,
                 )
     codes = ["dem_core"] + (["lammps"] if a.lammps else [])

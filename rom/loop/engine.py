@@ -2,8 +2,9 @@
 
 For one quantity (:mod:`rom.loop.models`) and its candidate effects (:mod:`rom.loop.effects`):
 
-1. **calibrate** the baseline: least squares on the log residual ``ln(pred / meas)``, weighted
-   by the relative measurement noise where the file gives it (:func:`fit`);
+1. **calibrate** the baseline: least squares on the log residual ``ln(pred / meas)`` (or on
+   ``pred - meas`` for velocity profiles), weighted by the measurement noise where the file
+   gives it (:func:`fit`);
 2. **residual structure**: per-point misfit, its correlation and partial correlation with the
    quantity's descriptors and binned partial dependence (:func:`residual_structure`);
 3. **trace**: each applicable effect is ranked by the share of the current residual that its
@@ -12,7 +13,7 @@ For one quantity (:mod:`rom.loop.models`) and its candidate effects (:mod:`rom.l
 4. **add and refit**: the effects are refitted together with everything already free, in rank
    order; the first that passes all checks of :func:`accept` is added, and the round repeats
    until none pays. The checks: the held-out error (leave-one-out, or condition-grouped k-fold
-   stratified by material for larger sets; never the fitted points) falls by at least
+   stratified by material or case for larger sets; never the fitted points) falls by at least
    ``min_cv_gain``; the per-point fall of the held-out squared error is significant
    (paired z >= ``min_paired_z``); where the noise is known, the held-out misfit of the
    current model is beyond what the noise explains (chi-square, ``noise_p``); and AICc falls

@@ -223,6 +223,7 @@ class OrificeTerms:
     factor: np.ndarray
 
 
+#: Terms of the closed forms; descent profiles use :class:`rom.loop.profiles.ProfileTerms`.
 Terms = BedTerms | OrificeTerms
 
 

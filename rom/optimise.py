@@ -311,8 +311,9 @@ def _best_feasible(study, goal: Goal, n_verify: int) -> list:  # type: ignore[no
 
 
 def _spread(trials: list, n: int) -> list:  # type: ignore[type-arg]
-    """Up to n Pareto trials spread along the first objective."""
-    trials = sorted(trials, key=lambda t: t.values[0])
+    """Up to n Pareto trials spread along the first objective (repeated parameters once)."""
+    unique = {tuple(sorted(t.params.items())): t for t in trials}
+    trials = sorted(unique.values(), key=lambda t: t.values[0])
     if len(trials) <= n:
         return trials
     idx = np.unique(np.linspace(0, len(trials) - 1, n).round().astype(int))

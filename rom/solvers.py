@@ -238,6 +238,50 @@ class FemSolver:
         return SolveOutput(vals, prov)
 
 
+class DemTubeSolver:
+    """The DEM discharge of the 300 mm tube rig (:func:`rom.dem_bridge.tube_discharge`).
+
+    Tube cases; the orifice is the slide opening. Outputs: mass flow and the simulated time it
+    was averaged over. Numerics: ``fill_height_m`` (lattice height), ``transient_s`` and
+    ``measure_s`` (start-up skipped and averaging window after opening the gate). The sample
+    seed sets sizes, jitter and initial velocities. A high-fidelity, slow solver: the small
+    spec ``datasets/specs/dem_tube_small.toml`` is its multi-fidelity companion of the
+    closed-form Beverloo sweep.
+    """
+
+    name = "dem_tube"
+    _allowed: dict[str, type] = {"fill_height_m": float, "transient_s": float, "measure_s": float}
+
+    def check_numerics(self, numerics: dict[str, object]) -> None:
+        _check_keys(self.name, numerics, self._allowed)
+        for k, v in numerics.items():
+            if isinstance(v, float) and not v > 0.0:
+                raise ValueError(f"dem_tube: numerics.{k} = {v} must be > 0")
+
+    def outputs(self, case: Case, numerics: dict[str, object]) -> tuple[OutputSpec, ...]:
+        if isinstance(case.geometry, ShaftGeometry):
+            raise CaseError("the dem_tube solver needs a tube case")
+        return (
+            OutputSpec("mass_flow_kg_s", (), "kg/s", "DEM discharge through the orifice"),
+            OutputSpec("averaged_over_s", (), "s", "simulated time of the mass-flow fit"),
+        )
+
+    def grids(self, case: Case, numerics: dict[str, object]) -> dict[str, np.ndarray]:
+        return {}
+
+    def solve(self, case: Case, numerics: dict[str, object], seed: int) -> SolveOutput:
+        from rom.dem_bridge import tube_discharge
+
+        kw = {k: float(v) for k, v in numerics.items()}  # type: ignore[arg-type]
+        res = tube_discharge(case, seed=seed % 2**31, **kw)  # type: ignore[arg-type]
+        return SolveOutput(
+            {"mass_flow_kg_s": np.asarray(res.mass_flow_kg_s),
+             "averaged_over_s": np.asarray(res.averaged_over_s)},
+            {"n_particles": str(res.n_particles), "bed_height_m": str(res.bed_height_m),
+             "settle_time_s": str(res.settle_time_s)},
+        )  # fmt: skip
+
+
 def _mesh_hash(solid: object) -> str:
     """SHA-256 of the mesh points and triangles actually used."""
     import hashlib
@@ -255,6 +299,7 @@ SOLVERS: dict[str, Solver] = {
     "closed_form": ClosedFormSolver(),
     "kinematic": KinematicSolver(),
     "fem": FemSolver(),
+    "dem_tube": DemTubeSolver(),
 }
 
 

@@ -1,0 +1,44 @@
+"""The DEM tube discharge as a dataset solver (slow: a real discharge per sample)."""
+
+from __future__ import annotations
+
+import pytest
+
+from rom import jobs
+from rom.store import OK
+from rom.sweep import parse_spec
+
+SPEC = """
+name = "dem_tiny"
+solver = "dem_tube"
+case = "tube"
+material = "wood_12"
+samples = 2
+seed = 3
+sampler = "lhs"
+[parameters.slide_opening_m]
+range = [0.09, 0.11]
+[numerics]
+fill_height_m = 0.3
+transient_s = 0.2
+measure_s = 0.4
+"""
+
+
+def test_dem_spec_is_validated():
+    from rom.sweep import SpecError
+
+    with pytest.raises(SpecError, match="unknown numerics key 'steps'"):
+        parse_spec(SPEC + "steps = 3.0\n")
+
+
+@pytest.mark.slow
+def test_dem_tube_sweep(tmp_path):
+    ds = jobs.generate(
+        parse_spec(SPEC), tmp_path / "dem.h5", workers=0, progress=False, log=lambda m: None
+    )
+    assert (ds.status == OK).all(), ds.error
+    q = ds.outputs["mass_flow_kg_s"]
+    # larger orifice, larger flow; both of the order of the measured 0.66-1.49 kg/s
+    order = ds.inputs["slide_opening_m"].argsort()
+    assert q[order][1] > q[order][0] > 0.2

@@ -236,18 +236,34 @@ class OutputCodec:
             return (z @ self.basis.T - self.coef_mean) / self.coef_scale  # type: ignore[operator,union-attr]
         return z
 
-    def decode(self, t: np.ndarray) -> np.ndarray:
-        """Network targets (n, k) -> values (n, *shape), NaN at masked points."""
+    def decode_finite(self, t: np.ndarray) -> np.ndarray:
+        """Network targets (n, k) -> values at the unmasked points only, (n, mask.sum())."""
         if self.design == "pod":
             z = (t * self.coef_scale + self.coef_mean) @ self.basis  # type: ignore[operator]
         else:
             z = t
         z = z * self.scale + self.mean
+        return np.exp(z) if self.log else z
+
+    def affine(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(W, b)`` with values = targets @ W + b at the unmasked points (linear codecs)."""
         if self.log:
-            z = np.exp(z)
-        out = np.full((len(t), self.mask.size), np.nan)
+            raise SurrogateError(f"output {self.name} is log-scaled: its decoding is not affine")
+        if self.design == "pod":
+            w = (self.coef_scale[:, None] * self.basis) * self.scale[None, :]  # type: ignore[index,operator]
+            b = (self.coef_mean @ self.basis) * self.scale + self.mean  # type: ignore[operator]
+            return w, b
+        return np.diag(self.scale), self.mean
+
+    def place(self, z: np.ndarray) -> np.ndarray:
+        """Values at the unmasked points (n, mask.sum()) -> (n, *shape), NaN elsewhere."""
+        out = np.full((len(z), self.mask.size), np.nan)
         out[:, self.mask] = z
-        return out.reshape(len(t), *self.shape)
+        return out.reshape(len(z), *self.shape)
+
+    def decode(self, t: np.ndarray) -> np.ndarray:
+        """Network targets (n, k) -> values (n, *shape), NaN at masked points."""
+        return self.place(self.decode_finite(t))
 
     def arrays(self) -> dict[str, torch.Tensor]:
         d = {"mask": self.mask, "mean": self.mean, "scale": self.scale}
@@ -432,12 +448,38 @@ class Surrogate:
 
     @staticmethod
     def _member_values(head: _Head, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        t = _predict_nets(head.nets, x)
-        vals = np.stack([head.codec.decode(tm) for tm in t])  # (members, n, *shape)
-        spread = vals.std(axis=0, ddof=1)
+        """Ensemble mean and spread (ddof 1) of one output for encoded features ``x``.
+
+        A linear decoding (POD or direct without log) is folded into one affine map applied
+        to the network outputs in torch, so a batch of 1e5 profiles costs a few matrix
+        products; log-scaled scalars are decoded member by member.
+        """
+        codec = head.codec
+        with torch.no_grad():
+            xt = _f32(x)
+            outs = [net(xt) for net in head.nets]
+            if codec.log:
+                vals = [torch.as_tensor(codec.decode_finite(o.double().numpy())) for o in outs]
+            else:
+                w, b = codec.affine()
+                wt = torch.as_tensor(w, dtype=torch.float32)
+                bt = torch.as_tensor(b, dtype=torch.float32)
+                vals = [torch.addmm(bt, o, wt) for o in outs]
+            # two passes over contiguous member arrays (a reduction over a stacked leading
+            # axis is an order of magnitude slower in torch on the CPU)
+            mean_t = vals[0].clone()
+            for v in vals[1:]:
+                mean_t += v
+            mean_t /= len(vals)
+            var_t = torch.zeros_like(mean_t)
+            for v in vals:
+                var_t += (v - mean_t) ** 2
+            var_t /= len(vals) - 1
+            mean = mean_t.double().numpy()
+            spread = var_t.sqrt().double().numpy()
         # floor the spread so that a unanimous ensemble still gets a finite-width interval
-        floor = 1e-6 * np.nanmax(np.abs(vals)) if np.isfinite(vals).any() else 1e-12
-        return vals.mean(axis=0), np.maximum(spread, floor)
+        floor = 1e-6 * float(np.max(np.abs(mean))) if mean.size else 1e-12
+        return codec.place(mean), codec.place(np.maximum(spread, floor))
 
     # -- persistence ----------------------------------------------------------------------
     def save(self, folder: str | Path) -> Path:

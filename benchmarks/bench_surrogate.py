@@ -34,7 +34,7 @@ from rom.check import evaluate
 from rom.jobs import generate
 from rom.provenance import REPO_ROOT, git_commit
 from rom.store import OK
-from rom.surrogate import TrainConfig, dataset_inputs, train
+from rom.surrogate import Surrogate, TrainConfig, dataset_inputs, train
 from rom.sweep import Parameter, load_spec
 
 SPEC = REPO_ROOT / "datasets" / "specs" / "default_fem.toml"
@@ -101,16 +101,30 @@ def main() -> None:
     rows = np.flatnonzero(test_ds.status == OK)
     x = dataset_inputs(test_ds, rows)
     big = {k: np.resize(v, 100_000) for k, v in x.items()}
-    model.predict(big, warn=False)  # warm-up
-    t0 = time.perf_counter()
-    model.predict(big, warn=False)
-    t_batch = time.perf_counter() - t0
+    t_batch = _best_of(3, lambda: model.predict(big, warn=False))
+    profiles_only = Surrogate(
+        model.space, {"profiles_m_s": model.heads["profiles_m_s"]}, model.meta
+    )
+    res["profile_evals_per_s"] = 100_000 / _best_of(
+        3, lambda: profiles_only.predict(big, warn=False)
+    )
     fem_s = float(np.median(test_ds.wall_s[rows]))
     res["evals_per_s"] = 100_000 / t_batch
     res["speedup_vs_fem"] = fem_s / (t_batch / 100_000)
     res["fem_s_per_solve"] = fem_s
     print(json.dumps(res, indent=1, default=float))
     _append(res)
+
+
+def _best_of(k: int, fn) -> float:  # type: ignore[no-untyped-def]
+    """Best wall time of k calls after one warm-up call [s]."""
+    fn()
+    best = float("inf")
+    for _ in range(k):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
 
 
 def _append(res: dict[str, object]) -> None:
@@ -138,8 +152,9 @@ def _append(res: dict[str, object]) -> None:
     for c in res["learning_curve"]:  # type: ignore[union-attr]
         lines.append(f"| {c['n_train_total']} | {c['n_fit']} | {c['profiles_median_rel_l2']:.2%} | "
                      f"{c['profiles_p95_rel_l2']:.2%} | {c['dp_median_rel_l2']:.2%} |")  # fmt: skip
-    lines += ["", f"Speed: {res['evals_per_s']:.3g} batched profile evaluations per second "
-              f"(1e5 points, 5-member ensemble, all outputs); FEM solve {res['fem_s_per_solve']:.3g} s "
+    lines += ["", f"Speed: {res['profile_evals_per_s']:.3g} batched profile evaluations per second "
+              f"(1e5 points, best of 3, 5-member ensemble, mean, spread and interval; {res['evals_per_s']:.3g}/s "
+              f"with all five outputs); FEM solve {res['fem_s_per_solve']:.3g} s "
               f"median; speed-up per evaluation {res['speedup_vs_fem']:.3g}x. Training "
               f"{res['train_s']:.0f} s."]  # fmt: skip
     if "dataset_throughput" in res:

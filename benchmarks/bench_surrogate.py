@@ -41,9 +41,11 @@ SPEC = REPO_ROOT / "datasets" / "specs" / "default_fem.toml"
 OUTPUTS = ("profiles_m_s", "discharge_m3_s", "dp_total_Pa", "rtd_mean_s", "rtd_cv")
 
 
-def throughput(work: Path) -> dict[str, float]:
+def throughput(work: Path, samples: int | None) -> dict[str, float]:
+    """Samples per minute of the default FEM spec (or its first ``samples``) on 1 and 2 workers."""
     spec = load_spec(SPEC)
-    small = replace(spec, name="bench_throughput", samples=16, sampler="lhs", seed=99)
+    n = spec.samples if samples is None else samples
+    small = replace(spec, name="bench_throughput", samples=n, sampler="lhs", seed=99)
     out = {}
     for workers in (1, 2):
         path = work / f"throughput_{workers}.h5"
@@ -53,6 +55,7 @@ def throughput(work: Path) -> dict[str, float]:
         wall = time.perf_counter() - t0
         out[f"samples_per_min_{workers}w"] = 60.0 * int((ds.status == OK).sum()) / wall
     out["ratio_2w_1w"] = out["samples_per_min_2w"] / out["samples_per_min_1w"]
+    out["samples"] = n
     return out
 
 
@@ -67,13 +70,23 @@ def main() -> None:
     ap.add_argument("--work", default=str(REPO_ROOT / "benchmarks" / "_work" / "surrogate"))
     ap.add_argument("--test-n", type=int, default=32)
     ap.add_argument("--skip-workers", action="store_true")
+    ap.add_argument("--throughput-only", action="store_true")
+    ap.add_argument(
+        "--throughput-samples",
+        type=int,
+        default=None,
+        help="samples of the throughput stage (default: the whole default spec)",
+    )
     args = ap.parse_args()
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
     res: dict[str, object] = {}
     if not args.skip_workers:
-        res["dataset_throughput"] = throughput(work)
+        res["dataset_throughput"] = throughput(work, args.throughput_samples)
         print(res["dataset_throughput"])
+        if args.throughput_only:
+            _append_throughput(res["dataset_throughput"])  # type: ignore[arg-type]
+            return
     train_ds = generate(load_spec(SPEC), work / "default_fem.h5", workers=2, log=print)
     test_ds = generate(held_out_spec(args.test_n), work / "held_out.h5", workers=2, log=print)
     t0 = time.perf_counter()
@@ -114,6 +127,22 @@ def main() -> None:
     res["fem_s_per_solve"] = fem_s
     print(json.dumps(res, indent=1, default=float))
     _append(res)
+
+
+def _append_throughput(t: dict[str, float]) -> None:
+    lines = [
+        "",
+        f"## Dataset throughput, 1 vs 2 local Dask workers ({dt.date.today()}, {platform.node()}, "
+        f"{os.cpu_count()} cores, git {git_commit()[:12]})",
+        "",
+        "Command: `.venv/bin/python benchmarks/bench_surrogate.py --throughput-only`: "
+        f"{int(t['samples'])} samples of the default FEM spec, fresh files, 1 then 2 workers.",
+        "",
+        f"1 worker {t['samples_per_min_1w']:.3g} samples/min, 2 workers "
+        f"{t['samples_per_min_2w']:.3g} samples/min: ratio {t['ratio_2w_1w']:.2f}.",
+    ]
+    with (REPO_ROOT / "BENCHMARKS.md").open("a", encoding="utf-8") as fh:
+        fh.write("\n".join(lines) + "\n")
 
 
 def _best_of(k: int, fn) -> float:  # type: ignore[no-untyped-def]
@@ -159,7 +188,7 @@ def _append(res: dict[str, object]) -> None:
               f"{res['train_s']:.0f} s."]  # fmt: skip
     if "dataset_throughput" in res:
         t = res["dataset_throughput"]
-        lines += ["", f"Dataset throughput (16 default-FEM samples): 1 worker "
+        lines += ["", f"Dataset throughput ({t['samples']} default-FEM samples): 1 worker "
                   f"{t['samples_per_min_1w']:.3g} samples/min, 2 workers {t['samples_per_min_2w']:.3g} "
                   f"samples/min, ratio {t['ratio_2w_1w']:.2f}."]  # type: ignore[index]  # fmt: skip
     with (REPO_ROOT / "BENCHMARKS.md").open("a", encoding="utf-8") as fh:

@@ -21,22 +21,21 @@ tests.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from rom.case import Case, ShaftGeometry
 
 #: Kinematic diffusion length in particle diameters (Nedderman 1992: B of 2-3 d).
 DEFAULT_B_OVER_D = 2.5
-#: Terms of the cosine series; the tail is below 1e-12 of q/W for z >= 2 d.
-N_TERMS = 400
 
 
 def descent_velocity(
     x: np.ndarray, z: float, *, width: float, slot: float, q: float, b_diff: float
 ) -> np.ndarray:
     """Downward velocity [m/s] at positions ``x`` [m] (|x| <= W/2) and height ``z`` [m].
+
+    The series is :func:`rom.loop.profiles.kinematic_shape` (one implementation of the
+    kinematic solution serves the loop and the solver) times the mean descent ``q / W``.
 
     Parameters
     ----------
@@ -53,15 +52,16 @@ def descent_velocity(
     b_diff : float
         Kinematic constant B [m].
     """
+    from rom.loop.profiles import kinematic_shape
+
     if z <= 0.0 or b_diff <= 0.0 or not 0.0 < slot <= width:
         raise ValueError(
             f"need z > 0, B > 0 and 0 < b <= W; got z={z}, B={b_diff}, b={slot}, W={width}"
         )
-    n = np.arange(1, N_TERMS + 1)
-    k = 2.0 * math.pi * n / width
-    amp = (2.0 * q / slot) * np.sin(n * math.pi * slot / width) / (n * math.pi)
-    decay = np.exp(-b_diff * k**2 * z)
-    return q / width + np.cos(np.outer(np.asarray(x, dtype=float), k)) @ (amp * decay)
+    xs = np.abs(np.asarray(x, dtype=float))
+    ones = np.ones_like(xs)
+    shape = kinematic_shape(xs, z * ones, 0.5 * width * ones, 0.5 * slot * ones, b_diff * ones)
+    return (q / width) * shape
 
 
 def shaft_profiles(

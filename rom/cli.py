@@ -16,7 +16,7 @@ from rom import __version__
 from rom.case import Case, CaseError
 from rom.codec import CaseFormatError
 from rom.errors import OptimiseError, SurrogateError
-from rom.measured import MeasuredData, MeasuredDataError, load_measured
+from rom.measured import MeasuredDataError, load_measured
 from rom.report import (
     baseline_table,
     case_summary,
@@ -37,10 +37,6 @@ def _load_case(file: str | None) -> Case:
     from rom.defaults import demonstrator_case
 
     return demonstrator_case() if file is None else Case.load(file)
-
-
-def _measured(folder: str) -> MeasuredData:
-    return load_measured(folder)
 
 
 def _write_json(path: str, payload: object) -> None:
@@ -83,7 +79,7 @@ def measured() -> None:
 @click.option("--json", "json_file", type=click.Path(dir_okay=False), help="Write findings.")
 def measured_check(folder: str, json_file: str | None) -> None:
     """Read FOLDER and report what was read and any data-quality findings."""
-    data = _measured(folder)
+    data = load_measured(folder)
     click.echo(files_table(data))
     click.echo("")
     click.echo(findings_table(data))
@@ -109,7 +105,7 @@ def correlations(folder: str, json_file: str | None) -> None:
     """Closed-form predictions (Ergun, Eisfeld-Schnitzlein, Di Felice, Beverloo) vs FOLDER."""
     from rom.baselines import compare_closed_form
 
-    data = _measured(folder)
+    data = load_measured(folder)
     report = compare_closed_form(data)
     click.echo(baseline_table(report))
     if json_file:

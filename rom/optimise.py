@@ -136,8 +136,10 @@ class _Problem:
         sp = model.space
         if sp.categorical:
             cats = ", ".join(n for n, _ in sp.categorical)
-            if not all(n in dict(goal.fixed) for n, _ in sp.categorical):
-                raise OptimiseError(f"categorical inputs ({cats}) cannot be optimised: fix them")
+            raise OptimiseError(
+                f"the model has categorical inputs ({cats}); optimisation searches numeric "
+                f"inputs only: train a model per material"
+            )
         bounds = dict(zip(sp.numeric, zip(sp.low, sp.high, strict=True), strict=True))
         vary = goal.vary or tuple(n for n in sp.numeric if n not in dict(goal.fixed))
         for n in (*vary, *dict(goal.fixed)):
@@ -166,11 +168,7 @@ class _Problem:
         return names.index(self.goal.level)
 
     def inputs(self, params: dict[str, float]) -> dict[str, np.ndarray]:
-        d = {n: np.array([v]) for n, v in {**self.fixed, **params}.items()}
-        for n, v in self.goal.fixed:
-            if n in dict(self.model.space.categorical):
-                d[n] = np.array([v], dtype=object)
-        return d
+        return {n: np.array([v]) for n, v in {**self.fixed, **params}.items()}
 
     def evaluate(self, params: dict[str, float]) -> tuple[np.ndarray, np.ndarray, float | None]:
         """Objectives (k,), their interval (k, 2), pressure drop (if constrained)."""

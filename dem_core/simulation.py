@@ -24,7 +24,7 @@ _STATE = (
     "x", "v", "w", "force", "torque", "radius", "mass", "inv_mass", "inertia", "inv_inertia",
     "alive", "xref", "row", "nbr", "hist", "wmask", "whist", "wall_kind", "wall_f", "wall_law",
     "wall_on", "wall_off", "wall_active", "pp_law", "gravity", "box_lo", "box_hi", "counters",
-    "pbox",
+    "pbox", "fext",
 )  # fmt: skip
 _SCALARS = ("dt", "skin", "damp_rate", "density", "threads")
 
@@ -113,6 +113,7 @@ class Simulation:
         s["inertia"] = 0.4 * s["mass"] * radius**2
         s["inv_inertia"] = 1.0 / s["inertia"]
         s["force"] = np.zeros((n, 3))
+        s["fext"] = np.zeros((n, 3))
         s["torque"] = np.zeros((n, 3))
         s["alive"] = np.ones(n, dtype=np.uint8)
         s["xref"] = x.copy()
@@ -181,7 +182,7 @@ class Simulation:
             s["inv_mass"], s["inertia"], s["inv_inertia"], s["alive"], s["xref"], s["row"],
             s["nbr"], s["hist"], s["wmask"], s["whist"], s["wall_kind"], s["wall_f"],
             s["wall_law"], s["wall_active"], s["pp_law"], s["pbox"], s["gravity"],
-            self.damp_rate, self._fbuf, self._tbuf,
+            s["fext"], self.damp_rate, self._fbuf, self._tbuf,
         )  # fmt: skip
 
     # ---- public ---------------------------------------------------------------------------
@@ -219,6 +220,22 @@ class Simulation:
     def set_viscous_damping(self, time_s: float | None) -> None:
         """Switch global viscous damping on (time constant ``time_s`` [s]) or off (None)."""
         self.damp_rate = 0.0 if time_s is None else 1.0 / float(time_s)
+
+    def set_external_force(self, force_N) -> None:
+        """Set a constant external force per particle [N], shape (N, 3) (e.g. gas drag).
+
+        It is added to gravity and the contact forces at every step until set again; removed
+        particles ignore theirs. Saved by checkpoints. Raises ValueError for a wrong shape or a
+        non-finite value.
+        """
+        f = np.asarray(force_N, dtype=float)
+        n = self._s["x"].shape[0]
+        if f.shape != (n, 3):
+            raise ValueError(f"external force must have shape ({n}, 3), got {f.shape}")
+        if not np.all(np.isfinite(f)):
+            raise ValueError("external force contains non-finite values")
+        self._s["fext"][...] = f
+        self._setup_forces()  # the stored force enters the next first half kick
 
     def set_wall_window(self, index: int, active_from_s: float, active_until_s: float) -> None:
         """Change when wall ``index`` is present (e.g. open a slide gate once a bed has settled).
@@ -260,7 +277,7 @@ class Simulation:
             s["torque"], s["radius"], s["mass"], s["inv_mass"], s["inertia"], s["inv_inertia"],
             s["alive"], s["xref"], s["row"], s["nbr"], s["hist"], s["wmask"], s["whist"],
             s["wall_kind"], s["wall_f"], s["wall_law"], s["wall_on"], s["wall_off"],
-            s["wall_active"], s["pp_law"], s["pbox"], s["gravity"], self.damp_rate,
+            s["wall_active"], s["pp_law"], s["pbox"], s["gravity"], s["fext"], self.damp_rate,
             s["box_lo"], s["box_hi"], self._fbuf, self._tbuf,
         )  # fmt: skip
 
@@ -304,8 +321,9 @@ class Simulation:
         """Restore a simulation written by :meth:`save`."""
         from .io import load_state
 
-        arrays, scalars = load_state(path, _STATE, _SCALARS, optional=("pbox",))
+        arrays, scalars = load_state(path, _STATE, _SCALARS, optional=("pbox", "fext"))
         arrays.setdefault("pbox", np.zeros((2, 3)))  # checkpoints from before periodic axes
+        arrays.setdefault("fext", np.zeros_like(arrays["x"]))  # ... and before external forces
         sim = cls.__new__(cls)
         sim._s = arrays
         for k in _SCALARS:

@@ -20,7 +20,8 @@ candidate walls; ``whist`` (N, n_walls, 3) [m];
 ``wall_kind`` (n_walls,) int64, ``wall_f`` (n_walls, WALL_FLOATS) [m], ``wall_law``
 (n_walls, LAW_SIZE), ``wall_on``, ``wall_off`` (n_walls,) [s], ``wall_active`` (n_walls,) uint8;
 ``pp_law`` (LAW_SIZE,); ``pbox`` (2, 3): period of each axis [m] (0: not periodic) and the
-periodic domain's lower corner [m]; ``gravity`` (3,) [m/s^2]; ``box_lo``, ``box_hi`` (3,) [m]:
+periodic domain's lower corner [m]; ``gravity`` (3,) [m/s^2]; ``fext`` (N, 3) [N]: external
+force per particle (gas drag; zero by default); ``box_lo``, ``box_hi`` (3,) [m]:
 particles leaving this box are removed at the next rebuild; ``fbuf, tbuf`` (n_chunks, N, 3).
 """
 
@@ -260,13 +261,15 @@ def kick_rows(
     alive,
     xref,
     gravity,
+    fext,
     damp_rate,
     fbuf,
     tbuf,
 ):
     """Particle pass over ``i0 <= i < i1``.
 
-    ``reduce``: sum and zero the chunk buffers (plus gravity and the global viscous damping
+    ``reduce``: sum and zero the chunk buffers (plus gravity, the external force ``fext`` (N, 3)
+    [N] set by the caller (e.g. gas drag) and the global viscous damping
     ``-damp_rate m v``, ``-damp_rate I w``), stored in ``force``, ``torque`` only if not
     ``first`` (the state at the end of a run); without ``reduce`` the stored values are used;
     ``second``: second half kick; ``first``: first half kick of the next step and drift.
@@ -301,9 +304,9 @@ def kick_rows(
                 tbuf[cc, i, 2] = 0.0
             mi = mass[i]
             ii = inertia[i]
-            fx += mi * gravity[0] - damp_rate * mi * v[i, 0]
-            fy += mi * gravity[1] - damp_rate * mi * v[i, 1]
-            fz += mi * gravity[2] - damp_rate * mi * v[i, 2]
+            fx += mi * gravity[0] + fext[i, 0] - damp_rate * mi * v[i, 0]
+            fy += mi * gravity[1] + fext[i, 1] - damp_rate * mi * v[i, 1]
+            fz += mi * gravity[2] + fext[i, 2] - damp_rate * mi * v[i, 2]
             tx -= damp_rate * ii * w[i, 0]
             ty -= damp_rate * ii * w[i, 1]
             tz -= damp_rate * ii * w[i, 2]
@@ -475,6 +478,7 @@ def _make_driver(parallel):
         pp_law,
         pbox,
         gravity,
+        fext,
         damp_rate,
         box_lo,
         box_hi,
@@ -514,6 +518,7 @@ def _make_driver(parallel):
                 alive,
                 xref,
                 gravity,
+                fext,
                 damp_rate,
                 fbuf,
                 tbuf,
@@ -595,6 +600,7 @@ def _make_driver(parallel):
                     alive,
                     xref,
                     gravity,
+                    fext,
                     damp_rate,
                     fbuf,
                     tbuf,
@@ -637,6 +643,7 @@ def setup_forces(
     pp_law,
     pbox,
     gravity,
+    fext,
     damp_rate,
     fbuf,
     tbuf,
@@ -689,6 +696,7 @@ def setup_forces(
         alive,
         xref,
         gravity,
+        fext,
         damp_rate,
         fbuf,
         tbuf,

@@ -397,6 +397,8 @@ __all__ = [
     "true_pressure_gradient",
     "write_discharge_folder",
     "write_pressure_drop_folder",
+    "write_fem_profile_folder",
+    "write_profile_folder",
 ]
 
 
@@ -555,3 +557,105 @@ def write_profile_folder(
     ]  # fmt: skip
     _write(folder / "descent_profile.csv", header, rows)
     return Truth("descent_profile", tuple(effects), mats, len(rows), noise)
+
+
+# --------------------------------------------------------------------------------------------
+# Descent profiles from the FEM solver
+# --------------------------------------------------------------------------------------------
+
+#: Navier slip lengths [m] of the FEM data: walls that let the burden slide (no wall effect)
+#: and walls that hold it back (the ``wall_friction`` effect: beta -> 0 is no slip).
+FEM_FREE_SLIP_M, FEM_WALL_FRICTION_SLIP_M = 1.0, 0.002
+FEM_PROFILE_EFFECTS = ("wall_friction",)
+
+
+def write_fem_profile_folder(
+    folder: str | Path,
+    effects: tuple[str, ...] = ("wall_friction",),
+    *,
+    seed: int = 0,
+    slide_openings_m: tuple[float, ...] = (0.06, 0.08, 0.10, 0.12),
+    levels_m: tuple[float, ...] = (1.0, 1.3, 1.6, 2.0),
+    x_m: tuple[float, ...] = (0.0, 0.1, 0.2, 0.3, 0.4, 0.48, 0.53, 0.56, 0.58, 0.59),
+    noise: float = 0.01,
+    mesh_size_m: float | None = None,
+) -> tuple[Truth, dict]:
+    """A measured-like descent_profile.csv from the FEM continuum solver (no kinematic law).
+
+    The demonstrator's shaft without internals (hopper, slide opening, DR pellets with their
+    built-in rheology) is solved by :mod:`fem_core` at every slide opening; the profiles are
+    sampled on ``levels_m`` (height above the outlet) at ``x_m`` and given noise of ``noise``
+    times the case's mean velocity. ``wall_friction`` in ``effects`` solves with nearly
+    no-slip walls (slip length :data:`FEM_WALL_FRICTION_SLIP_M`), otherwise the walls slip
+    freely (:data:`FEM_FREE_SLIP_M`). The FEM knows nothing about the loop's kinematic baseline:
+    the loop has to explain a continuum field.
+
+    Returns
+    -------
+    (Truth, dict)
+        What went in, and the provenance (solver settings, slip length, wall time).
+    """
+    import dataclasses
+    import time
+
+    from fem_core import MeshOptions, SolidNumerics, solve_solid
+    from fem_core.post import VelocityEvaluator, descent_profile
+    from rom.case import ShaftGeometry
+    from rom.defaults import demonstrator_case
+    from rom.fem_bridge import fem_inputs
+
+    bad = set(effects) - set(FEM_PROFILE_EFFECTS)
+    if bad:
+        raise ValueError(
+            f"unknown FEM profile effects {sorted(bad)}; allowed: {list(FEM_PROFILE_EFFECTS)}"
+        )
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    base = demonstrator_case()
+    geo = ShaftGeometry(cylinders=(), christmas_tree=None)
+    slip = FEM_WALL_FRICTION_SLIP_M if "wall_friction" in effects else FEM_FREE_SLIP_M
+    mat = base.material
+    mat = dataclasses.replace(
+        mat, rheology=dataclasses.replace(mat.rheology, wall_slip_length_m=slip)
+    )
+    syn = SyntheticMaterial(
+        name=mat.name, d50_m=mat.d50_m,
+        d10_m=getattr(mat.size_distribution, "d10_m", None),
+        d90_m=getattr(mat.size_distribution, "d90_m", None), sphericity=mat.sphericity,
+        particle_density_kg_m3=float(mat.particle_density_kg_m3 or 0.0),
+        porosity=float(mat.bulk_porosity or 0.4),
+    )  # fmt: skip
+    write_materials(folder, (syn,))
+    numerics = SolidNumerics() if mesh_size_m is None else SolidNumerics(MeshOptions(mesh_size_m))
+    x = np.asarray(x_m, dtype=float)
+    rows, t0 = [], time.perf_counter()
+    for k, opening in enumerate(slide_openings_m):
+        op = dataclasses.replace(base.operating, slide_opening_m=float(opening))
+        case = base.with_(geometry=geo, material=mat, operating=op)
+        inputs = fem_inputs(case)
+        field = VelocityEvaluator(solve_solid(inputs.domain, inputs.solid, numerics))
+        mean_v = base.operating.discharge_rate_m3_s / (geo.width_m * geo.depth_m)
+        for level in levels_m:
+            v_fem = descent_profile(field, f"level_{level:g}", float(level), x).v_m_s
+            for xi, v in zip(x, v_fem, strict=True):
+                v_meas = v + noise * mean_v * rng.standard_normal()
+                rows.append(
+                    [
+                        f"F{k:02d}", mat.name, f"{opening:.4f}", "0", f"level_{level:g}",
+                        f"{level:.4f}", f"{xi:.4f}", f"{v_meas:.6g}", f"{noise * mean_v:.4g}",
+                    ]
+                )  # fmt: skip
+    header = [
+        "case_id", "material", "slide_opening_m", "gas_flow_m3_h", "level", "level_height_m",
+        "x_m", "v_m_s", "v_std_m_s",
+    ]  # fmt: skip
+    _write(folder / "descent_profile.csv", header, rows)
+    provenance = {
+        "generator": "rom.loop.synthetic.write_fem_profile_folder",
+        "solver": "fem_core.solve_solid (Bingham-Papanastasiou, Taylor-Hood, Navier slip)",
+        "geometry": "demonstrator shaft without internals", "material": mat.name,
+        "wall_slip_length_m": slip, "effects": list(effects), "seed": seed, "noise": noise,
+        "solid_numerics": repr(numerics), "wall_s": round(time.perf_counter() - t0, 2),
+    }  # fmt: skip
+    return Truth("descent_profile", tuple(effects), (syn,), len(rows), noise), provenance

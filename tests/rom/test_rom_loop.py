@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import math
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -301,3 +302,51 @@ def test_cli_quantity_without_rows_is_a_usage_error(tmp_path):
                                   str(tmp_path / "o")])  # fmt: skip
     assert r.exit_code == 2
     assert "no usable rows" in r.output
+
+
+# ---------------------------------------------------------------------------------------------
+# Descent profiles made by the FEM solver (tests/data/loop_fem_profiles, see
+# benchmarks/make_loop_fem_fixture.py): a continuum field, not the loop's kinematic law
+# ---------------------------------------------------------------------------------------------
+
+FEM_FIXTURES = Path(__file__).resolve().parents[1] / "data" / "loop_fem_profiles"
+
+
+def _fem_profile_loop(folder):
+    data = load_measured(folder)
+    assert not data.warnings()
+    return run_measured(data, ["descent_profile"])["descent_profile"]
+
+
+def _check_fem_wall_friction(wall, free):
+    # the no-slip FEM data: wall friction found, held-out error at least halved
+    _check_detection(wall, ("wall_friction",))
+    # the FEM with freely slipping walls still has slow corners above the hopper that the
+    # kinematic box lacks; the wall-friction data must need a clearly larger wall loss
+    loss_wall = wall.parameters()["wall_velocity_loss"][0]
+    loss_free = free.parameters().get("wall_velocity_loss", (0.0, 0.0))[0]
+    assert loss_wall > loss_free + 0.1, (loss_wall, loss_free)
+    assert wall.cv_error_before > free.cv_error_before
+
+
+def test_profile_loop_on_fem_data_finds_wall_friction():
+    wall = _fem_profile_loop(FEM_FIXTURES / "wall_friction")
+    free = _fem_profile_loop(FEM_FIXTURES / "free_slip")
+    assert (
+        json.loads((FEM_FIXTURES / "wall_friction" / "provenance.json").read_text())[
+            "wall_slip_length_m"
+        ]
+        < json.loads((FEM_FIXTURES / "free_slip" / "provenance.json").read_text())[
+            "wall_slip_length_m"
+        ]
+    )
+    _check_fem_wall_friction(wall, free)
+
+
+@pytest.mark.slow
+def test_profile_loop_on_fresh_fem_data_finds_wall_friction(tmp_path):
+    from rom.loop.synthetic import write_fem_profile_folder
+
+    write_fem_profile_folder(tmp_path / "w", ("wall_friction",), seed=8)
+    write_fem_profile_folder(tmp_path / "f", (), seed=8)
+    _check_fem_wall_friction(_fem_profile_loop(tmp_path / "w"), _fem_profile_loop(tmp_path / "f"))

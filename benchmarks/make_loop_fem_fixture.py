@@ -12,6 +12,7 @@ tests read these files; a slow test regenerates them with the FEM and runs the s
 from __future__ import annotations
 
 import json
+import subprocess
 from pathlib import Path
 
 from rom.loop.synthetic import write_fem_profile_folder
@@ -22,11 +23,21 @@ VARIANTS = {"wall_friction": ("wall_friction",), "free_slip": ()}
 SEED = 3
 
 
+def _modified() -> list[str]:
+    """Tracked files that differ from the commit (the data then come from a dirty tree)."""
+    out = subprocess.run(
+        ["git", "diff", "--name-only", "HEAD"], cwd=ROOT.parents[2], capture_output=True,
+        text=True, check=False,
+    )  # fmt: skip
+    return out.stdout.split()
+
+
 def main() -> None:
     for name, effects in VARIANTS.items():
         folder = ROOT / name
         _, prov = write_fem_profile_folder(folder, effects, seed=SEED)
         prov["git_commit"] = git_commit()
+        prov["modified_files"] = _modified()
         (folder / "provenance.json").write_text(json.dumps(prov, indent=2) + "\n")
         print(f"{folder}: {prov['wall_s']} s")
 

@@ -1,0 +1,141 @@
+"""rom/coupling.py: kernel porosity, Darcy-Forchheimer gas solve, drag, two-way coupling."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from dem_core.insertion import lattice_in_cylinder
+from rom.correlations import di_felice_pressure_gradient, ergun_pressure_gradient
+from rom.coupling import (
+    DRAG_MODELS,
+    CouplingError,
+    CouplingSettings,
+    GasInflow,
+    GasState,
+    particle_forces,
+    planar_grid,
+    porosity_field,
+    solve_gas,
+    tube_grid,
+)
+from rom.measured import builtin_data
+
+D = 0.012
+AIR = GasState(density_kg_m3=1.18, viscosity_Pa_s=1.83e-5)
+
+
+def _cubic_lattice(spacing: float, nx: int, ny: int, nz: int) -> np.ndarray:
+    g = [(np.arange(n) + 0.5) * spacing for n in (nx, ny, nz)]
+    x, y, z = np.meshgrid(*g, indexing="ij")
+    return np.column_stack([x.ravel(), y.ravel(), z.ravel()])
+
+
+def _lattice_column(spacing=1.1 * D, n=(4, 3, 20)):
+    """Simple cubic lattice filling a box exactly; one lateral cell, cells one period high."""
+    x = _cubic_lattice(spacing, *n)
+    grid = planar_grid([0.0, n[0] * spacing], np.arange(n[2] + 1) * spacing, n[1] * spacing)
+    return grid, x, np.full(len(x), 0.5 * D)
+
+
+def _tube_packing(seed=0, radius=0.06, height=0.2):
+    rng = np.random.default_rng(seed)
+    x = lattice_in_cylinder(radius, 0.6 * D, height, D, rng, spacing_factor=1.05)
+    return x, np.full(len(x), 0.5 * D) * rng.uniform(0.85, 1.0, len(x))
+
+
+def test_kernel_conserves_solid_volume_next_to_walls_and_axis():
+    x, r = _tube_packing()
+    vol = np.sum(4.0 / 3.0 * math.pi * r**3)
+    for grid in (tube_grid(0.06, 0.0, 0.22, 0.015, n_radial=5), tube_grid(0.06, 0.0, 0.22, 0.02)):
+        f = porosity_field(grid, x, r, 2.0 * D)
+        assert f.solid_volume_m3.sum() == pytest.approx(vol, rel=1e-12)
+        np.testing.assert_allclose(
+            np.bincount(f.weights.particle, f.weights.weight, len(x)), 1.0, rtol=1e-12
+        )
+    # planar grid cut by a circular container: cells partly outside use their fluid volume
+    grid = planar_grid(np.linspace(-0.07, 0.07, 8), np.linspace(0.0, 0.22, 12), 0.05,
+                       inside=lambda px, pz: px**2 + (pz - 0.11) ** 2 < 0.065**2)  # fmt: skip
+    assert 0.0 < grid.open_fraction.min() < 1.0 or grid.open_fraction.min() == 0.0
+    pts = np.column_stack([0.04 * np.cos(np.linspace(0, 6, 50)), np.zeros(50),
+                           0.11 + 0.04 * np.sin(np.linspace(0, 6, 50))])  # fmt: skip
+    f = porosity_field(grid, pts, np.full(50, 0.004), 2.0 * D)
+    assert f.solid_volume_m3.sum() == pytest.approx(50 * 4.0 / 3.0 * math.pi * 0.004**3, rel=1e-12)
+    assert np.all(f.solid_volume_m3[grid.open_fraction == 0.0] == 0.0)
+
+
+@pytest.mark.parametrize("spacing", [1.0 * D, 1.2 * D])
+def test_lattice_gives_its_exact_porosity_away_from_the_ends(spacing):
+    grid, x, r = _lattice_column(spacing)
+    f = porosity_field(grid, x, r, 2.0 * D)
+    eps = 1.0 - math.pi / 6.0 * (D / spacing) ** 3
+    np.testing.assert_allclose(f.porosity[0, 7:-7], eps, rtol=1e-9)  # kernel reach: 3 cells
+    # the mean over all cells is exact too (volume conservation)
+    vf = grid.fluid_volume_m3()
+    assert np.sum(f.porosity * vf) / vf.sum() == pytest.approx(eps, rel=1e-12)
+
+
+@pytest.mark.parametrize("drag", DRAG_MODELS)
+def test_total_drag_equals_pressure_drop_force_on_a_fixed_packing(drag):
+    """Newton's third law: sum of the particle forces = (p_in - p_out) A = gas momentum sink."""
+    x, r = _tube_packing(seed=1)
+    grid = tube_grid(0.06, 0.0, 0.22, 0.015, n_radial=4)
+    cfg = CouplingSettings(drag=drag)
+    f = porosity_field(grid, x, r, 2.0 * D)
+    q = 0.5 * math.pi * 0.06**2  # 0.5 m/s superficial
+    sol = solve_gas(grid, f, AIR, [GasInflow(q)], cfg)
+    assert sol.outflow_m3_s == pytest.approx(q, rel=1e-10)
+    force = particle_forces(grid, f, sol, x, np.zeros_like(x), r, AIR, drag=drag)
+    tol = 1e-6 if drag == "ergun" else 0.02  # Di Felice: the cell uses its Sauter diameter
+    assert force[:, 2].sum() == pytest.approx(sol.inlet_force_N[1], rel=tol)
+    assert abs(force[:, 0].sum()) < 5e-3 * force[:, 2].sum()  # radial parts cancel
+    # the wall-side rings are looser: the gas channels there
+    assert sol.velocity_m_s[-1, 5, 1] > sol.velocity_m_s[0, 5, 1]
+
+
+@pytest.mark.parametrize("drag", DRAG_MODELS)
+def test_uniform_packing_gives_the_closed_form_pressure_gradient(drag):
+    grid, x, r = _lattice_column(1.1 * D)
+    f = porosity_field(grid, x, r, 2.0 * D)
+    eps = 1.0 - math.pi / 6.0 * (1 / 1.1) ** 3
+    area = float(grid.cross_section_m2()[0])
+    closed = ergun_pressure_gradient if drag == "ergun" else di_felice_pressure_gradient
+    for pt in builtin_data().pressure_drop:
+        if pt.material != "wood_12":
+            continue
+        u = pt.superficial_velocity_m_s
+        gas = GasState(pt.gas_density_kg_m3, pt.gas_viscosity_Pa_s)
+        sol = solve_gas(grid, f, gas, [GasInflow(u * area)], CouplingSettings(drag=drag))
+        z = grid.z_centres_m[5:-5]
+        slope = -np.polyfit(z, sol.pressure_Pa[0, 5:-5], 1)[0]
+        expected = float(closed(u, D, eps, pt.gas_density_kg_m3, pt.gas_viscosity_Pa_s))
+        assert slope == pytest.approx(expected, rel=0.01)
+
+
+def test_side_inlets_conserve_mass_and_keep_symmetry():
+    grid, x, r = _lattice_column(1.1 * D, n=(10, 3, 20))
+    w = 10 * 1.1 * D
+    grid = planar_grid(np.linspace(0.0, w, 6), grid.z_edges_m, grid.depth_m)
+    f = porosity_field(grid, x, r, 2.0 * D)
+    q = 0.01
+    inlets = [GasInflow(q, "left", (0.02, 0.06)), GasInflow(q, "right", (0.02, 0.06))]
+    sol = solve_gas(grid, f, AIR, inlets)
+    assert sol.outflow_m3_s == pytest.approx(2 * q, rel=1e-10)
+    np.testing.assert_allclose(sol.pressure_Pa, sol.pressure_Pa[::-1], rtol=1e-6)
+    assert abs(sol.inlet_force_N[0]) < 1e-9 * abs(sol.pressure_Pa).max()
+
+
+def test_bad_input_is_refused_with_a_message():
+    grid, x, r = _lattice_column()
+    with pytest.raises(CouplingError, match="drag model 'stokes' unknown"):
+        CouplingSettings(drag="stokes")
+    with pytest.raises(CouplingError, match="outside the open cells"):
+        porosity_field(grid, x + np.array([0.0, 0.0, 1.0]), r, 2.0 * D)
+    with pytest.raises(CouplingError, match="axis: no inflow"):
+        solve_gas(tube_grid(0.06, 0, 0.2, 0.02), porosity_field(
+            tube_grid(0.06, 0, 0.2, 0.02), *_tube_packing(), 2.0 * D), AIR,
+            [GasInflow(0.01, "left")])  # fmt: skip
+    with pytest.raises(CouplingError, match="inflow must be"):
+        GasInflow(-1.0)

@@ -7,6 +7,7 @@ quadratic in the inputs cannot follow, and high-fidelity samples made from it.
 from __future__ import annotations
 
 import json
+import shutil
 import warnings
 
 import numpy as np
@@ -142,8 +143,9 @@ def test_output_fed_input_is_predicted_hi_only_and_chained():
     assert model.meta["scores"]["profile"]["pays"]
 
 
-def test_save_load_round_trip(tmp_path):
-    # a real saved surrogate as the low fidelity, the network route forced for hi_only
+@pytest.fixture(scope="module")
+def lo_folder(tmp_path_factory):
+    """A real saved surrogate of the low-fidelity discharge, on a smaller box than [0, 1]^2."""
     rng = np.random.default_rng(4)
     pts = rng.uniform(0.0, 1.0, (24, 2))
     lo_ds = new_dataset(
@@ -154,8 +156,14 @@ def test_save_load_round_trip(tmp_path):
     for i, v in enumerate(lo_fn({"a": pts[:, 0], "b": pts[:, 1]})["q"]):
         record(lo_ds, i, status=OK, values={"q": v}, error="", wall_s=0.0, host="",
                case_hash="", provenance={})  # fmt: skip
-    lo_model = train(lo_ds, config=TINY_NET)
-    lo_model.save(tmp_path / "lo")
+    folder = tmp_path_factory.mktemp("lo") / "lo"
+    train(lo_ds, config=TINY_NET).save(folder)
+    return folder
+
+
+def test_save_load_round_trip(tmp_path, lo_folder):
+    # a real saved surrogate as the low fidelity, the network route forced for hi_only
+    shutil.copytree(lo_folder, tmp_path / "lo")
     low = SurrogateLow.from_folder(tmp_path / "lo")
     ds = hi_dataset("unrelated", 12)
     cfg = MFConfig(network=TINY_NET, routes=("net",), loo_max=4, folds=3)
@@ -234,3 +242,25 @@ def test_bad_inputs_are_refused():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         link_inputs(needs_c, hi_dataset("bias", 8), fixed={"c": 0.2})
+
+
+@pytest.mark.filterwarnings("ignore::rom.surrogate.OutOfDomainWarning")
+def test_cli_train_mf(tmp_path, lo_folder):
+    from click.testing import CliRunner
+
+    from rom.cli_mf import train_mf
+    from rom.store import commit
+
+    commit(hi_dataset("bias", 10), tmp_path / "hi.h5")
+    args = ["--low", str(lo_folder), "--high", str(tmp_path / "hi.h5"), "--out",
+            str(tmp_path / "mf"), "--json", str(tmp_path / "mf.json"), "--no-network"]  # fmt: skip
+    res = CliRunner().invoke(train_mf, args)
+    assert res.exit_code == 0, res.output
+    assert "lo_only med/p95" in res.output and "pays" in res.output
+    payload = json.loads((tmp_path / "mf.json").read_text())
+    assert set(payload["scores"]) == {"q"}
+    assert MultiFidelityModel.load(tmp_path / "mf").outputs == ("q",)
+    res = CliRunner().invoke(train_mf, [*args, "--fixed", "bogus"])
+    assert res.exit_code == 2 and "NAME=VALUE" in res.output
+    res = CliRunner().invoke(train_mf, [*args, "--fixed", "c=1"])
+    assert isinstance(res.exception, MultiFidelityError)

@@ -337,6 +337,11 @@ class PressureDropModel:
     parameters are the porosities that were not measured, one per such material. The size
     distribution, the wall layer, shape beyond the equivalent diameter and wear are effects
     (:mod:`rom.loop.effects`), not part of the baseline.
+
+    The closed-form check of :mod:`rom.baselines` (``Material.effective_diameter_m``) uses the
+    reference form ``sphericity x d32``; the loop starts one step simpler on purpose, with d50,
+    so that the size distribution is a candidate the data must support rather than an assumption:
+    the ``sauter_diameter`` effect with exponent 1 is exactly the reference form.
     """
 
     quantity: str = "pressure_drop"

@@ -657,28 +657,48 @@ class MultiFidelityModel:
     """A fitted multi-fidelity model (see the module docstring); :func:`fit_multifidelity`.
 
     ``meta["scores"]`` holds, per output, the cross-validated errors of every candidate, the
-    choice and whether the correction pays.
+    choice and whether the correction pays. ``candidates`` holds every candidate fitted on all
+    high-fidelity samples (an output feeding the low fidelity has only ``hi_only``), ``chosen``
+    the one :meth:`predict` uses by default.
     """
 
     low: LowFidelity
     space: InputSpace
     links: tuple[InputLink, ...]
-    heads: dict[str, _OutputModel]
+    chosen: dict[str, str]
+    candidates: dict[str, dict[str, _OutputModel]]
     hi_net: Surrogate | None = None
     config: MFConfig = field(default_factory=MFConfig)
     meta: dict[str, object] = field(default_factory=dict)
 
     @property
     def outputs(self) -> tuple[str, ...]:
-        return tuple(self.heads)
+        return tuple(self.chosen)
 
-    def predict(self, inputs: dict[str, np.ndarray], *, warn: bool = True) -> MFPrediction:
+    @property
+    def heads(self) -> dict[str, _OutputModel]:
+        """The chosen candidate of every output."""
+        return {k: self.candidates[k][c] for k, c in self.chosen.items()}
+
+    def predict(
+        self, inputs: dict[str, np.ndarray], *, candidate: str | None = None, warn: bool = True
+    ) -> MFPrediction:
         """Predict every output for a batch of high-fidelity inputs (name -> (n,) array).
 
-        Pure: the model is not changed. Samples outside the high-fidelity training box, or
-        outside the low-fidelity model's domain where it is used, are flagged in
-        ``MFPrediction.in_domain`` and reported with an :class:`OutOfDomainWarning`.
+        Pure: the model is not changed. ``candidate`` (one of :data:`CANDIDATES`) overrides
+        the choice for every output that has it (to compare the fidelities on new points).
+        Samples outside the high-fidelity training box, or outside the low-fidelity model's
+        domain where it is used, are flagged in ``MFPrediction.in_domain`` and reported with an
+        :class:`OutOfDomainWarning`.
         """
+        if candidate is not None and candidate not in CANDIDATES:
+            raise MultiFidelityError(
+                f"candidate = {candidate!r} is not one of {', '.join(CANDIDATES)}"
+            )
+        heads = {
+            k: c.get(candidate, self.candidates[k][self.chosen[k]]) if candidate else
+            self.candidates[k][self.chosen[k]] for k, c in self.candidates.items()
+        }  # fmt: skip
         x, inside = self.space.encode(inputs)
         n = len(x)
         net_means = {}
@@ -686,10 +706,10 @@ class MultiFidelityModel:
             net_means = self.hi_net.predict(inputs, warn=False).mean
         mean: dict[str, np.ndarray] = {}
         feeding = {lk.name for lk in self.links if lk.source == "output"}
-        order = sorted(self.heads, key=lambda k: k not in feeding)  # feeding outputs first
+        order = sorted(heads, key=lambda k: k not in feeding)  # feeding outputs first
         lo_vals: dict[str, np.ndarray] | None = None
         for name in order:
-            h = self.heads[name]
+            h = heads[name]
             if h.chosen == "hi_only" and h.route == "net":
                 mean[name] = net_means[name]
                 continue
@@ -715,12 +735,12 @@ class MultiFidelityModel:
                 OutOfDomainWarning, stacklevel=2,
             )  # fmt: skip
         lower, upper = {}, {}
-        for name, h in self.heads.items():
+        for name, h in heads.items():
             assert h.scale is not None
             half = _place(np.broadcast_to(h.q * h.scale, (n, h.scale.size)), h.mask, h.shape)
             lower[name], upper[name] = mean[name] - half, mean[name] + half
-        chosen = {k: h.chosen + (f" ({h.route})" if h.route else "") for k, h in self.heads.items()}
-        return MFPrediction(mean, lower, upper, inside, chosen)
+        used = {k: h.chosen + (f" ({h.route})" if h.route else "") for k, h in heads.items()}
+        return MFPrediction(mean, lower, upper, inside, used)
 
     # -- persistence ----------------------------------------------------------------------
     def save(self, folder: str | Path) -> Path:
@@ -733,7 +753,9 @@ class MultiFidelityModel:
             "format": MF_FORMAT, "version": MF_VERSION, "low": self.low.identity(),
             "inputs": self.space.to_json(), "links": [lk.to_json() for lk in self.links],
             "config": self.config.to_json(),
-            "outputs": {k: h.to_json() for k, h in self.heads.items()}, **self.meta,
+            "chosen": self.chosen,
+            "candidates": {k: {c: h.to_json() for c, h in cands.items()}
+                           for k, cands in self.candidates.items()}, **self.meta,
         }  # fmt: skip
         text = json.dumps(doc, indent=1, allow_nan=False)
         (folder / "mf.json").write_text(text + "\n", encoding="utf-8")
@@ -771,10 +793,12 @@ class MultiFidelityModel:
                 f"(stored {ident}, given {low.identity()})"
             )
         hi_net = Surrogate.load(folder / "hi_net") if (folder / "hi_net").is_dir() else None
-        heads = {k: _OutputModel.from_json(k, d) for k, d in doc["outputs"].items()}
+        cands = {k: {c: _OutputModel.from_json(k, d) for c, d in cd.items()}
+                 for k, cd in doc["candidates"].items()}  # fmt: skip
         links = tuple(InputLink(**d) for d in doc["links"])
-        skip = ("format", "version", "low", "inputs", "links", "config", "outputs")
-        return cls(low, InputSpace.from_json(doc["inputs"]), links, heads, hi_net,
+        skip = ("format", "version", "low", "inputs", "links", "config", "chosen", "candidates")
+        return cls(low, InputSpace.from_json(doc["inputs"]), links, dict(doc["chosen"]), cands,
+                   hi_net,
                    MFConfig.from_json(doc["config"]),
                    {k: v for k, v in doc.items() if k not in skip})  # fmt: skip
 
@@ -975,7 +999,7 @@ def _fit(low, hi, ok, links, feeding, names, maps, cfg, dataset_hash, say):  # t
     for k in corrected:
         cv[k]["lo_only"] = f_cv[k]
 
-    heads: dict[str, _OutputModel] = {}
+    alternatives: dict[str, dict[str, _OutputModel]] = {}
     net_heads: dict[str, _Head] = {}
     scores: dict[str, dict[str, object]] = {}
     for k in names:
@@ -998,22 +1022,26 @@ def _fit(low, hi, ok, links, feeding, names, maps, cfg, dataset_hash, say):  # t
             need = (1.0 - cfg.margin) * med[single]
             note = (f"the correction {verdict}: {med['correction']:.3g} against {single} "
                     f"{med[single]:.3g} (needs below {need:.3g})")  # fmt: skip
-        cv_chosen = cv[k][route if chosen == "hi_only" else chosen]
-        head = _OutputModel(k, shape, units[k], chosen, route if chosen == "hi_only" else "",
-                            _finite_mask(y[k]), maps.get(k))  # fmt: skip
-        if chosen == "hi_only" and route == "net":
-            net_heads[k] = _fit_net(x, y[k], k, units[k], cfg.network, cfg.network.members)
-            head.mask = net_heads[k].codec.mask
-        elif chosen == "hi_only":
-            head.mask, head.ridge = _fit_ridge(x, y[k], cfg)
-        elif chosen == "correction":
-            head.mask, head.rho, head.ridge = _fit_correction(x, y[k], f_true[k], cfg)
-        head.q, head.scale = _conformal(cv_chosen, y[k], head.mask, cfg.alpha)
-        heads[k] = head
+        cands = {}
+        for c in ("hi_only",) if k in feeding else CANDIDATES:
+            head = _OutputModel(k, shape, units[k], c, route if c == "hi_only" else "",
+                                _finite_mask(y[k]), maps.get(k))  # fmt: skip
+            if c == "hi_only" and route == "net":
+                net_heads[k] = _fit_net(x, y[k], k, units[k], cfg.network, cfg.network.members)
+                head.mask = net_heads[k].codec.mask
+            elif c == "hi_only":
+                head.mask, head.ridge = _fit_ridge(x, y[k], cfg)
+            elif c == "correction":
+                head.mask, head.rho, head.ridge = _fit_correction(x, y[k], f_true[k], cfg)
+            head.q, head.scale = _conformal(cv[k][head.route or c], y[k], head.mask, cfg.alpha)
+            cands[c] = head
+        alternatives[k] = cands
+        head = cands[chosen]
         scores[k] = {
             "cv_median_rel_l2": med, "cv_p95_rel_l2": p95,
             "hi_only_routes": {r: float(np.median(errs[r])) for r in routes},
-            "hi_only_route": route, "chosen": chosen, "pays": bool(pays), "rho": head.rho,
+            "hi_only_route": route, "chosen": chosen, "pays": bool(pays),
+            "rho": cands["correction"].rho if "correction" in cands else None,
             "conformal_q": head.q, "note": note,
         }  # fmt: skip
         say(f"{k}: chosen {chosen}; CV median rel. L2 "
@@ -1033,7 +1061,8 @@ def _fit(low, hi, ok, links, feeding, names, maps, cfg, dataset_hash, say):  # t
         },
         "provenance": provenance(high_dataset=dataset_hash, low=low.identity()),
     }  # fmt: skip
-    return MultiFidelityModel(low, space, links, heads, hi_net, cfg, meta)
+    chosen_of = {k: str(scores[k]["chosen"]) for k in names}
+    return MultiFidelityModel(low, space, links, chosen_of, alternatives, hi_net, cfg, meta)
 
 
 def score_table(model: MultiFidelityModel) -> str:

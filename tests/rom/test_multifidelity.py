@@ -104,6 +104,13 @@ def test_correction_pays_on_a_smooth_bias():
     inside = (t["profile"] >= p.lower["profile"]) & (t["profile"] <= p.upper["profile"])
     assert inside.mean() >= 0.85
     assert p.candidate == {"profile": "correction", "q": "correction"}
+    # every candidate is kept, fitted on all samples: the fidelities compared on new points
+    p_lo = model.predict(inp, candidate="lo_only")
+    np.testing.assert_allclose(p_lo.mean["profile"], lo_fn(inp)["profile"], rtol=1e-12)
+    err_hi = rel_l2(model.predict(inp, candidate="hi_only").mean["profile"], t["profile"])
+    assert np.median(err) < 0.2 * np.median(err_hi)
+    with pytest.raises(MultiFidelityError, match="candidate"):
+        model.predict(inp, candidate="both")
     assert "correction" in score_table(model)
 
 

@@ -1,0 +1,201 @@
+"""rom/dem_lammps.py: export of dem_core cases to LAMMPS, and (slow, with lammps) the runs.
+
+The default tests need no LAMMPS: they check the deck (laws, walls, regions, timeline) and the
+reader. Tests marked ``lammps`` run LAMMPS through the ``lammps`` package and are skipped
+without it (``python -m pip install "lammps[mpi]"``, or its site-packages on PYTHONPATH).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+
+import numpy as np
+import pytest
+
+import dem_core as dc
+from dem_core.observables import DescentProfile
+from dem_core.walls import wall_table
+from rom import dem_lammps as dl
+from rom.defaults import tube_case
+from rom.dem_bridge import contact_law, tube_simulation
+
+HAVE_LAMMPS = dl.lammps_available()
+needs_lammps = pytest.mark.skipif(not HAVE_LAMMPS, reason='needs lammps: pip install "lammps[mpi]"')
+
+LAW = dc.ContactParameters(friction=0.5, collision_time_s=2e-3, restitution=0.5)
+
+
+@pytest.fixture(scope="module")
+def tube():
+    case = tube_case("wood_12", 0.106)
+    return case, tube_simulation(case, fill_height_m=0.04, seed=3)
+
+
+def _floats(line: str) -> list[float]:
+    """The numbers of a command, up to a region's ``side`` keyword."""
+    words = line.split(" side ")[0].split()
+    return [float(t) for t in words if re.fullmatch(r"-?[0-9.]+(e-?[0-9]+)?", t)]
+
+
+def test_regions_of_each_wall_kind():
+    tab = wall_table(
+        [
+            dc.Plane(point_m=(0, 0, 1), normal=(0, 0, -1)),
+            dc.Box(lo_m=(0, 0, 0), hi_m=(1, 2, 3)),
+            *dc.cylinder((0.0, 0.1, 0.5), (0, 1, 0), 0.05, 0.3),
+            dc.cone((0, 0, 0.2), (0, 0, -1), 0.1, 0.05),
+            dc.RevolvedSegment(s0_m=0.0, rho0_m=0.05, s1_m=0.0, rho1_m=0.2),
+            dc.rectangle((0, 0.5, 0), (1, 0, 0), (0, 1, 0), 0.2, 0.5),
+            dc.ConvexPolygon(vertices_m=((-0.1, 0, 0), (-0.4, 0, 0.3), (-0.4, 1, 0.3), (-0.1, 1, 0))),
+        ],
+        LAW,
+    )  # fmt: skip
+    reg = [dl.wall_region(f"r{k}", int(tab.kind[k]), tab.floats[k], "w") for k in range(7)]
+    assert reg[0] == "region r0 plane 0.0 0.0 1.0 0.0 0.0 -1.0 side in units box"
+    assert reg[1] == "region r1 block 0.0 1.0 0.0 2.0 0.0 3.0 side out units box"
+    # horizontal cylinder along y: centre (x, z), axial range, both ends open (a shell)
+    assert reg[2].startswith("region r2 cylinder y 0.0 0.5 0.05 0.1 0.4")
+    assert reg[2].endswith("side in open 1 open 2 units box")
+    # cone opening downwards from z = 0.2 to radius 0.05 at z = 0.1: lower end is the wide one
+    assert _floats(reg[3])[-4:] == pytest.approx([0.05, 0.0, 0.1, 0.2])
+    # flat annulus: a cone of height 1e-8 of its radius, inner radius at the lower end
+    lo_r, hi_r, lo, hi = _floats(reg[4])[-4:]
+    assert (lo_r, hi_r, hi) == (0.05, 0.2, 0.0) and lo == pytest.approx(
+        -0.2 * dl.DISC_HEIGHT_FRACTION
+    )
+    # horizontal rectangle: the zlo face of a prism (face 5 kept)
+    assert "open 5" not in reg[5] and reg[5].count("open") == 5
+    x0, x1, y0, y1, z0, _, xy, xz, yz = _floats(reg[5])
+    assert (x0, x1, y0, y1, z0, xy, xz, yz) == pytest.approx((-0.2, 0.2, 0.0, 1.0, 0.0, 0, 0, 0))
+    # inclined hopper panel spanning y: the xlo face (1) from (-0.1, z=0) tilted to x = -0.4
+    assert "open 1" not in reg[6]
+    x0, _, y0, y1, z0, z1, xy, xz, yz = _floats(reg[6])
+    assert (x0, y0, y1, z0, z1, xy, xz, yz) == pytest.approx((-0.1, 0, 1, 0, 0.3, 0, -0.3, 0))
+
+
+def test_unsupported_walls_are_refused_with_the_reason():
+    tilted = wall_table([dc.RevolvedSegment(axis=(1, 1, 0), rho0_m=0.1, rho1_m=0.1)], LAW)
+    with pytest.raises(dl.LammpsError, match="not a coordinate axis"):
+        dl.wall_region("a", int(tilted.kind[0]), tilted.floats[0], "wall 0")
+    tri = wall_table([dc.ConvexPolygon(vertices_m=((0, 0, 0), (1, 0, 0), (0, 1, 0)))], LAW)
+    with pytest.raises(dl.LammpsError, match="not a parallelogram"):
+        dl.wall_region("a", int(tri.kind[0]), tri.floats[0], "wall 0")
+    skew = wall_table([dc.ConvexPolygon(vertices_m=((0, 0, 0), (0, 1, 1), (0, 2, 3), (0, 1, 2)))],
+                      LAW)  # fmt: skip
+    with pytest.raises(dl.LammpsError, match="horizontal edge"):
+        dl.wall_region("a", int(skew.kind[0]), skew.floats[0], "wall 0")
+
+
+def test_walls_and_laws_round_trip(tube):
+    _, setup = tube
+    sim = setup.simulation
+    walls = dl.walls_from_simulation(sim)
+    tab = wall_table(walls, LAW)
+    np.testing.assert_array_equal(tab.kind, sim.array("wall_kind"))
+    np.testing.assert_array_equal(tab.floats, sim.array("wall_f"))
+    for law in (LAW, dc.ContactParameters(0.6, 4e-3, 0.45, 0.3, 0.2, "epsd", 0.25)):
+        back = dl._law_from_array(law.as_array())
+        np.testing.assert_allclose(back.as_array(), law.as_array(), rtol=1e-12)
+    epsd = dl.with_rolling_model(sim, "epsd")
+    assert epsd.array("pp_law")[5] == 1.0 and np.all(epsd.array("wall_law")[:, 5] == 1.0)
+    np.testing.assert_array_equal(epsd.array("x"), sim.array("x"))
+    assert epsd.dt == sim.dt and epsd.skin == pytest.approx(sim.skin)
+    with pytest.raises(dl.LammpsError, match="'constant' or 'epsd'"):
+        dl.with_rolling_model(sim, "viscous")
+
+
+def test_deck_carries_the_engine_law_step_and_skin(tube, tmp_path):
+    case, setup = tube
+    sim = setup.simulation
+    settle = dl.Settle(setup.gate_index, 1e-6, 100, 50, 4)
+    deck = dl.export_simulation(sim, tmp_path, n_samples=3, sample_steps=20, settle=settle)
+    text = deck.input_path.read_text()
+    pp, pw = contact_law(case.material.contact_pp), contact_law(case.material.contact_pw)
+    m = float(sim.array("mass")[0])
+    r = float(sim.array("radius")[0])
+    pair = next(ln for ln in text.splitlines() if ln.startswith("pair_coeff 1 1"))
+    kn, gn, kt, gt, mu, k_roll, g_roll, mu_r = _floats(pair)[2:]
+    assert kn == pytest.approx(pp.normal_stiffness(m / 2.0), rel=1e-12)
+    assert gn == pytest.approx(pp.damping_rate(), rel=1e-12)
+    assert (kt / kn, gt, mu, mu_r) == pytest.approx((pp.stiffness_ratio, 0.0, pp.friction, 0.2))
+    assert k_roll == pytest.approx(2.25 * kn * 0.2**2)
+    # dashpot: eta_r of critical for the reduced rolling inertia, per R*^2
+    i_r = 0.5 * 1.4 * m * r * r
+    assert g_roll == pytest.approx(
+        0.3 * 2.0 * math.sqrt(i_r * k_roll * (r / 2) ** 2) / (r / 2) ** 2
+    )
+    wall = next(ln for ln in text.splitlines() if ln.startswith("fix w0t1"))
+    assert _floats(wall)[0] == pytest.approx(pw.normal_stiffness(m), rel=1e-12)  # m* = m
+    assert f"timestep {sim.dt!r}" in text and f"neighbor {sim.skin!r} bin" in text
+    assert "damping mass_velocity" in pair and "rolling sds" in wall
+    # the gate goes after the settle loop, before the first snapshot
+    lines = text.splitlines()
+    k_open = lines.index(f"unfix w{setup.gate_index}t1")
+    assert lines.index("label settled") < k_open < lines.index(next(ln for ln in lines
+                                                                     if ln.startswith("write_dump")))  # fmt: skip
+    assert sum(ln.startswith("run ") for ln in lines) == 2 + 3  # collapse, check, 3 samples
+    assert any("rolling" in n for n in deck.notes)
+    data = (tmp_path / dl.DATA_NAME).read_text()
+    assert f"{sim.n_particles} atoms" in data
+    assert deck.total_mass_kg == pytest.approx(float(np.sum(sim.array("mass"))))
+
+
+def test_gate_window_becomes_an_unfix_at_its_step(tmp_path):
+    sim = dc.Simulation(
+        radius_m=[0.005], density_kg_m3=1000.0, positions_m=[[0, 0, 0.1]], contact_pp=LAW,
+        contact_pw=LAW, walls=[dc.slide_gate(dc.Plane(), 0.0105)],
+        numerics=dc.Numerics(time_step_s=1e-4), removal_box_m=((-1, -1, -1), (1, 1, 1)),
+    )  # fmt: skip
+    deck = dl.export_simulation(sim, tmp_path, n_samples=2, sample_steps=100)
+    lines = deck.input_path.read_text().splitlines()
+    runs = [int(ln.split()[1]) for ln in lines if ln.startswith("run ")]
+    # the engine drops the wall from the forces of step 105 (105 dt >= 0.0105 s) on
+    assert runs == [100, 4, 96]
+    assert lines.index("unfix w0t1") == lines.index("run 4 post no") + 1
+    with pytest.raises(dl.LammpsError, match="not a wall index"):
+        dl.export_simulation(sim, tmp_path, n_samples=1, sample_steps=1,
+                             settle=dl.Settle(1, 1e-6, 1, 1, 1))  # fmt: skip
+    sim.set_external_force([[0.0, 0.0, 1e-3]])
+    with pytest.raises(dl.LammpsError, match="external forces"):
+        dl.export_simulation(sim, tmp_path, n_samples=1, sample_steps=1)
+
+
+def test_reader_gives_engine_observables(tmp_path):
+    """A hand-written dump: discharged mass = lost particles + particles below the outlet."""
+    deck = dl.LammpsDeck(tmp_path, 1e-3, 0, 10, 2, 3.0, (), {})
+    rows = [
+        (10, [(1, 1.0, 0.5, -0.1), (2, 1.0, 0.2, -0.2), (3, 1.0, 0.1, -0.3)]),
+        (20, [(1, 1.0, 0.4, -0.1), (2, 1.0, 0.1, -0.2), (3, 1.0, -0.1, -0.3)]),
+        (30, [(1, 1.0, 0.3, -0.1), (3, 1.0, -0.3, -0.3)]),
+    ]
+    with open(deck.dump_path, "w") as f:
+        for step, atoms in rows:
+            f.write(f"ITEM: TIMESTEP\n{step}\nITEM: NUMBER OF ATOMS\n{len(atoms)}\n")
+            f.write("ITEM: BOX BOUNDS ff ff ff\n-1 1\n-1 1\n-1 1\n")
+            f.write("ITEM: ATOMS id type radius mass x y z vx vy vz\n")
+            for i, m, z, vz in atoms:
+                f.write(f"{i} 1 0.01 {m} 0.1 0 {z} 0 0 {vz}\n")
+    prof = DescentProfile([0.3], [0.1], 0.05, 0.0)
+    run = dl.read_run(deck, 0.0, profile=prof)
+    np.testing.assert_allclose(run.mass_flow.time_s, [0.01, 0.02, 0.03])
+    np.testing.assert_allclose(run.mass_flow.mass_kg, [0.0, 1.0, 2.0])
+    assert run.mass_flow.rate_kg_s() == pytest.approx(100.0)
+    assert run.n_particles == 3 and run.open_time_s == pytest.approx(0.01)
+    assert prof.n_snapshots == 2 and 0.1 < prof.velocity_m_s()[0, 0] < 0.3
+
+
+def test_missing_lammps_names_the_install_command(monkeypatch):
+    import builtins
+
+    real = builtins.__import__
+
+    def no_lammps(name, *a, **k):
+        if name == "lammps":
+            raise ImportError("No module named 'lammps'")
+        return real(name, *a, **k)
+
+    monkeypatch.setattr(builtins, "__import__", no_lammps)
+    with pytest.raises(dl.LammpsUnavailableError, match=re.escape('pip install "lammps[mpi]"')):
+        dl.import_lammps()
+    assert not dl.lammps_available()

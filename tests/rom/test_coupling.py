@@ -13,15 +13,17 @@ from rom.coupling import (
     DRAG_MODELS,
     CouplingError,
     CouplingSettings,
+    GasCoupling,
     GasInflow,
     GasState,
     particle_forces,
     planar_grid,
     porosity_field,
+    settle_bed,
     solve_gas,
     tube_grid,
 )
-from rom.measured import builtin_data
+from rom.measured import load_measured
 
 D = 0.012
 AIR = GasState(density_kg_m3=1.18, viscosity_Pa_s=1.83e-5)
@@ -96,15 +98,15 @@ def test_total_drag_equals_pressure_drop_force_on_a_fixed_packing(drag):
 
 
 @pytest.mark.parametrize("drag", DRAG_MODELS)
-def test_uniform_packing_gives_the_closed_form_pressure_gradient(drag):
+def test_uniform_packing_gives_the_closed_form_pressure_gradient(drag, measured_dir):
     grid, x, r = _lattice_column(1.1 * D)
     f = porosity_field(grid, x, r, 2.0 * D)
     eps = 1.0 - math.pi / 6.0 * (1 / 1.1) ** 3
     area = float(grid.cross_section_m2()[0])
     closed = ergun_pressure_gradient if drag == "ergun" else di_felice_pressure_gradient
-    for pt in builtin_data().pressure_drop:
-        if pt.material != "wood_12":
-            continue
+    rows = [p for p in load_measured(measured_dir).pressure_drop if p.material == "wood_12"]
+    assert len(rows) == 2
+    for pt in rows:
         u = pt.superficial_velocity_m_s
         gas = GasState(pt.gas_density_kg_m3, pt.gas_viscosity_Pa_s)
         sol = solve_gas(grid, f, gas, [GasInflow(u * area)], CouplingSettings(drag=drag))
@@ -139,3 +141,49 @@ def test_bad_input_is_refused_with_a_message():
             [GasInflow(0.01, "left")])  # fmt: skip
     with pytest.raises(CouplingError, match="inflow must be"):
         GasInflow(-1.0)
+
+
+@pytest.fixture(scope="module")
+def small_settled_bed(tmp_path_factory):
+    """About 600 wood spheres settled in a 100 mm tube (the DEM's first call compiles)."""
+    from rom.case import Case, OperatingPoint, TubeGeometry
+    from rom.dem_bridge import tube_simulation
+    from rom.measured import builtin_material
+
+    mat = builtin_material("wood_12")
+    geo = TubeGeometry(inner_diameter_m=0.1, fill_height_m=0.2, tap_heights_m=(0.05, 0.1))
+    case = Case("small_tube", geo, mat, OperatingPoint(slide_opening_m=0.08))
+    sim = tube_simulation(case, fill_height_m=0.25).simulation
+    settle_bed(sim, mat.d50_m)
+    path = tmp_path_factory.mktemp("bed") / "settled.h5"
+    sim.save(path)
+    return path, mat
+
+
+@pytest.mark.parametrize("factor", [0.7, 1.5])
+def test_bed_lifts_above_minimum_fluidisation_and_stays_below(small_settled_bed, factor):
+    """u_mf from Ergun with the bed's own kernel porosity: (1-eps) rho_p g = Ergun(u_mf)."""
+    from dem_core import Simulation
+    from rom.correlations import ergun_superficial_velocity
+
+    path, mat = small_settled_bed
+    sim = Simulation.load(path)
+    x, r = sim.array("x"), sim.array("radius")
+    top = float(x[:, 2].max())
+    grid = tube_grid(0.05, 0.0, 0.3, D)
+    f = porosity_field(grid, x, r, 2.0 * D)
+    zc = grid.z_centres_m
+    eps = float(f.porosity[0, (zc > 2 * D) & (zc < top - 2 * D)].mean())
+    assert 0.40 < eps < 0.50
+    rho_p = mat.particle_density_kg_m3
+    weight = (1.0 - eps) * (rho_p - AIR.density_kg_m3) * 9.81
+    u_mf = float(ergun_superficial_velocity(weight, D, eps, AIR.density_kg_m3, AIR.viscosity_Pa_s))
+    z0 = float(np.mean(x[:, 2]))
+    coupling = GasCoupling(grid, AIR, [GasInflow(factor * u_mf * math.pi * 0.05**2)])
+    st = coupling.run(sim, round(0.2 / sim.dt))
+    lift = float(np.mean(sim.array("x")[:, 2])) - z0
+    assert st.momentum_imbalance < 1e-2
+    if factor < 1.0:
+        assert abs(lift) < 0.1 * D  # the bed stays
+    else:
+        assert lift > 2.0 * D  # the bed lifts

@@ -187,3 +187,40 @@ def test_bed_lifts_above_minimum_fluidisation_and_stays_below(small_settled_bed,
         assert abs(lift) < 0.1 * D  # the bed stays
     else:
         assert lift > 2.0 * D  # the bed lifts
+
+
+def test_cli_refuses_bad_input_in_one_line(tmp_path):
+    from click.testing import CliRunner
+
+    from rom.cli_coupling import coupling
+
+    res = CliRunner().invoke(
+        coupling, ["tube", "--material", "wood_15", "--json", str(tmp_path / "o.json")]
+    )
+    assert res.exit_code == 2
+    assert "no DEM contact parameters" in res.output
+    res = CliRunner().invoke(
+        coupling, ["tube", "--material", "unobtainium", "--json", str(tmp_path / "o.json")]
+    )
+    assert res.exit_code == 2 and "unknown material" in res.output
+
+
+@pytest.mark.slow
+def test_cli_tube_pressure_drop_against_ergun_and_measured(tmp_path):
+    """wood_12, both measured flows (T12.1, T12.2): coupled = Ergun on the same porosity."""
+    import json
+
+    from click.testing import CliRunner
+
+    from rom.cli_coupling import coupling
+
+    out = tmp_path / "dp.json"
+    res = CliRunner().invoke(coupling, ["tube", "--material", "wood_12", "--json", str(out)])
+    assert res.exit_code == 0, res.output
+    data = json.loads(out.read_text())
+    assert [p["case_id"] for p in data["points"]] == ["T12.1", "T12.2"]
+    for p in data["points"]:
+        assert p["ratio_to_ergun"] == pytest.approx(1.0, abs=0.1)
+        assert 0.7 < p["ratio_to_measured"] < 1.5  # the RUB DEM-CFD: 1.1-1.2
+        assert p["momentum_imbalance"] < 1e-3
+    assert data["provenance"]["inputs"]["drag"] == "ergun"

@@ -250,6 +250,66 @@ def planar_grid(
     return CouplingGrid("planar", xe, ze, ins.mean(axis=(1, 3)), depth_m)
 
 
+def _inside_polygon(
+    x: np.ndarray, z: np.ndarray, poly: Sequence[tuple[float, float]]
+) -> np.ndarray:
+    """Even-odd test of points against a polygon (vectorised ray casting)."""
+    inside = np.zeros(np.shape(x), dtype=bool)
+    n = len(poly)
+    for k in range(n):
+        x1, z1 = poly[k]
+        x2, z2 = poly[(k + 1) % n]
+        if z1 == z2:
+            continue
+        crosses = (z1 > z) != (z2 > z)
+        x_cross = x1 + (z - z1) * (x2 - x1) / (z2 - z1)
+        inside ^= crosses & (x < x_cross)
+    return inside
+
+
+def shaft_grid(geometry, cell_m: float, z_max_m: float | None = None) -> CouplingGrid:  # type: ignore[no-untyped-def]
+    """Planar grid of a :class:`rom.case.ShaftGeometry` slab: outline minus the internals.
+
+    Parameters
+    ----------
+    geometry : rom.case.ShaftGeometry
+        The one geometry definition (outline, cylinders, Christmas tree, depth).
+    cell_m : float
+        Target cell size [m] in x and z.
+    z_max_m : float, optional
+        Top of the grid (the gas outlet) [m]; default the fill height.
+    """
+    if not cell_m > 0.0:
+        raise CouplingError(f"cell_m must be > 0 m, got {cell_m}")
+    top = geometry.fill_height_m if z_max_m is None else float(z_max_m)
+    hw = 0.5 * geometry.width_m
+    nx = max(1, round(2.0 * hw / cell_m))
+    nz = max(1, round(top / cell_m))
+    poly = geometry.outline()
+    tree = geometry.christmas_tree.vertices() if geometry.christmas_tree is not None else None
+
+    def inside(x: np.ndarray, z: np.ndarray) -> np.ndarray:
+        ok = _inside_polygon(x, z, poly)
+        for c in geometry.cylinders:
+            ok &= (x - c.x_m) ** 2 + (z - c.z_m) ** 2 > c.radius_m**2
+        if tree is not None:
+            ok &= ~_inside_polygon(x, z, tree)
+        return ok
+
+    return planar_grid(np.linspace(-hw, hw, nx + 1), np.linspace(0.0, top, nz + 1),
+                       geometry.depth_m, inside)  # fmt: skip
+
+
+def shaft_inflows(geometry, flow_m3_s: float) -> tuple[GasInflow, ...]:  # type: ignore[no-untyped-def]
+    """The shaft's side gas inlets as grid inflows, the flow split equally between them."""
+    inlets = geometry.gas_inlets
+    if flow_m3_s > 0.0 and not inlets:
+        raise CouplingError("the shaft geometry has no gas inlets for a gas flow > 0")
+    return tuple(
+        GasInflow(flow_m3_s / len(inlets), g.side, (g.z_bottom_m, g.z_top_m)) for g in inlets
+    )
+
+
 # --------------------------------------------------------------------------------------------
 # Kernel averaging and porosity
 # --------------------------------------------------------------------------------------------
@@ -350,7 +410,9 @@ def kernel_weights(
     ids = np.nonzero(use)[0]
     sigma = 0.5 * width_m
     lat = grid.lateral_coordinate(x[ids])
-    if grid.kind == "axisymmetric":
+    if grid.shape[0] == 1:  # one column: the lateral share is 1 (exact, and cheaper)
+        il, wl = np.zeros((ids.size, 1), dtype=int), np.ones((ids.size, 1))
+    elif grid.kind == "axisymmetric":
         il, wl = _radial_weights(lat, grid.lateral_edges_m, sigma)
     else:
         il, wl = _axis_weights(lat, grid.lateral_edges_m, sigma)
@@ -448,6 +510,21 @@ def porosity_field(
         mean_inv_d = np.where(vs > 0.0, inv_d / vs, 0.0)
         mean_inv_d2 = np.where(vs > 0.0, inv_d2 / vs, 0.0)
     return PorosityField(1.0 - phi, vs, mean_inv_d, mean_inv_d2, wts, float(width_m))
+
+
+def uniform_porosity(grid: CouplingGrid, porosity: float, diameter_m: float) -> PorosityField:
+    """A packed bed of one porosity and one particle diameter in every open cell, without
+    particles (for gas-only solves, e.g. the shaft's pressure drop between sections)."""
+    if not 0.0 < porosity < 1.0 or not diameter_m > 0.0:
+        raise CouplingError(
+            f"porosity must lie in (0, 1) and diameter be > 0 m, got {porosity}, {diameter_m}"
+        )
+    open_ = grid.open_fraction >= MIN_OPEN_FRACTION
+    eps = np.where(open_, porosity, 1.0)
+    vs = (1.0 - eps) * grid.fluid_volume_m3()
+    empty = KernelWeights(np.zeros(0, int), np.zeros(0, int), np.zeros(0), 0, eps.size)
+    return PorosityField(eps, vs, np.where(open_, 1.0 / diameter_m, 0.0),
+                         np.where(open_, diameter_m**-2, 0.0), empty, 0.0)  # fmt: skip
 
 
 # --------------------------------------------------------------------------------------------

@@ -224,3 +224,31 @@ def test_cli_tube_pressure_drop_against_ergun_and_measured(tmp_path):
         assert 0.7 < p["ratio_to_measured"] < 1.5  # the RUB DEM-CFD: 1.1-1.2
         assert p["momentum_imbalance"] < 1e-3
     assert data["provenance"]["inputs"]["drag"] == "ergun"
+
+
+def test_shaft_grid_and_side_inlets_give_the_pressure_between_sections():
+    """Demonstrator slab (one geometry definition): open area = outline minus internals;
+    gas from the two side inlets leaves at the top, the bed below the inlets is stagnant."""
+    from rom.case import ShaftGeometry
+    from rom.coupling import shaft_grid, shaft_inflows, uniform_porosity
+
+    geo = ShaftGeometry()
+    grid = shaft_grid(geo, 0.06)
+    zh = geo.hopper_height_m
+    hb, hw = 0.5 * geo.hopper_outlet_width_m, 0.5 * geo.width_m
+    area = (hb + hw) * zh + 2 * hw * (geo.fill_height_m - zh)
+    area -= sum(math.pi * c.radius_m**2 for c in geo.cylinders)
+    tree = geo.christmas_tree
+    area -= 0.5 * tree.base_width_m * tree.height_m
+    assert grid.fluid_volume_m3().sum() / geo.depth_m == pytest.approx(area, rel=5e-3)
+    q = 1200.0 / 3600.0
+    sol = solve_gas(grid, uniform_porosity(grid, 0.42, 0.0134), AIR, shaft_inflows(geo, q))
+    assert sol.outflow_m3_s == pytest.approx(q, rel=1e-10)
+    p = sol.pressure_Pa
+    np.testing.assert_allclose(p, p[::-1], rtol=1e-8, atol=1e-9 * np.nanmax(p))
+    row = sol.mean_pressure_Pa(grid)
+    zc = grid.z_centres_m
+    below = row[(zc > 0.2) & (zc < 0.8)]
+    assert np.ptp(below) < 0.05 * row.max()  # dead zone under the inlets
+    above = row[zc > 1.1]
+    assert np.all(np.diff(above) < 0.0)  # the pressure falls towards the outlet

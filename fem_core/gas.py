@@ -13,9 +13,18 @@ coordinates. ``d`` is the effective particle diameter (Sauter diameter times sph
 non-spherical particles).
 
 Near-wall porosity (optional): ``eps(y) = eps_b (1 + C exp(-N y / d))`` with ``y`` the distance
-to the nearest wall, the exponential wall-voidage model of Vortmeyer & Schuster (1983, Chem. Eng.
-Sci. 38:1691) with the constants C = 1.36, N = 5 of Giese, Rottschaefer & Vortmeyer (1998,
-AIChE J. 44:484); the porosity is capped below 1.
+to the nearest wall, the exponential (non-oscillating) wall-voidage form introduced by Vortmeyer
+& Schuster (1983, Chem. Eng. Sci. 38:1691) for flow-profile
+calculations, with the constants C = 1.36, N = 5.0 that Giese, Rottschaefer & Vortmeyer (1998,
+AIChE J. 44:484, doi:10.1002/aic.690440225) fitted for beds of spheres (bulk porosity about
+0.4, y and d as here). Check of the constants: at a plane wall a packing of spheres has local
+porosity 1 (point contacts), and ``eps_b (1 + C)`` is 0.99 for the DR pellets' eps_b = 0.42
+(1.00 needs C = (1 - eps_b) / eps_b = 1.38); for looser beds (eps_b > 1 / 2.36 = 0.424)
+``eps_b (1 + C)`` exceeds 1, so the porosity is capped below 1. The exponential form smooths out
+the damped oscillation of the measured radial porosity (about 1.5 d wavelength); oscillatory
+fits such as de Klerk's (2003, AIChE J. 49:2022, doi:10.1002/aic.690490812) are not
+implemented: the gas solver's element size (several d) could not resolve them anyway, and the
+channelling integral over the first few d is what the pressure drop feels.
 """
 
 from __future__ import annotations
@@ -68,9 +77,10 @@ class WallPorosity:
     Parameters
     ----------
     amplitude : float
-        C (-), Giese et al. (1998): 1.36.
+        C (-), >= 0; Giese et al. (1998): 1.36 (see the module docstring for the check).
     decay : float
-        N (-), Giese et al. (1998): 5.0.
+        N (-), > 0; Giese et al. (1998): 5.0, so the excess porosity falls to 1/e within
+        0.2 d of the wall.
     wall_tags : tuple of str
         Boundary tags that count as walls for the distance y.
     """
@@ -78,6 +88,12 @@ class WallPorosity:
     amplitude: float = 1.36
     decay: float = 5.0
     wall_tags: tuple[str, ...] = (WALL,)
+
+    def __post_init__(self) -> None:
+        if not self.amplitude >= 0.0:
+            raise ValueError(f"wall-porosity amplitude C must be >= 0, got {self.amplitude}")
+        if not self.decay > 0.0:
+            raise ValueError(f"wall-porosity decay N must be positive, got {self.decay}")
 
 
 @dataclass(frozen=True)

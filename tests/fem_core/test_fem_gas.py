@@ -116,3 +116,15 @@ def test_gas_non_convergence_raises() -> None:
             GasNumerics(tolerance=1e-30, max_iterations=2),
         )
     assert info.value.history.size == 2
+
+
+def test_wall_porosity_constants_and_bad_input() -> None:
+    """Giese et al.'s constants give nearly 1 at a wall for the pellets' bulk porosity (a plane
+    wall touches spheres only at points) and the excess decays to 1/e within 0.2 d."""
+    wp = WallPorosity()
+    assert 0.42 * (1.0 + wp.amplitude) == pytest.approx(1.0, abs=0.01)
+    assert np.exp(-wp.decay * 0.2) == pytest.approx(np.exp(-1.0))
+    with pytest.raises(ValueError, match="amplitude"):
+        WallPorosity(amplitude=-0.1)
+    with pytest.raises(ValueError, match="decay"):
+        WallPorosity(decay=0.0)

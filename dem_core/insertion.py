@@ -58,3 +58,110 @@ def lattice_in_cylinder(
     pts = np.column_stack([np.tile(xy, (len(zs), 1)), np.repeat(zs, len(xy))])
     pts += rng.uniform(-jitter_fraction * d_max_m, jitter_fraction * d_max_m, pts.shape)
     return pts
+
+
+def _hex_grid(len_u: float, len_v: float, spacing: float, shift: np.ndarray) -> np.ndarray:
+    """Triangular lattice points (u, v) covering ``[0, len_u] x [0, len_v]``, shifted by
+    ``shift`` (2,) modulo the cell; rows along u, ``spacing sqrt(3)/2`` apart."""
+    dv = spacing * np.sqrt(3.0) / 2.0
+    pts = []
+    for k, v in enumerate(np.arange(shift[1] % dv - dv, len_v + dv, dv)):
+        u0 = (shift[0] + 0.5 * spacing * (k % 2)) % spacing - spacing
+        for u in np.arange(u0, len_u + spacing, spacing):
+            pts.append((u, v))
+    return np.asarray(pts, dtype=float).reshape(-1, 2)
+
+
+def rough_wall_particles(
+    wall,
+    spacing_m: float,
+    rng: np.random.Generator,
+    *,
+    offset_m: float = 0.0,
+    side: float = 1.0,
+) -> np.ndarray:
+    """Centres of fixed particles lining a wall (a rough wall, the PARDEM near-wall remedy).
+
+    The centres lie on a triangular lattice of nearest-neighbour distance ``spacing_m`` on the
+    surface, moved ``offset_m`` off it towards ``side``; the lattice's phase is random
+    (``rng``). Pass them to :class:`dem_core.Simulation` with ``fixed`` set for them, together
+    with radii (a spacing of one diameter gives touching spheres; half of each sphere sticks
+    out of the wall with the default ``offset_m = 0``).
+
+    Parameters
+    ----------
+    wall : ConvexPolygon or RevolvedSegment
+        A finite wall (use :func:`dem_core.walls.rectangle` for a finite piece of a plane).
+        A revolved segment is lined ring by ring along its meridian.
+    spacing_m : float
+        Distance between neighbouring centres [m] (> 0).
+    rng : numpy.random.Generator
+        Source of the lattice phase.
+    offset_m : float
+        Distance of the centres from the surface [m] (>= 0).
+    side : float
+        +1 or -1: polygon, along or against its normal (Newell's, counter-clockwise vertices);
+        revolved segment, along or against the meridian normal ``(-(rho1 - rho0), s1 - s0)``
+        in (axial, radial) coordinates (for a cylinder with ``s1 > s0``: +1 outwards, -1 into
+        the tube).
+
+    Returns
+    -------
+    ndarray, shape (n, 3)
+        Centres [m].
+    """
+    from .walls import ConvexPolygon, RevolvedSegment
+
+    if not spacing_m > 0.0:
+        raise ValueError(f"spacing_m must be > 0, got {spacing_m}")
+    if not offset_m >= 0.0:
+        raise ValueError(f"offset_m must be >= 0, got {offset_m}")
+    if side not in (1.0, -1.0):
+        raise ValueError(f"side must be +1 or -1, got {side}")
+    if isinstance(wall, ConvexPolygon):
+        _, row = wall.kernel_row()  # validates planarity and convexity
+        nrm = row[0:3]
+        p = np.asarray(wall.vertices_m, dtype=float)
+        eu = (p[1] - p[0]) / np.linalg.norm(p[1] - p[0])
+        ev = np.cross(nrm, eu)
+        uv = (p - p[0]) @ np.column_stack([eu, ev])
+        lo, hi = uv.min(axis=0), uv.max(axis=0)
+        g = _hex_grid(*(hi - lo), spacing_m, rng.uniform(0.0, spacing_m, 2)) + lo
+        # inside a counter-clockwise convex polygon: left of every edge
+        e = np.roll(uv, -1, axis=0) - uv
+        cross = e[None, :, 0] * (g[:, None, 1] - uv[None, :, 1]) - e[None, :, 1] * (
+            g[:, None, 0] - uv[None, :, 0]
+        )
+        g = g[np.all(cross >= 0.0, axis=1)]
+        return p[0] + g[:, :1] * eu + g[:, 1:] * ev + side * offset_m * nrm
+    if isinstance(wall, RevolvedSegment):
+        _, row = wall.kernel_row()
+        c0, ax = row[0:3], row[3:6]
+        ds, dr = wall.s1_m - wall.s0_m, wall.rho1_m - wall.rho0_m
+        length = float(np.hypot(ds, dr))
+        if length == 0.0:
+            raise ValueError("the revolved segment has zero length")
+        n_s, n_r = -dr / length, ds / length  # meridian normal (axial, radial)
+        e1 = np.cross(ax, [1.0, 0.0, 0.0] if abs(ax[0]) < 0.9 else [0.0, 1.0, 0.0])
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(ax, e1)
+        dl = spacing_m * np.sqrt(3.0) / 2.0
+        n_rings = max(int(np.floor(length / dl)) + 1, 1)
+        l0 = 0.5 * (length - (n_rings - 1) * dl)
+        phase = rng.uniform(0.0, 2.0 * np.pi)
+        out = []
+        for k in range(n_rings):
+            t = (l0 + k * dl) / length
+            s = wall.s0_m + t * ds + side * offset_m * n_s
+            rho = wall.rho0_m + t * dr + side * offset_m * n_r
+            if rho < 0.0:
+                continue
+            m = max(int(round(2.0 * np.pi * rho / spacing_m)), 1)
+            phi = phase + (np.arange(m) + 0.5 * (k % 2)) * (2.0 * np.pi / m)
+            ring = c0 + s * ax + rho * (np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2)
+            out.append(ring)
+        return np.vstack(out) if out else np.zeros((0, 3))
+    raise ValueError(
+        f"rough walls line ConvexPolygon or RevolvedSegment walls, got {type(wall).__name__} "
+        "(use dem_core.walls.rectangle for a finite piece of a plane)"
+    )

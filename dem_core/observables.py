@@ -17,15 +17,19 @@ from dataclasses import dataclass
 import h5py
 import numpy as np
 
+from ._kernels.neighbors import MOBILE, REMOVED
 from .simulation import Simulation
 
 
 def discharged_mass(sim: Simulation, outlet_z_m: float) -> float:
-    """Mass [kg] that has left: removed particles plus live ones below ``outlet_z_m`` [m]."""
-    alive = sim.array("alive").astype(bool)
+    """Mass [kg] that has left: removed particles plus live ones below ``outlet_z_m`` [m].
+
+    Fixed (rough-wall) particles never count.
+    """
+    state = sim.array("alive")
     m = sim.array("mass")
-    below = alive & (sim.array("x")[:, 2] < outlet_z_m)
-    return float(m[~alive].sum() + m[below].sum())
+    below = (state == MOBILE) & (sim.array("x")[:, 2] < outlet_z_m)
+    return float(m[state == REMOVED].sum() + m[below].sum())
 
 
 @dataclass(frozen=True)
@@ -102,8 +106,8 @@ class DescentProfile:
         self.n_snapshots = 0
 
     def add(self, sim: Simulation) -> None:
-        """Accumulate one snapshot of ``sim``."""
-        alive = sim.array("alive").astype(bool)
+        """Accumulate one snapshot of ``sim`` (its mobile particles)."""
+        alive = sim.mobile_mask()
         x = sim.array("x")[alive]
         v = -sim.array("v")[alive, 2]  # downward positive, as the measured profiles
         m = sim.array("mass")[alive]
@@ -143,8 +147,9 @@ class DescentProfile:
 def write_snapshot(path, sim: Simulation, provenance: dict | None = None) -> None:
     """Append the particle state of ``sim`` to the HDF5 file ``path`` (group ``step_<n>``).
 
-    Stores positions [m], velocities [m/s], angular velocities [rad/s], radii [m] and the live
-    flags, the time [s] and the provenance (JSON) as attributes.
+    Stores positions [m], velocities [m/s], angular velocities [rad/s], radii [m] and the state
+    flags ``alive`` (0 removed, 1 mobile, 2 fixed), the time [s] and the provenance (JSON) as
+    attributes.
     """
     with h5py.File(path, "a") as f:
         if "provenance" not in f.attrs:

@@ -16,6 +16,7 @@ import numba
 import numpy as np
 
 from ._kernels import step as k_step
+from ._kernels.neighbors import FIXED, MOBILE
 from .params import ContactParameters, Numerics, time_step
 from .walls import wall_table
 
@@ -78,6 +79,13 @@ class Simulation:
         Periodic boundaries: ``periodic_m[a] = (lo, hi)`` makes axis ``a`` periodic with period
         ``hi - lo`` [m] (at least 3 list cutoffs); None for a bounded axis. Walls are not
         repeated across a periodic boundary.
+    fixed : array_like of bool, shape (N,), optional
+        Fixed particles (rough walls, e.g. from :func:`dem_core.insertion.rough_wall_particles`):
+        immobile with infinite mass, never removed, in contact with mobile particles only
+        (particle-particle law ``contact_pp``), not with walls or each other; their velocities
+        must be zero. ``array("alive")`` holds 2 for them (1 mobile, 0 removed); observables,
+        :attr:`n_particles` and the energies count mobile particles only; ``array("force")``
+        of a fixed particle is the contact force on it at the end of the last run [N].
     """
 
     def __init__(
@@ -96,6 +104,7 @@ class Simulation:
         removal_box_m=None,
         viscous_damping_time_s: float | None = None,
         periodic_m=None,
+        fixed=None,
     ) -> None:
         numerics = numerics or Numerics()
         walls = list(walls)
@@ -115,7 +124,17 @@ class Simulation:
         s["force"] = np.zeros((n, 3))
         s["fext"] = np.zeros((n, 3))
         s["torque"] = np.zeros((n, 3))
-        s["alive"] = np.ones(n, dtype=np.uint8)
+        s["alive"] = np.full(n, MOBILE, dtype=np.uint8)
+        if fixed is not None:
+            fx = np.asarray(fixed)
+            if fx.shape != (n,) or fx.dtype.kind not in "bui":
+                raise ValueError(f"fixed must be a boolean mask of shape ({n},), got {fx.shape}")
+            fx = fx.astype(bool)
+            if np.any(s["v"][fx]) or np.any(s["w"][fx]):
+                raise ValueError("fixed particles must have zero (angular) velocities")
+            s["alive"][fx] = FIXED
+            s["inv_mass"][fx] = 0.0  # infinite mass: never accelerated
+            s["inv_inertia"][fx] = 0.0
         s["xref"] = x.copy()
         table = wall_table(walls, contact_pw)
         s["wall_kind"], s["wall_f"], s["wall_law"] = table.kind, table.floats, table.law
@@ -188,8 +207,21 @@ class Simulation:
     # ---- public ---------------------------------------------------------------------------
     @property
     def n_particles(self) -> int:
-        """Particles still in the simulation."""
-        return int(self._s["alive"].sum())
+        """Mobile particles still in the simulation (fixed ones not counted)."""
+        return int(np.count_nonzero(self._s["alive"] == MOBILE))
+
+    @property
+    def n_fixed(self) -> int:
+        """Fixed (rough-wall) particles."""
+        return int(np.count_nonzero(self._s["alive"] == FIXED))
+
+    def mobile_mask(self) -> np.ndarray:
+        """Boolean mask, shape (N,), of the mobile particles still in the simulation."""
+        return self._s["alive"] == MOBILE
+
+    def fixed_mask(self) -> np.ndarray:
+        """Boolean mask, shape (N,), of the fixed (rough-wall) particles."""
+        return self._s["alive"] == FIXED
 
     @property
     def step(self) -> int:
@@ -291,17 +323,17 @@ class Simulation:
         return ContactCount(int(p), int(w), self.n_particles)
 
     def kinetic_energy(self) -> tuple[float, float]:
-        """Translational and rotational kinetic energy of the live particles [J]."""
+        """Translational and rotational kinetic energy of the live mobile particles [J]."""
         s = self._s
-        a = s["alive"].astype(bool)
+        a = s["alive"] == MOBILE
         et = 0.5 * float(np.sum(s["mass"][a] * np.sum(s["v"][a] ** 2, axis=1)))
         er = 0.5 * float(np.sum(s["inertia"][a] * np.sum(s["w"][a] ** 2, axis=1)))
         return et, er
 
     def potential_energy(self) -> float:
-        """Gravitational potential energy ``-sum m g.x`` of the live particles [J]."""
+        """Gravitational potential energy ``-sum m g.x`` of the live mobile particles [J]."""
         s = self._s
-        a = s["alive"].astype(bool)
+        a = s["alive"] == MOBILE
         return -float(np.sum(s["mass"][a] * (s["x"][a] @ s["gravity"])))
 
     # ---- checkpoint -------------------------------------------------------------------------

@@ -16,6 +16,10 @@ from ._jit import jit
 from .contact import wall_geometry
 
 _MAX_CELLS_PER_PARTICLE = 8
+# values of the per-particle state flag ``alive``
+REMOVED = 0
+MOBILE = 1
+FIXED = 2  # immobile, infinite mass (rough-wall particle); never paired with another fixed one
 
 
 @jit
@@ -63,7 +67,7 @@ def min_image(d, length):
 
 
 @jit
-def _scan_row(i, tmp, tmpd, x, radius, skin, cell, count, order, nc, period):
+def _scan_row(i, tmp, tmpd, x, radius, alive, skin, cell, count, order, nc, period):
     """Partners j > i of particle i in the 27 surrounding cells, sorted by distance.
 
     Writes them to ``tmp`` (squared distances to ``tmpd``) and returns their number. Sorting
@@ -87,6 +91,7 @@ def _scan_row(i, tmp, tmpd, x, radius, skin, cell, count, order, nc, period):
     p1 = period[1]
     p2 = period[2]
     ri = radius[i] + skin
+    fixed_i = alive[i] == FIXED
     k = 0
     for o2 in range(-1, 2):
         d2 = c2 + o2
@@ -109,7 +114,7 @@ def _scan_row(i, tmp, tmpd, x, radius, skin, cell, count, order, nc, period):
                 cc = (d2 * n1 + d1) * n0 + d0
                 for p in range(count[cc], count[cc + 1]):
                     j = order[p]
-                    if j <= i:
+                    if j <= i or (fixed_i and alive[j] == FIXED):
                         continue
                     a = x[j, 0] - xi0
                     b = x[j, 1] - xi1
@@ -146,7 +151,8 @@ def build_half_list(x, radius, alive, skin, old_row, old_nbr, old_hist, period, 
     radius : ndarray, shape (N,)
         Radii [m].
     alive : ndarray of uint8, shape (N,)
-        1 for particles in the simulation; removed particles get empty rows.
+        0 removed (empty row), 1 mobile, 2 fixed (pairs of two fixed particles are not
+        listed).
     skin : float
         Verlet skin [m]: pairs closer than ``r_i + r_j + skin`` are listed.
     old_row : ndarray of int64, shape (N + 1,)
@@ -208,7 +214,7 @@ def build_half_list(x, radius, alive, skin, old_row, old_nbr, old_hist, period, 
     nbr = np.empty(cap, dtype=np.int32)
     m = 0
     for i in range(n):
-        k = _scan_row(i, tmp, tmpd, x, radius, skin, cell, count, order, nc, period)
+        k = _scan_row(i, tmp, tmpd, x, radius, alive, skin, cell, count, order, nc, period)
         if m + k > nbr.shape[0]:
             bigger = np.empty(2 * (m + k), dtype=np.int32)
             bigger[:m] = nbr[:m]
@@ -250,7 +256,7 @@ def wall_candidates(x, radius, alive, margin, wall_kind, wall_f, wall_hist):
     radius : ndarray, shape (N,)
         Radii [m].
     alive : ndarray of uint8, shape (N,)
-        Live flags.
+        State flags (only mobile particles, 1, get candidates).
     margin : float
         Search margin [m].
     wall_kind : ndarray of int64, shape (n_walls,)
@@ -269,7 +275,7 @@ def wall_candidates(x, radius, alive, margin, wall_kind, wall_f, wall_hist):
     nw = wall_kind.shape[0]
     mask = np.zeros(n, dtype=np.int64)
     for i in range(n):
-        if not alive[i]:
+        if alive[i] != MOBILE:  # removed and fixed particles touch no wall
             for w in range(nw):
                 for a in range(wall_hist.shape[2]):
                     wall_hist[i, w, a] = 0.0

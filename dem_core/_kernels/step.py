@@ -13,7 +13,9 @@ the same code with one chunk and no ``prange``.
 
 State layout shared by all functions (N particles, W list width, n_walls walls):
 ``x, v, w, force, torque`` (N, 3) [m, m/s, rad/s, N, N m]; ``radius, mass, inv_mass,
-inertia, inv_inertia`` (N,) [m, kg, 1/kg, kg m^2, 1/(kg m^2)]; ``alive`` (N,) uint8;
+inertia, inv_inertia`` (N,) [m, kg, 1/kg, kg m^2, 1/(kg m^2)]; ``alive`` (N,) uint8: 0 removed,
+1 mobile, 2 fixed (a rough-wall particle: infinite mass, never moved or removed, no wall
+contacts, no contact with other fixed particles; its contact force is kept in ``force``);
 ``xref`` (N, 3) positions at the last rebuild [m]; ``row`` (N + 1,) int64 row offsets,
 ``nbr`` (M,) int32 partners, ``hist`` (M, 3) [m] (the half list); ``wmask`` (N,) int64
 candidate walls; ``whist`` (N, n_walls, 3) [m];
@@ -32,7 +34,7 @@ from numba import prange
 
 from ._jit import jit, jit_parallel
 from .contact import ROLL_EPSD, ROLL_MODEL, contact_force, wall_geometry
-from .neighbors import build_half_list, min_image, wall_candidates
+from .neighbors import FIXED, MOBILE, build_half_list, min_image, wall_candidates
 
 
 @jit
@@ -48,6 +50,7 @@ def force_rows(
     radius,
     mass,
     inertia,
+    alive,
     row,
     nbr,
     hist,
@@ -75,6 +78,7 @@ def force_rows(
     p1 = pbox[0, 1]
     p2 = pbox[0, 2]
     for i in range(r0, r1):
+        fixed_i = alive[i] == FIXED
         xi0 = x[i, 0]
         xi1 = x[i, 1]
         xi2 = x[i, 2]
@@ -114,6 +118,13 @@ def force_rows(
             dist = np.sqrt(d2)
             inv = 1.0 / dist
             mj = mass[j]
+            # a fixed particle has infinite mass: the pair's reduced mass is the other's
+            if fixed_i:
+                m_eff = mj
+            elif alive[j] == FIXED:
+                m_eff = mi
+            else:
+                m_eff = mi * mj / (mi + mj)
             i_roll = 0.0
             mx = 0.0
             my = 0.0
@@ -125,7 +136,12 @@ def force_rows(
                 if pp_law[ROLL_MODEL] == ROLL_EPSD:
                     ja = inertia[i] + mi * ri * ri
                     jb = inertia[j] + mj * rj * rj
-                    i_roll = ja * jb / (ja + jb)
+                    if fixed_i:
+                        i_roll = jb
+                    elif alive[j] == FIXED:
+                        i_roll = ja
+                    else:
+                        i_roll = ja * jb / (ja + jb)
             res = contact_force(
                 dx * inv,
                 dy * inv,
@@ -140,7 +156,7 @@ def force_rows(
                 wi0 - w[j, 0],
                 wi1 - w[j, 1],
                 wi2 - w[j, 2],
-                mi * mj / (mi + mj),
+                m_eff,
                 ri,
                 rj,
                 pp_law,
@@ -280,7 +296,35 @@ def kick_rows(
     h = 0.5 * dt
     moved = 0
     for i in range(i0, i1):
-        if not alive[i]:
+        st = alive[i]
+        if st != MOBILE:
+            if st == FIXED and reduce:
+                # a fixed particle never moves; its contact force is kept (wall stress)
+                fx = 0.0
+                fy = 0.0
+                fz = 0.0
+                tx = 0.0
+                ty = 0.0
+                tz = 0.0
+                for cc in range(nc):
+                    fx += fbuf[cc, i, 0]
+                    fy += fbuf[cc, i, 1]
+                    fz += fbuf[cc, i, 2]
+                    tx += tbuf[cc, i, 0]
+                    ty += tbuf[cc, i, 1]
+                    tz += tbuf[cc, i, 2]
+                    fbuf[cc, i, 0] = 0.0
+                    fbuf[cc, i, 1] = 0.0
+                    fbuf[cc, i, 2] = 0.0
+                    tbuf[cc, i, 0] = 0.0
+                    tbuf[cc, i, 1] = 0.0
+                    tbuf[cc, i, 2] = 0.0
+                force[i, 0] = fx
+                force[i, 1] = fy
+                force[i, 2] = fz
+                torque[i, 0] = tx
+                torque[i, 1] = ty
+                torque[i, 2] = tz
             continue
         if reduce:
             fx = 0.0
@@ -406,9 +450,12 @@ def rebuild(
         if not alive[i]:
             continue
         out = False
-        for a in range(3):
-            if x[i, a] < box_lo[a] or x[i, a] > box_hi[a]:
-                out = True
+        if alive[i] == FIXED:
+            pass  # fixed particles are never removed
+        else:
+            for a in range(3):
+                if x[i, a] < box_lo[a] or x[i, a] > box_hi[a]:
+                    out = True
         if out:
             alive[i] = 0
             removed += 1
@@ -564,6 +611,7 @@ def _make_driver(parallel):
                     radius,
                     mass,
                     inertia,
+                    alive,
                     row,
                     nbr,
                     hist,
@@ -662,6 +710,7 @@ def setup_forces(
         radius,
         mass,
         inertia,
+        alive,
         row,
         nbr,
         hist,
@@ -705,7 +754,10 @@ def setup_forces(
 
 @jit
 def count_contacts(x, radius, alive, row, nbr, wmask, wall_kind, wall_f, wall_active, pbox):
-    """Numbers of touching pairs (centre distance < r_i + r_j) and of wall contacts."""
+    """Numbers of touching pairs (centre distance < r_i + r_j) and of wall contacts.
+
+    A contact with a fixed (rough-wall) particle counts as a wall contact.
+    """
     n = x.shape[0]
     npair = 0
     nwall = 0
@@ -722,7 +774,10 @@ def count_contacts(x, radius, alive, row, nbr, wmask, wall_kind, wall_f, wall_ac
                 d2 += d * d
             rs = radius[i] + radius[j]
             if d2 < rs * rs:
-                npair += 1
+                if alive[i] == FIXED or alive[j] == FIXED:
+                    nwall += 1  # a rough-wall particle is part of a wall
+                else:
+                    npair += 1
         for wl in range(wall_kind.shape[0]):
             if (wmask[i] >> wl) & 1 and wall_active[wl]:
                 d = wall_geometry(wall_kind[wl], wall_f, wl, x[i, 0], x[i, 1], x[i, 2], radius[i])

@@ -136,7 +136,7 @@ def _kernel_forces(x, v, w, radius, mass, hist_dict, whist_dict, table, dt, n_ch
     active = np.ones(nw, dtype=np.uint8)
     for c in range(n_chunks):
         ks.force_rows(bounds[c], bounds[c + 1], c, True, dt, x, v, w, radius, mass,
-                      0.4 * mass * radius**2, row, nbr,
+                      0.4 * mass * radius**2, alive, row, nbr,
                       hist, wmask, whist, table.kind, table.floats, table.law, active,
                       law.as_array(), np.zeros((2, 3)), fbuf, tbuf)  # fmt: skip
     hist_out = {key: hist[p].copy() for key, p in slots.items()}

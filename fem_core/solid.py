@@ -25,8 +25,19 @@ Iteration (FEM_NOTES pitfalls 1-2): Picard on the viscosity, i.e. the fixed poin
 (Anderson 1965, J. ACM 12:547, doi:10.1145/321296.321305; for Picard iterations of flow problems
 see Pollock, Rebholz & Xiao 2019, SIAM J. Numer. Anal. 57:615, doi:10.1137/18M1206151).
 Continuation in m_p from ``m_start`` to the material's value with the yield stress from the
-lithostatic pressure; then, optionally, the solved pressure is fed back into the yield stress
-(clipped at zero, part of the accelerated fixed point) until velocity and pressure stop changing.
+lithostatic pressure. With pressure feedback the solved pressure sets the yield stress instead
+(clipped at zero and smoothed by a Helmholtz filter, see :class:`SolidNumerics`; its nodal
+values are part of the accelerated fixed point): a lithostatic stage at small m_p, then the
+feedback continued in m_p by factors of sqrt(10), until velocity and yield pressure both stop
+changing. Why the plain feedback failed (FEM_NOTES pitfall 2): under the lithostatic yield stress
+the imposed outlet flux pulls the material through a stiff hopper, so the solved pressure is
+tensile over most of the lower shaft (down to -370 kPa at the outlet corners against 49 kPa
+lithostatic at h = 0.07 m); clipped, the yield stress there vanishes, the material turns fluid
+and the outlet must hold it back, and the iteration swings between the two states, driven by
+the node-to-node oscillation of the P1 pressure at the singular corners. Continuation from
+m_p = 10 s keeps each stage near its fixed point, the filter removes the corner oscillation.
+The converged pressure shows the arching of a silo: 2-6 kPa on the axis above the inserts
+where lithostatic gives 4-33 kPa.
 
 An exact Newton linearisation is available in :mod:`fem_core.stokes` (``newton_term``,
 ``facet_newton_term``, verified against finite differences) but is not used: on the
@@ -136,10 +147,24 @@ class SolidNumerics:
     m_factor : float
         Growth of m_p per continuation stage (-), > 1.
     pressure_feedback : bool
-        Feed the solved pressure back into the yield stress after the continuation. Off by
-        default: it converges at small m_p (tested at 10 s) but on the demonstrator at
-        m_p >= 100 s the fed-back pressure keeps oscillating (FEM_NOTES pitfall 2) and the
-        solver raises :class:`~fem_core.errors.ConvergenceError`.
+        Yield stress from the solved mean pressure, ``tau_y = c + p_s sin(phi)`` with ``p_s``
+        the solved P1 pressure clipped at zero and filtered over ``pressure_filter_m`` (the
+        clip acts in the yield stress only: the pressure field itself is returned as solved).
+        ``False``: from the ``initial_pressure`` estimate (lithostatic in :func:`solve_solid`).
+    feedback_m_start_s : float
+        m_p (s) of the first, lithostatic stage of a feedback solve; the feedback switches on
+        there and is continued up to the material's m_p.
+    feedback_m_factor : float
+        Largest growth of m_p per feedback stage (-), > 1. Factor 10 stalls on the
+        demonstrator at m_p = 1000 s; sqrt(10) converges.
+    pressure_filter_m : float
+        Length l (m) of the Helmholtz filter ``(1 - l^2 Laplacian) p_s = max(p, 0)`` applied to
+        the fed-back pressure; 0 only clips. On the demonstrator (h = 0.07 m) the feedback
+        stalls at a relative change of 0.1-0.2 from m_p = 100 s on without the filter and at
+        m_p = 316 s with l = 0.05 m: the P1 pressure at the singular outlet and insert corners
+        swings between iterations. 0.1 m is about 7 pellet
+        diameters, below the 0.2-0.6 m scale of the flow features; on a closed-form Janssen
+        column it biases the pressure by about 1 % (filter slope zero at the boundaries).
     friction_velocity_floor : float
         Regularisation of ``|u|`` in the plate friction, as a fraction of the mean surface
         descent (-).
@@ -160,6 +185,9 @@ class SolidNumerics:
     m_start_s: float = 100.0
     m_factor: float = 10.0
     pressure_feedback: bool = False
+    feedback_m_start_s: float = 10.0
+    feedback_m_factor: float = 3.1623
+    pressure_filter_m: float = 0.1
     friction_velocity_floor: float = 0.05
     reuse_factorisation: bool = True
     cache_dir: str | None = None
@@ -171,6 +199,10 @@ class SolidNumerics:
             raise ValueError("anderson_depth must be >= 0")
         if not self.m_factor > 1.0 or not self.m_start_s > 0.0:
             raise ValueError("need m_start_s > 0 and m_factor > 1")
+        if not self.feedback_m_factor > 1.0 or not self.feedback_m_start_s > 0.0:
+            raise ValueError("need feedback_m_start_s > 0 and feedback_m_factor > 1")
+        if not self.pressure_filter_m >= 0.0:
+            raise ValueError("pressure_filter_m must be >= 0")
         if not 0.0 < self.tolerance <= self.stage_tolerance:
             raise ValueError("need 0 < tolerance <= stage_tolerance")
         if self.max_iterations < 1:
@@ -284,32 +316,35 @@ def solve_viscoplastic(
     history: list[float] = []
     stage_log: list[tuple[float, bool, int]] = []
     t_iter = 0.0
+    smooth = _PressureFilter(system.pb, num.pressure_filter_m) if feedback_on else None
 
     # The fixed-point state: log-viscosities (elements, wall facets, slip layers) and, with
-    # pressure feedback, the yield pressure scaled to O(1).
+    # pressure feedback, the nodal (P1) yield pressure scaled to O(1).
     keys = [("mu", None)] + [("mu_f", t) for t in tags] + [("mu_s", t) for t in layer]
-    p_keys = [("p", None)] + [("p_f", t) for t in tags]
-    shapes = {("mu", None): p_yield.shape, ("p", None): p_yield.shape}
+    shapes = {("mu", None): p_yield.shape}
     for t in tags:
-        shapes["mu_f", t] = shapes["mu_s", t] = shapes["p_f", t] = p_yield_f[t].shape
+        shapes["mu_f", t] = shapes["mu_s", t] = p_yield_f[t].shape
 
-    def pack(fields: dict, with_p: bool) -> np.ndarray:
+    def yield_fields(p_nodes: np.ndarray) -> tuple[np.ndarray, dict]:
+        """Yield pressure at the element and wall quadrature points from nodal values."""
+        pn = np.maximum(p_nodes, 0.0)  # Anderson extrapolation may dip below zero
+        return np.asarray(system.pb.interpolate(pn)), {
+            t: np.asarray(fps[t].interpolate(pn)) for t in tags
+        }
+
+    def pack(fields: dict, p_nodes: np.ndarray | None) -> np.ndarray:
         parts = [np.log(fields[k]).ravel() for k in keys]
-        if with_p:
-            parts += [fields[k].ravel() / p_scale for k in p_keys]
+        if p_nodes is not None:
+            parts.append(p_nodes / p_scale)
         return np.concatenate(parts)
 
-    def unpack(y: np.ndarray, with_p: bool) -> dict:
+    def unpack(y: np.ndarray, with_p: bool) -> tuple[dict, np.ndarray | None]:
         out, start = {}, 0
-        for k in keys + (p_keys if with_p else []):
+        for k in keys:
             n = int(np.prod(shapes[k]))
-            block = y[start : start + n].reshape(shapes[k])
-            out[k] = np.exp(block) if k[0].startswith("mu") else block * p_scale
+            out[k] = np.exp(y[start : start + n].reshape(shapes[k]))
             start += n
-        if not with_p:
-            out["p", None] = p_yield
-            out.update({("p_f", t): p_yield_f[t] for t in tags})
-        return out
+        return out, (y[start:] * p_scale if with_p else None)
 
     def targets(u: np.ndarray, p_el: np.ndarray, p_f: dict, m_p: float) -> dict:
         """Viscosities of the velocity ``u`` for the yield pressures given."""
@@ -324,14 +359,8 @@ def solve_viscoplastic(
 
     x = np.zeros(system.ndofs)
     have_x = False
-    m_list = []
-    m = min(num.m_start_s, m_final)
-    while m < m_final:
-        m_list.append((m, False))
-        m *= num.m_factor
-    m_list.append((m_final, False))
-    if feedback_on:
-        m_list.append((m_final, True))
+    m_list = _continuation(num, m_final, feedback_on)
+    p_nodes = None  # nodal yield pressure of the feedback stages
 
     # Start from the zero-shear-rate viscosity everywhere.
     m0 = m_list[0][0]
@@ -341,18 +370,17 @@ def solve_viscoplastic(
         start["mu_f", t] = v
         if t in layer:
             start["mu_s", t] = v
-    start["p", None] = p_yield
-    start.update({("p_f", t): p_yield_f[t] for t in tags})
-    y = pack(start, m_list[0][1])
+    y = pack(start, None)
 
     for s_index, (m_p, feedback) in enumerate(m_list):
         tol = num.tolerance if s_index == len(m_list) - 1 else num.stage_tolerance
+        if feedback and p_nodes is None:
+            # Switch the feedback on from the solved pressure of the converged field.
+            p_nodes = smooth(x[system.nu : system.nu + system.np_])
+            p_yield, p_yield_f = yield_fields(p_nodes)
         if have_x:
             # A new stage changes the target: restart the mixing from the current field.
-            fields = targets(x[: system.nu], p_yield, p_yield_f, m_p)
-            fields["p", None] = p_yield
-            fields.update({("p_f", t): p_yield_f[t] for t in tags})
-            y = pack(fields, feedback)
+            y = pack(targets(x[: system.nu], p_yield, p_yield_f, m_p), p_nodes)
         ys: list[np.ndarray] = []
         fs: list[np.ndarray] = []
         it_stage = 0
@@ -365,8 +393,11 @@ def solve_viscoplastic(
                     history,
                 )
             ti = time.perf_counter()
-            state = unpack(y, feedback)
-            p_y = state["p", None]
+            state, p_state = unpack(y, feedback)
+            if feedback:
+                p_y, p_y_f = yield_fields(p_state)
+            else:
+                p_y, p_y_f = p_yield, p_yield_f
             friction = None
             if plate_friction is not None and plate_friction.coefficient > 0.0 and have_x:
                 speed = np.sqrt(
@@ -375,7 +406,7 @@ def solve_viscoplastic(
                 friction = (
                     2.0
                     * plate_friction.coefficient
-                    * np.maximum(p_y, 0.0)  # Anderson extrapolation may dip below zero
+                    * p_y
                     / (plate_friction.gap_m * np.maximum(speed, floor))
                 )
             matrix = system.assemble(
@@ -391,29 +422,23 @@ def solve_viscoplastic(
             u = x_new[: system.nu]
             change = _rel_change(u, x[: system.nu]) if have_x else 1.0
             x, have_x = x_new, True
+            p_next = None
             if feedback:
-                p = x[system.nu : system.nu + system.np_]
-                p_new = np.maximum(np.asarray(system.pb.interpolate(p)), 0.0)
-                p_new_f = {t: np.maximum(np.asarray(fps[t].interpolate(p)), 0.0) for t in tags}
-                dp_rel = float(np.linalg.norm(p_new - p_y) / max(np.linalg.norm(p_new), 1e-300))
-                change = max(change, dp_rel)
-            else:
-                p_new, p_new_f = p_y, {t: state["p_f", t] for t in tags}
-            fields = targets(u, p_new, p_new_f, m_p)
-            fields["p", None] = p_new
-            fields.update({("p_f", t): p_new_f[t] for t in tags})
+                p_next = smooth(x[system.nu : system.nu + system.np_])
+                change = max(change, _rel_change(p_next, np.maximum(p_state, 0.0)))
+                p_y, p_y_f = yield_fields(p_next)
             y = _anderson_update(
-                y, pack(fields, feedback), ys, fs, num.anderson_depth, num.relaxation
-            )
+                y, pack(targets(u, p_y, p_y_f, m_p), p_next), ys, fs, num.anderson_depth,
+                num.relaxation,
+            )  # fmt: skip
             t_iter += time.perf_counter() - ti
             history.append(float(change))
             it_stage += 1
             if it_stage >= 2 and change < tol:
                 break
         if feedback:
-            state = unpack(y, True)
-            p_yield = state["p", None]
-            p_yield_f = {t: state["p_f", t] for t in tags}
+            p_nodes = np.maximum(unpack(y, True)[1], 0.0)
+            p_yield, p_yield_f = yield_fields(p_nodes)
         stage_log.append((float(m_p), feedback, it_stage))
 
     wall = time.perf_counter() - t0
@@ -468,6 +493,66 @@ def _anderson_update(
         fs.clear()
         return step
     return out
+
+
+def _continuation(num: SolidNumerics, m_final: float, feedback: bool) -> list[tuple[float, bool]]:
+    """The ``(m_p, pressure feedback on)`` stages of the continuation.
+
+    Without feedback: ``m_start_s`` and geometric steps of at most ``m_factor`` up to
+    ``m_final``. With feedback the yield pressure is lithostatic in the first stage only, at
+    ``feedback_m_start_s``; the feedback then switches on at the same m_p and the continuation
+    goes on with it in steps of at most ``feedback_m_factor`` (FEM_NOTES pitfall 2: the
+    fed-back pressure converges at small m_p, and each stage starts close to the next fixed
+    point).
+    """
+    m0 = float(min(num.feedback_m_start_s if feedback else num.m_start_s, m_final))
+    stages = [(m0, False)]
+    if feedback:
+        stages.append((m0, True))
+    factor = num.feedback_m_factor if feedback else num.m_factor
+    # Geometric steps of at most ``factor`` that land exactly on m_final (no tiny last step).
+    n = int(np.ceil(np.log(m_final / m0) / np.log(factor) - 1e-9)) if m_final > m0 else 0
+    stages += [(float(m0 * (m_final / m0) ** (k / n)), feedback) for k in range(1, n)]
+    if n:
+        stages.append((float(m_final), feedback))
+    return stages
+
+
+class _PressureFilter:
+    """Clip at zero and smooth a P1 pressure: the yield pressure of the feedback.
+
+    Solves ``(M + l^2 K) p_s = M max(p, 0)`` (M the P1 mass, K the stiffness matrix, natural
+    boundaries), a Helmholtz filter of length ``l`` that conserves the integral of the clipped
+    pressure and damps the node-to-node oscillation of the P1 pressure at the singular outlet
+    and wall corners; ``l = 0`` only clips. The result is clipped again (the filter of a
+    non-negative field can dip slightly below zero on obtuse triangles).
+    """
+
+    def __init__(self, pb, length_m: float) -> None:
+        from skfem import BilinearForm
+        from skfem.helpers import dot, grad
+
+        @BilinearForm
+        def mass(p, q, w):
+            return p * q
+
+        @BilinearForm
+        def stiff(p, q, w):
+            return dot(grad(p), grad(q))
+
+        self.length_m = length_m
+        if length_m > 0.0:
+            import scipy.sparse.linalg as spla
+
+            m = mass.assemble(pb).tocsc()
+            self._mass = m
+            self._lu = spla.splu((m + length_m**2 * stiff.assemble(pb)).tocsc())
+
+    def __call__(self, p: np.ndarray) -> np.ndarray:
+        clipped = np.maximum(p, 0.0)
+        if self.length_m <= 0.0:
+            return clipped
+        return np.maximum(self._lu.solve(self._mass @ clipped), 0.0)
 
 
 def _rel_change(new: np.ndarray, old: np.ndarray) -> float:

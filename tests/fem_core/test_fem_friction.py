@@ -21,7 +21,10 @@ def janssen_2d(depth: np.ndarray) -> np.ndarray:
     return RHO * G * GAP / (2 * MU_W) * (1.0 - np.exp(-2.0 * MU_W * depth / GAP))
 
 
-def test_plate_friction_gives_janssen_pressure() -> None:
+@pytest.mark.parametrize("filter_m", [0.0, 0.1])
+def test_plate_friction_gives_janssen_pressure(filter_m: float) -> None:
+    """Unfiltered feedback matches Janssen to 0.2 %; the default 0.1 m yield-pressure filter
+    (natural boundaries, so its slope vanishes at the top and bottom) biases it by about 1 %."""
     mesh = MeshTri.init_tensor(
         np.linspace(-WIDTH / 2, WIDTH / 2, 5), np.linspace(0.0, HEIGHT, 21)
     ).with_boundaries(
@@ -41,13 +44,13 @@ def test_plate_friction_gives_janssen_pressure() -> None:
         BinghamPapanastasiou(np.radians(30.0), 10.0, 10.0),
         lambda x: np.array([0 * x[0], -RHO * G + 0 * x[0]]),
         lambda x: RHO * G * (HEIGHT - x[1]),
-        SolidNumerics(pressure_feedback=True, m_start_s=10.0),
+        SolidNumerics(pressure_feedback=True, pressure_filter_m=filter_m),
         plate_friction=PlateFriction(MU_W, GAP),
         velocity_scale_m_s=DESCENT,
     )
     z = np.array([0.0, 0.25, 0.5])
     p = result.system.pb.probes(np.vstack([0 * z, z])) @ result.pressure
-    np.testing.assert_allclose(p, janssen_2d(HEIGHT - z), rtol=2e-3)
+    np.testing.assert_allclose(p, janssen_2d(HEIGHT - z), rtol=2e-3 if filter_m == 0.0 else 0.015)
     # Far below the lithostatic value: the plates carry part of the weight.
     assert p[0] < 0.5 * RHO * G * HEIGHT
     assert result.stages[-1][1] is True

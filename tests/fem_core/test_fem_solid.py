@@ -114,3 +114,32 @@ def test_pressure_feedback_converges_at_small_m(tmp_path) -> None:
     # The solved pressure above the outlet is far below lithostatic (Staron et al. 2012).
     p_outlet = result.system.pb.probes(np.array([[0.0], [0.02]])) @ result.pressure
     assert p_outlet[0] < 0.5 * 600.0 * 9.81 * FILL
+
+
+def test_pressure_filter_clips_conserves_and_smooths() -> None:
+    """The yield-pressure filter of the feedback: clipping at zero, then a Helmholtz filter that
+    keeps constants and the integral of the clipped pressure and damps node-to-node noise."""
+    from skfem import Basis, ElementTriP1, Functional, MeshTri
+
+    from fem_core.solid import _PressureFilter
+
+    mesh = MeshTri.init_tensor(np.linspace(0.0, 1.0, 21), np.linspace(0.0, 2.0, 41))
+    pb = Basis(mesh, ElementTriP1())
+    smooth = _PressureFilter(pb, 0.1)
+    np.testing.assert_allclose(smooth(np.full(pb.N, 7.0)), 7.0, rtol=1e-12)
+    rng = np.random.default_rng(3)
+    smooth_part = 1e3 * (2.0 - mesh.p[1])
+    noisy = smooth_part + 400.0 * rng.standard_normal(pb.N) - 300.0
+    out = smooth(noisy)
+    assert out.min() >= 0.0
+
+    @Functional
+    def integral(w):
+        return w["p"]
+
+    clipped = np.maximum(noisy, 0.0)
+    total = integral.assemble(pb, p=pb.interpolate(clipped))
+    assert integral.assemble(pb, p=pb.interpolate(out)) == pytest.approx(total, rel=1e-3)
+    target = np.maximum(smooth_part - 300.0, 0.0)
+    assert np.std(out - target) < 0.5 * np.std(clipped - target)
+    np.testing.assert_array_equal(_PressureFilter(pb, 0.0)(noisy), clipped)

@@ -24,7 +24,8 @@ Mapping (LAMMPS 22 Jul 2025, GRANULAR package; Thornton 2015 mass-related parame
   like the engine's; a disc becomes a cone of height ``DISC_HEIGHT_FRACTION`` of its radius);
   a parallelogram :class:`~dem_core.walls.ConvexPolygon` with one horizontal edge (hopper panels,
   slide plates) -> one face of a ``region prism`` whose other five faces are open;
-* wall time windows (a slide gate) -> the fix is created / deleted at that step;
+* wall time windows (a slide gate) -> the region is moved out of reach from that step on
+  (exactly the engine's switching; deleting the fix would need a LAMMPS setup);
 * periodic axes -> ``boundary p``; the removal box -> the LAMMPS box (atoms leaving it are
   lost, as the engine removes them at the next list rebuild);
 * time step and skin: the engine's ``dt`` and ``skin`` (``neighbor skin bin``, checked every
@@ -84,6 +85,8 @@ INSTALL_COMMAND = 'python -m pip install "lammps[mpi]"'
 #: A flat disc (RevolvedSegment with s0 == s1) becomes a cone of this height / its radius
 #: (a tilt of 1e-8 rad: the contact point moves by 1e-8 of the radius).
 DISC_HEIGHT_FRACTION = 1e-8
+#: How far [m] an absent wall's region is moved (out of reach of every particle).
+WALL_AWAY_M = 1.0e4
 #: File names inside an export directory.
 INPUT_NAME, DATA_NAME, DUMP_NAME, LOG_NAME = "in.case", "data.case", "dump.case", "log.case"
 #: Fields written per particle and snapshot.
@@ -454,41 +457,37 @@ def export_simulation(
         others = [k for k in range(len(kinds)) if k != g]
         if any(on[k] > t0 or math.isfinite(off[k]) for k in others):
             raise LammpsError("with settle, only the gate may have a time window")
-    # walls: (index, on_step, off_step) relative to the discharge start
-    events: list[tuple[int, int | None, int | None]] = []
-    for k in range(len(kinds)):
-        if settle is not None and k == settle.gate_index:
-            events.append((k, None, 0))  # present from the start, deleted at the opening
-            continue
-        # the engine applies a wall in the forces of step n iff on <= n dt < off; LAMMPS
-        # creates / deletes the fix after relative step n - step0 - 1
-        k_on = max(0, _first_step(on[k], dt) - step0 - 1)
-        k_off = _first_step(off[k], dt) - step0 - 1 if math.isfinite(off[k]) else None
-        if k_off is not None and k_off <= k_on:
-            continue  # not present during the run
-        if k_on >= total:
-            continue
-        events.append(
-            (k, k_on if k_on > 0 else None, k_off if k_off is not None and k_off < total else None)
-        )
+    # A wall with a time window stays defined and its region is moved WALL_AWAY_M away while it
+    # is absent: the engine applies a wall in the forces of step n iff on <= n dt < off, and a
+    # moved region does that step for step, where deleting a fix would need a LAMMPS setup that
+    # recomputes all forces from full-step velocities (the engine never does).
     lines = _deck_header(sim, types, x, r, kinds, wf)
-    wall_cmds: dict[int, tuple[list[str], list[str]]] = {}
-    for k, _, _ in events:
-        what = f"wall {k}"
+    lines.append("# ---- walls (a windowed wall's region is moved away while it is absent)")
+    last = step0 + total
+    for k in range(len(kinds)):
         rid = f"w{k}"
-        add = [wall_region(rid, int(kinds[k]), wf[k], what)]
-        rm = []
+        reg = wall_region(rid, int(kinds[k]), wf[k], f"wall {k}")
+        if settle is not None and k == settle.gate_index:
+            lines += [
+                "variable kopen equal 1e18",
+                f'variable d{rid} equal "{WALL_AWAY_M!r}*(step>=v_kopen)"',
+            ]
+            reg += f" move NULL NULL v_d{rid}"
+        else:
+            n_on = _first_step(on[k], dt) if on[k] > -math.inf else -math.inf
+            n_off = _first_step(off[k], dt) if math.isfinite(off[k]) else math.inf
+            if n_off <= max(n_on, step0 + 1) or n_on > last:
+                continue  # absent during the whole run
+            away = [f"(step<{n_on})"] if n_on > step0 + 1 else []
+            away += [f"(step>={n_off})"] if n_off <= last else []
+            if away:
+                lines.append(f'variable d{rid} equal "{WALL_AWAY_M!r}*({"||".join(away)})"')
+                reg += f" move NULL NULL v_d{rid}"
+        lines.append(reg)
         for t in range(len(types.mass)):
             mi, ri, ii = types.mass[t], types.radius[t], types.inertia[t]
             law = _law_args(wlaw[k], mi, ri, ii + mi * ri * ri)
-            add.append(f"fix {rid}t{t + 1} t{t + 1} wall/gran/region granular {law} region {rid}")
-            rm.append(f"unfix {rid}t{t + 1}")
-        rm.append(f"region {rid} delete")
-        wall_cmds[k] = (add, rm)
-    lines.append("# ---- walls present at the start")
-    for k, k_on, _ in events:
-        if k_on is None:
-            lines += wall_cmds[k][0]
+            lines.append(f"fix {rid}t{t + 1} t{t + 1} wall/gran/region granular {law} region {rid}")
     lines += [
         "compute ke all ke",
         "compute ker all erotate/sphere",
@@ -498,28 +497,21 @@ def export_simulation(
         f"thermo {max(1, sample_steps)}",
     ]
     if settle is not None:
-        lines += _settle_lines(settle, wall_cmds[settle.gate_index][1])
+        lines += _settle_lines(settle)
     dump = (
         f"write_dump all custom {DUMP_NAME} {' '.join(DUMP_FIELDS)} "
         "modify sort id append yes format float %.12g"
     )
     lines += ["# ---- discharge: a snapshot at the start and every sample", dump]
-    # boundaries: samples and wall events (relative steps)
-    todo: dict[int, list[str]] = {}
-    for k, k_on, k_off in events:
-        if k_on is not None:
-            todo.setdefault(k_on, []).extend(wall_cmds[k][0])
-        if k_off is not None and not (settle is not None and k == settle.gate_index):
-            todo.setdefault(k_off, []).extend(wall_cmds[k][1])
-    marks = sorted(set(range(sample_steps, total + 1, sample_steps)) | set(todo))
-    done = 0
-    for mk in marks:
-        if mk > done:
-            lines.append(f"run {mk - done} post no")
-            done = mk
-        lines += todo.get(mk, [])
-        if mk % sample_steps == 0:
-            lines += [dump, f'print "SAMPLE {mk // sample_steps} of {n_samples}"']
+    # "pre no": no setup between runs, so the next step kicks with the last step's forces (a
+    # setup would recompute them from full-step velocities)
+    for k in range(1, n_samples + 1):
+        pre = "yes" if k == 1 and settle is None else "no"
+        lines += [
+            f"run {sample_steps} pre {pre} post no",
+            dump,
+            f'print "SAMPLE {k} of {n_samples}"',
+        ]
     lines.append('print "DONE"')
     header = [
         "# dem_core case exported by rom.dem_lammps; SI units",
@@ -640,19 +632,19 @@ def _deck_header(sim, types: _Types, x, r, kinds, wf) -> list[str]:
     return lines
 
 
-def _settle_lines(s: Settle, gate_rm: list[str]) -> list[str]:
+def _settle_lines(s: Settle) -> list[str]:
     return [
         "# ---- settle with the gate closed (engine: run_until_settled)",
         f"run {s.collapse_steps} post no",
         f"variable kcheck loop {s.max_checks}",
         "label settle_loop",
-        f"run {s.check_steps} post no",
+        f"run {s.check_steps} pre no post no",
         f'if "${{kepp}} < {s.kinetic_energy_per_particle_J!r}" then "jump SELF settled"',
         "next kcheck",
         "jump SELF settle_loop",
         "label settled",
         'print "OPEN step=$(step) time=$(time:%.10g)"',
-        *gate_rm,
+        "variable kopen equal $(step+1)",  # the gate leaves the forces of the next step on
     ]
 
 
@@ -964,19 +956,24 @@ def tube_discharge_lammps(
 
 
 def with_rolling_model(sim: dc.Simulation, model: str) -> dc.Simulation:
-    """A fresh copy of ``sim`` (current state, walls, laws) with every law's rolling model set
-    to ``model`` (``"constant"`` or ``"epsd"``): to run dem_core with exactly the law that
-    LAMMPS gets (``"epsd"``). Contact histories start at zero; the step count restarts."""
+    """:func:`with_contact_laws` setting every law's rolling model to ``model`` (``"constant"``
+    or ``"epsd"``): to run dem_core with exactly the law that LAMMPS gets (``"epsd"``)."""
     if model not in ("constant", "epsd"):
         raise LammpsError(f"rolling model must be 'constant' or 'epsd', got {model!r}")
-    code = 1.0 if model == "epsd" else 0.0
-    walls = []
-    for k, wl in enumerate(walls_from_simulation(sim)):
-        law = np.array(sim.array("wall_law")[k])
-        law[5] = code
-        walls.append(replace(wl, contact=_law_from_array(law)))
-    pp = np.array(sim.array("pp_law"))
-    pp[5] = code
+    return with_contact_laws(sim, lambda law: replace(law, rolling_model=model))
+
+
+def with_contact_laws(
+    sim: dc.Simulation, change: Callable[[dc.ContactParameters], dc.ContactParameters]
+) -> dc.Simulation:
+    """A fresh copy of ``sim`` (live particles in their current state, walls with their windows,
+    gravity, boxes, periodic axes, damping, time step, skin) whose particle-particle law and
+    every wall's law are ``change(law)``. Contact histories start at zero; the step count too."""
+    walls = [
+        replace(wl, contact=change(_law_from_array(sim.array("wall_law")[k])))
+        for k, wl in enumerate(walls_from_simulation(sim))
+    ]
+    pp = change(_law_from_array(sim.array("pp_law")))
     alive = sim.array("alive").astype(bool)
     r = sim.array("radius")[alive]
     rho = float(np.mean(sim.array("mass")[alive] / (4.0 / 3.0 * math.pi * r**3)))
@@ -989,8 +986,7 @@ def with_rolling_model(sim: dc.Simulation, model: str) -> dc.Simulation:
     new = dc.Simulation(
         radius_m=r, density_kg_m3=rho, positions_m=sim.array("x")[alive],
         velocities_m_s=sim.array("v")[alive], angular_velocities_rad_s=sim.array("w")[alive],
-        contact_pp=_law_from_array(pp),
-        contact_pw=walls[0].contact if walls else _law_from_array(pp),
+        contact_pp=pp, contact_pw=walls[0].contact if walls else pp,
         walls=walls, gravity_m_s2=tuple(sim.array("gravity")),
         numerics=dc.Numerics(time_step_s=sim.dt, skin_fraction=sim.skin / (2.0 * float(r.max())),
                              steps_per_collision=dc.MIN_STEPS_PER_COLLISION, threads=sim.threads),

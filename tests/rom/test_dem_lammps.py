@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import re
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -129,12 +130,18 @@ def test_deck_carries_the_engine_law_step_and_skin(tube, tmp_path):
     assert _floats(wall)[0] == pytest.approx(pw.normal_stiffness(m), rel=1e-12)  # m* = m
     assert f"timestep {sim.dt!r}" in text and f"neighbor {sim.skin!r} bin" in text
     assert "damping mass_velocity" in pair and "rolling sds" in wall
-    # the gate goes after the settle loop, before the first snapshot
+    # the gate region leaves at the step after the settle loop, before the first snapshot
     lines = text.splitlines()
-    k_open = lines.index(f"unfix w{setup.gate_index}t1")
-    assert lines.index("label settled") < k_open < lines.index(next(ln for ln in lines
-                                                                     if ln.startswith("write_dump")))  # fmt: skip
-    assert sum(ln.startswith("run ") for ln in lines) == 2 + 3  # collapse, check, 3 samples
+    g = setup.gate_index
+    assert f'variable dw{g} equal "{dl.WALL_AWAY_M!r}*(step>=v_kopen)"' in lines
+    assert next(ln for ln in lines if ln.startswith(f"region w{g} ")).endswith(
+        f"move NULL NULL v_dw{g}"
+    )
+    k_open = lines.index("variable kopen equal $(step+1)")
+    first_dump = next(i for i, ln in enumerate(lines) if ln.startswith("write_dump"))
+    assert lines.index("label settled") < k_open < first_dump
+    runs = [ln for ln in lines if ln.startswith("run ")]
+    assert runs == ["run 100 post no"] + ["run 50 pre no post no"] + ["run 20 pre no post no"] * 3
     assert any("rolling" in n for n in deck.notes)
     data = (tmp_path / dl.DATA_NAME).read_text()
     assert f"{sim.n_particles} atoms" in data
@@ -149,10 +156,10 @@ def test_gate_window_becomes_an_unfix_at_its_step(tmp_path):
     )  # fmt: skip
     deck = dl.export_simulation(sim, tmp_path, n_samples=2, sample_steps=100)
     lines = deck.input_path.read_text().splitlines()
-    runs = [int(ln.split()[1]) for ln in lines if ln.startswith("run ")]
-    # the engine drops the wall from the forces of step 105 (105 dt >= 0.0105 s) on
-    assert runs == [100, 4, 96]
-    assert lines.index("unfix w0t1") == lines.index("run 4 post no") + 1
+    runs = [ln for ln in lines if ln.startswith("run ")]
+    assert runs == ["run 100 pre yes post no", "run 100 pre no post no"]
+    # the engine drops the wall from the forces of step 105 on (105 dt >= 0.0105 s)
+    assert f'variable dw0 equal "{dl.WALL_AWAY_M!r}*((step>=105))"' in lines
     with pytest.raises(dl.LammpsError, match="not a wall index"):
         dl.export_simulation(sim, tmp_path, n_samples=1, sample_steps=1,
                              settle=dl.Settle(1, 1e-6, 1, 1, 1))  # fmt: skip
@@ -199,3 +206,100 @@ def test_missing_lammps_names_the_install_command(monkeypatch):
     with pytest.raises(dl.LammpsUnavailableError, match=re.escape('pip install "lammps[mpi]"')):
         dl.import_lammps()
     assert not dl.lammps_available()
+
+
+# ---- with LAMMPS ---------------------------------------------------------------------------
+def _frictionless(law: dc.ContactParameters) -> dc.ContactParameters:
+    return replace(law, friction=0.0, rolling_friction=0.0)
+
+
+def _agree_after(sim: dc.Simulation, directory, steps: int, ranks: int = 1) -> tuple[float, ...]:
+    """Run ``sim`` in LAMMPS and in dem_core; (largest move, |dx| max, |dv| max)."""
+    x0 = np.array(sim.array("x"))
+    deck = dl.export_simulation(sim, directory, n_samples=1, sample_steps=steps)
+    dl.run_deck(deck, ranks=ranks)
+    snap = list(dl.read_snapshots(deck))[-1]
+    sim.run(steps)
+    ids = snap.columns["id"].astype(int) - 1
+    dx = snap.x - sim.array("x")[ids]
+    pbox = sim.array("pbox")
+    for a in range(3):
+        if pbox[0, a] > 0.0:  # compare periodic coordinates modulo the period
+            dx[:, a] -= pbox[0, a] * np.round(dx[:, a] / pbox[0, a])
+    assert len(ids) == sim.n_particles
+    moved = float(np.abs(sim.array("x") - x0).max())
+    return moved, float(np.abs(dx).max()), float(np.abs(snap.v - sim.array("v")[ids]).max())
+
+
+@pytest.mark.slow
+@needs_lammps
+@pytest.mark.parametrize("ranks", [1, 2])
+def test_frictionless_bed_follows_dem_core_step_by_step(tube, tmp_path, ranks):
+    """Normal law, wall geometry (tube shell, annulus with its rim, gate disc), gate removal and
+    integration are the same: 200 steps of a falling, colliding bed agree to round-off."""
+    _, setup = tube
+    sim = dl.with_contact_laws(setup.simulation, _frictionless)
+    sim.set_wall_window(setup.gate_index, 0.0, 100 * sim.dt)
+    moved, dx, dv = _agree_after(sim, tmp_path, 200, ranks)
+    assert moved > 1e-3  # the bed did fall and collide
+    assert dx < 1e-8 and dv < 1e-5
+
+
+@pytest.mark.slow
+@needs_lammps
+def test_shaft_walls_follow_dem_core_step_by_step(tmp_path):
+    """The reduced demonstrator (hopper panels and tree faces as prism faces, horizontal
+    cylinders, the gate, periodic depth and height): 800 frictionless steps agree to round-off."""
+    ds = pytest.importorskip("rom.dem_shaft")
+    from rom.defaults import demonstrator_case
+
+    case = ds.default_reduced_case(demonstrator_case())
+    setup = ds.shaft_simulation(case, ds.ShaftReduction(coarse=3.0))
+    sim = dl.with_contact_laws(setup.simulation, _frictionless)
+    assert sim.array("pbox")[0, 1] > 0 and sim.array("pbox")[0, 2] > 0
+    moved, dx, dv = _agree_after(sim, tmp_path, 800)
+    assert sim.contacts().walls > 10 and moved > 0.01
+    assert dx < 1e-9 and dv < 1e-9
+
+
+@pytest.mark.slow
+@needs_lammps
+def test_sliding_sphere_rolls_at_five_sevenths(tmp_path):
+    """Friction, tangential spring and the wall law: a sphere launched sliding on a plane ends
+    up rolling at 5/7 of its speed (solid sphere, no rolling resistance); the undamped
+    tangential spring makes the speed beat about that value the same way in both codes."""
+    law = dc.ContactParameters(
+        friction=0.6, collision_time_s=4e-3, restitution=0.45, stiffness_ratio=0.3
+    )
+    r = 0.006
+    sim = dc.Simulation(
+        radius_m=[r], density_kg_m3=750.0, positions_m=[[0, 0, r - 1e-5]],
+        velocities_m_s=[[0.1, 0, 0]], contact_pp=law, contact_pw=law, walls=[dc.Plane()],
+        removal_box_m=((-1, -1, -1), (1, 1, 1)),
+    )  # fmt: skip
+    deck = dl.export_simulation(sim, tmp_path, n_samples=40, sample_steps=50)
+    dl.run_deck(deck)
+    v_lmp = np.array([s.v[0, 0] for s in dl.read_snapshots(deck)])
+    v_dem = [sim.array("v")[0, 0]]
+    for _ in range(40):
+        sim.run(50)
+        v_dem.append(sim.array("v")[0, 0])
+    assert np.mean(v_dem[10:]) == pytest.approx(0.1 * 5 / 7, rel=0.01)
+    assert np.ptp(v_dem[10:]) > 0.005  # the beat is there ...
+    np.testing.assert_allclose(v_lmp, v_dem, atol=2e-4)  # ... and the same in both
+
+
+@pytest.mark.slow
+@needs_lammps
+def test_tube_discharge_lammps_matches_dem_core(tmp_path):
+    """Same bed, law, step and protocol: discharge rate within 10 %, settled bed within 1 d."""
+    from rom.dem_bridge import tube_discharge
+
+    case = tube_case("wood_12", 0.106)
+    kw = {"fill_height_m": 0.1, "transient_s": 0.2, "measure_s": 0.4, "seed": 0}
+    ref = tube_discharge(case, **kw)
+    lmp = dl.tube_discharge_lammps(case, tmp_path, **kw)
+    assert lmp.n_particles == ref.n_particles
+    assert lmp.bed_height_m == pytest.approx(ref.bed_height_m, abs=case.material.d50_m)
+    assert lmp.mass_flow_kg_s == pytest.approx(ref.mass_flow_kg_s, rel=0.10)
+    assert lmp.averaged_over_s == pytest.approx(ref.averaged_over_s, rel=1e-6)

@@ -461,7 +461,8 @@ class _RidgePOD:
                 continue
             g, w, lam_d = _ridge_gcv(zd, c)
             for k in range(r):
-                if g[k] < best_g[k]:
+                # quadratic features only where they improve GCV clearly (a simpler model wins ties)
+                if g[k] < (best_g[k] if deg == 1 else 0.9 * best_g[k]):
                     best_g[k] = g[k]
                     coef[:, k] = 0.0
                     coef[: zd.shape[1], k] = w[:, k]
@@ -509,12 +510,16 @@ def _ridge_gcv(z: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray, li
     lams = _LAMBDAS * s[0] ** 2
     utc = u.T @ c  # (q, r)
     f = s[None, :] ** 2 / (s[None, :] ** 2 + lams[:, None])  # (L, q)
-    cc = np.sum(c**2, axis=0)  # (r,)
-    res2 = cc[None, :] - ((2.0 * f - f**2) @ (utc**2))  # (L, r)
-    res2 = np.maximum(res2, 0.0)
+    fit = np.einsum("iq,lq,qr->lir", u, f, utc)  # (L, n, r)
+    res2 = np.sum((c[None] - fit) ** 2, axis=1)  # (L, r)
+    # fits closer than 1e-10 of the signal are equally good (round-off): ties go to more
+    # shrinkage and, in the caller, to the linear features
+    res2 = np.maximum(res2, 1e-20 * np.sum(c**2, axis=0)[None, :])
     dof = f.sum(axis=1)  # (L,)
     gcv = n * res2 / np.maximum(n - dof, 1e-12)[:, None] ** 2
-    best = np.argmin(gcv, axis=0)  # (r,)
+    # an interpolating fit (no residual degree of freedom left) is not a model
+    gcv[dof > n - 1.0] = np.inf
+    best = len(lams) - 1 - np.argmin(gcv[::-1], axis=0)  # (r,): the largest of tied penalties
     shrink = s[None, :] / (s[None, :] ** 2 + lams[best][:, None])  # (r, q)
     coef = vt.T @ (shrink.T * utc)  # (p, r)
     return gcv[best, np.arange(c.shape[1])], coef, [float(lams[b]) for b in best]
@@ -547,10 +552,9 @@ def _fit_ridge(x: np.ndarray, y: np.ndarray, cfg: MFConfig) -> tuple[np.ndarray,
     return mask, _RidgePOD.fit(x, y.reshape(len(y), -1)[:, mask], cfg)
 
 
-def _fit_correction(
-    x: np.ndarray, y: np.ndarray, f: np.ndarray, cfg: MFConfig
-) -> tuple[np.ndarray, float, _RidgePOD]:
-    """``rho`` by least squares of the centred samples, then the ridge-POD ``delta``."""
+def _residual(y: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
+    """Mask, ``rho`` (least squares over the centred samples) and the residual
+    ``y - rho f_L`` (n, *shape; NaN off the mask) that ``delta`` is fitted to."""
     mask = _finite_mask(y)
     yh = y.reshape(len(y), -1)[:, mask]
     fl = _lo_at(f, mask)
@@ -558,20 +562,35 @@ def _fit_correction(
     den = float(np.sum(fc**2))
     # a low-fidelity output that does not vary over the samples carries no slope information
     rho = float(np.sum((yh - yh.mean(axis=0)) * fc) / den) if den > 1e-300 else 1.0
-    return mask, rho, _RidgePOD.fit(x, yh - rho * fl, cfg)
+    return mask, rho, _place(yh - rho * fl, mask, y.shape[1:])
 
 
 def _fit_net(
-    x: np.ndarray, y: np.ndarray, name: str, unit: str, net_cfg: TrainConfig, members: int
+    x: np.ndarray,
+    y: np.ndarray,
+    name: str,
+    unit: str,
+    net_cfg: TrainConfig,
+    members: int,
+    *,
+    residual: bool = False,
 ) -> _Head:
-    codec = OutputCodec.fit(name, y, unit, "pod" if y.ndim > 1 else "direct")
+    """An ensemble of ``members`` networks of the surrogate machinery for one output.
+
+    POD design for arrays, direct for scalars; a residual (``delta`` of the correction) is never
+    log-scaled, since its sign is not fixed.
+    """
+    if residual and y.ndim == 1:
+        z = y.reshape(len(y), 1)
+        sd = z.std(axis=0)
+        sd = np.where(sd > 1e-300, sd, 1.0)
+        codec = OutputCodec(name, (), unit, "direct", np.ones(1, dtype=bool), False,
+                            z.mean(axis=0), sd)  # fmt: skip
+    else:
+        codec = OutputCodec.fit(name, y, unit, "pod" if y.ndim > 1 else "direct")
     t = codec.encode(y)
     nets = [_fit_member(x, t, net_cfg, net_cfg.seed * 1000 + 7 * m + 1)[0] for m in range(members)]
     return _Head(codec, nets)
-
-
-def _net_mean(head: _Head, x: np.ndarray) -> np.ndarray:
-    return Surrogate._member_values(head, x)[0] if len(head.nets) > 1 else _single(head, x)
 
 
 def _single(head: _Head, x: np.ndarray) -> np.ndarray:
@@ -710,12 +729,8 @@ class MultiFidelityModel:
         lo_vals: dict[str, np.ndarray] | None = None
         for name in order:
             h = heads[name]
-            if h.chosen == "hi_only" and h.route == "net":
-                mean[name] = net_means[name]
-                continue
             if h.chosen == "hi_only":
-                assert h.ridge is not None
-                mean[name] = _place(h.ridge.predict(x), h.mask, h.shape)
+                mean[name] = self._delta(h, x, net_means, n)
                 continue
             if lo_vals is None:
                 lo_vals, lo_inside = self.low.evaluate(_lo_inputs(self.links, inputs, mean, n))
@@ -725,9 +740,8 @@ class MultiFidelityModel:
             if h.chosen == "lo_only":
                 mean[name] = _place(f.reshape(n, -1)[:, h.mask], h.mask, h.shape)
             else:
-                assert h.ridge is not None
-                fl = _lo_at(f, h.mask)
-                mean[name] = _place(h.rho * fl + h.ridge.predict(x), h.mask, h.shape)
+                base = _place(h.rho * _lo_at(f, h.mask), h.mask, h.shape)
+                mean[name] = base + self._delta(h, x, net_means, n)
         if warn and not inside.all():
             warnings.warn(
                 f"{int((~inside).sum())} of {len(inside)} inputs lie outside the training domain "
@@ -741,6 +755,19 @@ class MultiFidelityModel:
             lower[name], upper[name] = mean[name] - half, mean[name] + half
         used = {k: h.chosen + (f" ({h.route})" if h.route else "") for k, h in heads.items()}
         return MFPrediction(mean, lower, upper, inside, used)
+
+    @staticmethod
+    def _delta(
+        h: _OutputModel, x: np.ndarray, net_means: dict[str, np.ndarray], n: int
+    ) -> np.ndarray:
+        """The fitted part of a hi_only or correction head (n, *shape), NaN off its mask."""
+        if h.route == "net":
+            tag = h.name if h.chosen == "hi_only" else f"{h.name}@{h.chosen}"
+            v = net_means[tag].reshape(n, -1)[:, h.mask]
+        else:
+            assert h.ridge is not None
+            v = h.ridge.predict(x)
+        return _place(v, h.mask, h.shape)
 
     # -- persistence ----------------------------------------------------------------------
     def save(self, folder: str | Path) -> Path:
@@ -943,30 +970,42 @@ def _fit(low, hi, ok, links, feeding, names, maps, cfg, dataset_hash, say):  # t
             f"the network route needs {MIN_NET_SAMPLES} training samples per fold, the "
             f"{k_folds} folds leave {min_train}; add the ridge route or samples"
         )
-    cv = {k: {c: np.full_like(y[k], np.nan) for c in (*routes, "lo_only", "correction")}
-          for k in names}  # fmt: skip
+    # cross-validated predictions by "candidate:route" (and "lo_only")
+    cv: dict[str, dict[str, np.ndarray]] = {k: {} for k in names}
 
-    def hi_routes(k: str, tr: np.ndarray, te: np.ndarray) -> None:
+    def record(k: str, key: str, te: np.ndarray, pred: np.ndarray) -> None:
+        cv[k].setdefault(key, np.full_like(y[k], np.nan))[te] = pred
+
+    def fit_routes(k: str, cand: str, tr: np.ndarray, te: np.ndarray) -> None:
+        """Fit ``cand`` (hi_only or correction) by every route on ``tr``, predict ``te``."""
+        shape = y[k].shape[1:]
+        if cand == "hi_only":
+            target, base = y[k][tr], 0.0
+        else:
+            mask, rho, target = _residual(y[k][tr], f_true[k][tr])
+            base = _place(rho * _lo_at(f_cv[k][te], mask), mask, shape)
         for route in routes:
             if route == "ridge":
-                mask, rg = _fit_ridge(x[tr], y[k][tr], cfg)
-                cv[k][route][te] = _place(rg.predict(x[te]), mask, y[k].shape[1:])
+                mask, rg = _fit_ridge(x[tr], target, cfg)
+                delta = _place(rg.predict(x[te]), mask, shape)
             else:
-                head = _fit_net(x[tr], y[k][tr], k, units[k], cfg.network, 1)
-                cv[k][route][te] = _single(head, x[te])
+                head = _fit_net(x[tr], target, k, units[k], cfg.network, 1,
+                                residual=cand == "correction")  # fmt: skip
+                delta = _single(head, x[te])
+            record(k, f"{cand}:{route}", te, base + delta)
 
-    def best_route(k: str) -> str:
-        return min(routes, key=lambda r: float(np.median(_errors(cv[k][r], y[k]))))
+    def best_route(k: str, cand: str) -> str:
+        return min(routes, key=lambda r: float(np.median(_errors(cv[k][f"{cand}:{r}"], y[k]))))
 
     # stage 1: outputs that feed the low fidelity, so that held-out samples see predictions
     for te in folds:
         tr = np.setdiff1d(np.arange(n), te)
         for k in feeding:
-            hi_routes(k, tr, te)
-    feed_route = {k: best_route(k) for k in feeding}
+            fit_routes(k, "hi_only", tr, te)
+    feed_route = {k: best_route(k, "hi_only") for k in feeding}
     lo_true, lo_in = low.evaluate(_lo_inputs(links, inputs, y, n))
     if feeding:
-        feed_cv = {k: cv[k][feed_route[k]] for k in feeding}
+        feed_cv = {k: cv[k][f"hi_only:{feed_route[k]}"] for k in feeding}
         lo_cv, _ = low.evaluate(_lo_inputs(links, inputs, feed_cv, n))
     else:
         lo_cv = lo_true
@@ -986,15 +1025,13 @@ def _fit(low, hi, ok, links, feeding, names, maps, cfg, dataset_hash, say):  # t
                 f"declared {low.output_shapes[k]}; mapped it does not fit {y[k].shape[1:]}"
             )
 
-    # stage 2: every candidate of the other outputs, fold by fold
+    # stage 2: every candidate and route of the other outputs, fold by fold
     corrected = [k for k in names if k not in feeding]
     for i, te in enumerate(folds):
         tr = np.setdiff1d(np.arange(n), te)
         for k in corrected:
-            hi_routes(k, tr, te)
-            mask, rho, rg = _fit_correction(x[tr], y[k][tr], f_true[k][tr], cfg)
-            pred = rho * _lo_at(f_cv[k][te], mask) + rg.predict(x[te])
-            cv[k]["correction"][te] = _place(pred, mask, y[k].shape[1:])
+            fit_routes(k, "hi_only", tr, te)
+            fit_routes(k, "correction", tr, te)
         say(f"cross-validation fold {i + 1}/{k_folds} ({len(te)} held out)")
     for k in corrected:
         cv[k]["lo_only"] = f_cv[k]
@@ -1005,44 +1042,46 @@ def _fit(low, hi, ok, links, feeding, names, maps, cfg, dataset_hash, say):  # t
     for k in names:
         shape = y[k].shape[1:]
         errs = {c: _errors(p, y[k]) for c, p in cv[k].items()}
-        route = feed_route[k] if k in feeding else best_route(k)
-        med = {"hi_only": float(np.median(errs[route]))}
-        p95 = {"hi_only": float(np.quantile(errs[route], 0.95))}
+        cands_here = ("hi_only",) if k in feeding else CANDIDATES
+        route = {c: best_route(k, c) for c in cands_here if c != "lo_only"}
+        key = {c: "lo_only" if c == "lo_only" else f"{c}:{route[c]}" for c in cands_here}
+        med = {c: float(np.median(errs[key[c]])) for c in cands_here}
+        p95 = {c: float(np.quantile(errs[key[c]], 0.95)) for c in cands_here}
         if k in feeding:
             chosen, pays = "hi_only", False
             note = "feeds the low-fidelity input, so it is predicted hi_only"
         else:
-            for c in ("lo_only", "correction"):
-                med[c] = float(np.median(errs[c]))
-                p95[c] = float(np.quantile(errs[c], 0.95))
             single = min(("lo_only", "hi_only"), key=med.__getitem__)
-            pays = med["correction"] < (1.0 - cfg.margin) * med[single]
+            need = (1.0 - cfg.margin) * med[single]
+            pays = med["correction"] < need
             chosen = "correction" if pays else single
             verdict = "pays" if pays else "does not pay"
-            need = (1.0 - cfg.margin) * med[single]
             note = (f"the correction {verdict}: {med['correction']:.3g} against {single} "
                     f"{med[single]:.3g} (needs below {need:.3g})")  # fmt: skip
         cands = {}
-        for c in ("hi_only",) if k in feeding else CANDIDATES:
-            head = _OutputModel(k, shape, units[k], c, route if c == "hi_only" else "",
-                                _finite_mask(y[k]), maps.get(k))  # fmt: skip
-            if c == "hi_only" and route == "net":
-                net_heads[k] = _fit_net(x, y[k], k, units[k], cfg.network, cfg.network.members)
-                head.mask = net_heads[k].codec.mask
-            elif c == "hi_only":
-                head.mask, head.ridge = _fit_ridge(x, y[k], cfg)
-            elif c == "correction":
-                head.mask, head.rho, head.ridge = _fit_correction(x, y[k], f_true[k], cfg)
-            head.q, head.scale = _conformal(cv[k][head.route or c], y[k], head.mask, cfg.alpha)
+        for c in cands_here:
+            head = _OutputModel(k, shape, units[k], c, route.get(c, ""), _finite_mask(y[k]),
+                                maps.get(k))  # fmt: skip
+            target = y[k]
+            if c == "correction":
+                head.mask, head.rho, target = _residual(y[k], f_true[k])
+            if head.route == "net":
+                tag = k if c == "hi_only" else f"{k}@{c}"
+                members = cfg.network.members
+                net_heads[tag] = _fit_net(x, target, k, units[k], cfg.network, members,
+                                          residual=c == "correction")  # fmt: skip
+            elif head.route == "ridge":
+                head.mask, head.ridge = _fit_ridge(x, target, cfg)
+            head.q, head.scale = _conformal(cv[k][key[c]], y[k], head.mask, cfg.alpha)
             cands[c] = head
         alternatives[k] = cands
-        head = cands[chosen]
         scores[k] = {
             "cv_median_rel_l2": med, "cv_p95_rel_l2": p95,
-            "hi_only_routes": {r: float(np.median(errs[r])) for r in routes},
-            "hi_only_route": route, "chosen": chosen, "pays": bool(pays),
+            "routes": {c: {r: float(np.median(errs[f"{c}:{r}"])) for r in routes}
+                       for c in route},
+            "route": route, "chosen": chosen, "pays": bool(pays),
             "rho": cands["correction"].rho if "correction" in cands else None,
-            "conformal_q": head.q, "note": note,
+            "conformal_q": cands[chosen].q, "note": note,
         }  # fmt: skip
         say(f"{k}: chosen {chosen}; CV median rel. L2 "
             + ", ".join(f"{c} {v:.3g}" for c, v in med.items()) + f"; {note}")  # fmt: skip
@@ -1054,7 +1093,7 @@ def _fit(low, hi, ok, links, feeding, names, maps, cfg, dataset_hash, say):  # t
     meta = {
         "scores": scores,
         "training": {
-            "n_high": n, "rows": ok.tolist(), "folds": k_folds, "hi_only_routes": routes,
+            "n_high": n, "rows": ok.tolist(), "folds": k_folds, "routes": routes,
             "low_out_of_domain": n_out_lo, "dataset_hash": dataset_hash,
             "spec_hash": hi.attrs.get("spec_hash"), "spec_name": hi.attrs.get("spec_name"),
             "solver": hi.attrs.get("solver"), "wall_s": time.perf_counter() - t0,

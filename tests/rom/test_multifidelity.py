@@ -103,7 +103,7 @@ def test_correction_pays_on_a_smooth_bias():
     assert np.median(err) < 0.01 < np.median(err_lo)
     inside = (t["profile"] >= p.lower["profile"]) & (t["profile"] <= p.upper["profile"])
     assert inside.mean() >= 0.85
-    assert p.candidate == {"profile": "correction", "q": "correction"}
+    assert p.candidate == {"profile": "correction (ridge)", "q": "correction (ridge)"}
     # every candidate is kept, fitted on all samples: the fidelities compared on new points
     p_lo = model.predict(inp, candidate="lo_only")
     np.testing.assert_allclose(p_lo.mean["profile"], lo_fn(inp)["profile"], rtol=1e-12)
@@ -178,7 +178,7 @@ def test_save_load_round_trip(tmp_path, lo_folder):
     with pytest.warns(OutOfDomainWarning, match="outside the low-fidelity model's domain"):
         model = fit_multifidelity(low, ds, outputs=("q",), config=cfg)
     assert model.meta["training"]["low_out_of_domain"] > 0
-    assert model.meta["scores"]["q"]["hi_only_route"] == "net"
+    assert model.meta["scores"]["q"]["route"] == {"hi_only": "net", "correction": "net"}
     assert model.hi_net is not None and model.meta["training"]["folds"] == 3
     model.save(tmp_path / "mf")
     back = MultiFidelityModel.load(tmp_path / "mf")
@@ -271,3 +271,16 @@ def test_cli_train_mf(tmp_path, lo_folder):
     assert res.exit_code == 2 and "NAME=VALUE" in res.output
     res = CliRunner().invoke(train_mf, [*args, "--fixed", "c=1"])
     assert isinstance(res.exception, MultiFidelityError)
+
+
+def test_ridge_route_recovers_a_linear_output_exactly():
+    """An output linear in the inputs (the FEM discharge is imposed): no quadratic overfit."""
+    ds = hi_dataset("bias", 12)
+    ds.outputs["q"] = 2.0 * ds.inputs["a"] + 3.0 * ds.inputs["b"] + 1.0
+    model = fit_multifidelity(make_low(), ds, outputs=("q",), config=RIDGE)
+    sc = model.meta["scores"]["q"]
+    assert sc["cv_p95_rel_l2"]["hi_only"] < 1e-8
+    assert model.candidates["q"]["hi_only"].ridge.degree == [1]
+    inp = fresh(16)
+    p = model.predict(inp, candidate="hi_only")
+    np.testing.assert_allclose(p.mean["q"], 2.0 * inp["a"] + 3.0 * inp["b"] + 1.0, rtol=1e-8)

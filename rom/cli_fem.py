@@ -54,6 +54,13 @@ def fem() -> None:
 @click.option("--opening", type=float, default=None, help="Slide opening [m].")
 @click.option("--gas-flow", "gas_m3_h", type=float, default=None, help="Gas flow [m3/h].")
 @click.option("--mesh-size", type=float, default=None, help="Element size [m] (default 0.07).")
+@click.option(
+    "--yield-pressure",
+    type=click.Choice(["lithostatic", "solved"]),
+    default="lithostatic",
+    show_default=True,
+    help="Pressure in the yield stress: lithostatic, or the solved pressure (slower).",
+)
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="Output folder.")
 def solve(
     case_file: str | None,
@@ -61,6 +68,7 @@ def solve(
     opening: float | None,
     gas_m3_h: float | None,
     mesh_size: float | None,
+    yield_pressure: str,
     out: str,
 ) -> None:
     """Solve the steady descent (and the gas flow) of a shaft case."""
@@ -72,7 +80,7 @@ def solve(
         raise click.BadParameter("must be positive", param_hint="--mesh-size")
     case = _case(case_file, material, opening, gas_m3_h)
     try:
-        run = run_fem(case, mesh_size_m=mesh_size)
+        run = run_fem(case, mesh_size_m=mesh_size, yield_pressure=yield_pressure)
     except ValueError as err:
         raise click.UsageError(str(err)) from err
     except ConvergenceError as err:
@@ -94,6 +102,7 @@ def solve(
         "rtd_cv": run.rtd_cv,
         "rtd_arrived_fraction": run.rtd_arrived_fraction,
         "stagnant_fraction": run.stagnant_fraction,
+        "yield_pressure": yield_pressure,
         "iterations": solid.iterations,
         "dofs": int(solid.dofs),
         "solid_wall_s": solid.wall_s,

@@ -8,7 +8,7 @@ fixed x grid, discharge, continuity, residence times, stagnant fraction, tap pre
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -73,7 +73,16 @@ class FemRun:
     wall_s: float = 0.0
 
 
-def run_fem(case: Case, mesh_size_m: float | None = None, cache_dir: str | None = None) -> FemRun:
+#: Yield-pressure models of :func:`run_fem`: the lithostatic estimate or the solved pressure.
+YIELD_PRESSURES = ("lithostatic", "solved")
+
+
+def run_fem(
+    case: Case,
+    mesh_size_m: float | None = None,
+    cache_dir: str | None = None,
+    yield_pressure: str = "lithostatic",
+) -> FemRun:
     """Solve a shaft case with ``fem_core`` and post-process it.
 
     Parameters
@@ -84,12 +93,16 @@ def run_fem(case: Case, mesh_size_m: float | None = None, cache_dir: str | None 
         Element size [m] (default: the solver's 0.07 m).
     cache_dir : str, optional
         Mesh cache folder.
+    yield_pressure : {"lithostatic", "solved"}
+        Pressure in the yield stress ``tau_y = p sin(phi)``: the lithostatic ``rho_b g`` depth
+        (default, about 2.7x cheaper) or the solved mean pressure, clipped at zero and
+        filtered (``fem_core.SolidNumerics.pressure_feedback``).
 
     Raises
     ------
     ValueError
-        When the case cannot be translated (e.g. unknown bulk density), or gas flows through a
-        material without a known porosity.
+        When the case cannot be translated (e.g. unknown bulk density), gas flows through a
+        material without a known porosity, or ``yield_pressure`` is unknown.
     fem_core.ConvergenceError
         When the solver does not converge (with the residual history).
     """
@@ -103,11 +116,13 @@ def run_fem(case: Case, mesh_size_m: float | None = None, cache_dir: str | None 
     )
     from rom.fem_bridge import fem_inputs
 
+    if yield_pressure not in YIELD_PRESSURES:
+        raise ValueError(f"yield_pressure must be one of {YIELD_PRESSURES}, got {yield_pressure!r}")
     t0 = time.perf_counter()
     inputs = fem_inputs(case)
-    numerics = SolidNumerics(cache_dir=cache_dir)
+    numerics = SolidNumerics(cache_dir=cache_dir, pressure_feedback=yield_pressure == "solved")
     if mesh_size_m is not None:
-        numerics = SolidNumerics(mesh=MeshOptions(mesh_size_m), cache_dir=cache_dir)
+        numerics = replace(numerics, mesh=MeshOptions(mesh_size_m))
     solid = solve_solid(inputs.domain, inputs.solid, numerics)
     ev = VelocityEvaluator(solid)
     hw, q2d = inputs.half_width_m, inputs.solid.outlet_flux_m2_s

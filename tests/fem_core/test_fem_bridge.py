@@ -151,3 +151,38 @@ def test_wood_discharge_sanity_against_measured_descent(tmp_path, measured_dir) 
     levels = dict(inputs.levels)
     means = [np.nanmean(descent_profile(ev, n, levels[n], x).v_m_s) for n in ("level_1", "level_3")]
     assert np.mean(means) == pytest.approx(measured, rel=0.05)
+
+
+def test_run_fem_refuses_unknown_yield_pressure() -> None:
+    from rom.fem_run import run_fem
+
+    with pytest.raises(ValueError, match="yield_pressure must be one of"):
+        run_fem(demonstrator_case(), yield_pressure="janssen")
+
+
+@pytest.mark.slow
+def test_solved_pressure_feedback_on_the_default_demonstrator(tmp_path) -> None:
+    """The yield stress from the solved pressure converges on the default case and mesh
+    (about 130 Picard iterations, against about 50 lithostatic); the pressure arches (the
+    walls and inserts carry the bed: far below lithostatic on the axis), continuity holds.
+    Measured (h = 0.07 m): profiles 6.5 % (relative L2) from the lithostatic ones."""
+    import numpy as np
+
+    from fem_core import SolidNumerics, solve_solid
+    from fem_core.post import VelocityEvaluator, level_flux
+
+    inputs = fem_inputs(demonstrator_case())
+    result = solve_solid(
+        inputs.domain,
+        inputs.solid,
+        SolidNumerics(pressure_feedback=True, cache_dir=str(tmp_path)),
+    )
+    assert result.stages[-1][:2] == (inputs.solid.rheology.papanastasiou_m_s, True)
+    assert result.history[-1] < result.numerics.tolerance
+    ev = VelocityEvaluator(result)
+    hw, q = inputs.half_width_m, inputs.solid.outlet_flux_m2_s
+    assert max(abs(level_flux(ev, z, -hw, hw) / q - 1.0) for _, z in inputs.levels) < 0.01
+    z = np.array([1.8, 1.4, 1.0])
+    p = result.system.pb.probes(np.vstack([0.0 * z, z])) @ result.pressure
+    rho_g = inputs.solid.bulk_density_kg_m3 * inputs.solid.gravity_m_s2
+    assert np.all(p < 0.7 * rho_g * (inputs.fill_height_m - z))

@@ -28,6 +28,7 @@ def test_solve_writes_summary_and_h5(tmp_path) -> None:
         assert key in summary
     assert summary["continuity_error"] < 0.02
     assert set(summary["profiles"]) == set(summary["dp_Pa"])
+    assert summary["yield_pressure"] == "lithostatic"
     with h5py.File(out / "result.h5") as h5:
         assert h5["solid/velocity_m_s"].shape[1] == 2
         assert "gas" in h5
@@ -41,6 +42,7 @@ def test_solve_writes_summary_and_h5(tmp_path) -> None:
         ["--material", "no_such_material"],
         ["--gas-flow", "-5"],
         ["--mesh-size", "0"],
+        ["--yield-pressure", "janssen"],
     ],
 )
 def test_bad_options_exit_2(tmp_path, args) -> None:

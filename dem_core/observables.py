@@ -1,4 +1,5 @@
-"""Observables of a discharge: outlet mass flow, descent-velocity profiles, snapshots.
+"""Observables: outlet mass flow, descent-velocity profiles, porosity and granular temperature
+fields, wall stress, snapshots.
 
 Descent-velocity profiles use particle-based spatio-temporal coarse graining (Weinhart, Thornton,
 Luding & Bokhove 2012, Granular Matter 14:289, doi:10.1007/s10035-012-0317-4): a field at point
@@ -17,7 +18,8 @@ from dataclasses import dataclass
 import h5py
 import numpy as np
 
-from ._kernels.neighbors import MOBILE, REMOVED
+from ._kernels import diagnostics as k_diag
+from ._kernels.neighbors import FIXED, MOBILE, REMOVED
 from .simulation import Simulation
 
 
@@ -142,6 +144,210 @@ class DescentProfile:
         with np.errstate(invalid="ignore", divide="ignore"):
             mean = self._mwv / self._mw
             return np.sqrt(np.maximum(self._mwv2 / self._mw - mean**2, 0.0))
+
+
+def _grid(lo_m, hi_m, shape) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Checked grid origin, cell size [m] and cell counts, each shape (3,)."""
+    lo = np.asarray(lo_m, dtype=float).reshape(3)
+    hi = np.asarray(hi_m, dtype=float).reshape(3)
+    nc = np.asarray(shape).reshape(3)
+    if not np.all(np.isfinite(lo)) or not np.all(np.isfinite(hi)) or np.any(hi <= lo):
+        raise ValueError(f"grid needs finite bounds with hi > lo, got lo={lo}, hi={hi}")
+    if nc.dtype.kind not in "iu" or np.any(nc < 1):
+        raise ValueError(f"grid shape must be 3 positive integers, got {tuple(nc)}")
+    nc = nc.astype(np.int64)
+    return lo, (hi - lo) / nc, nc
+
+
+def solid_fraction_field(
+    x_m, radius_m, lo_m, hi_m, shape, *, samples_per_diameter: int = 24
+) -> np.ndarray:
+    """Solid volume fraction of spheres in the cells of a regular grid.
+
+    Parameters
+    ----------
+    x_m : array_like, shape (N, 3)
+        Sphere centres [m].
+    radius_m : array_like, shape (N,)
+        Radii [m].
+    lo_m, hi_m : sequence of 3 float
+        Grid bounds [m].
+    shape : sequence of 3 int
+        Cells per axis.
+    samples_per_diameter : int
+        A sphere inside one cell adds its exact volume; a sphere cut by cell faces shares its
+        exact volume among the cells it touches in proportion to a midpoint-rule sampling with
+        this many points per diameter and axis (error of the shares O(1/samples); the total
+        solid volume is exact). Contact overlaps (lenses of ~1e-4 sphere volumes) count twice.
+
+    Returns
+    -------
+    ndarray, shape ``shape``
+        Solid fraction per cell [-] (``1 - porosity``).
+    """
+    lo, cell, nc = _grid(lo_m, hi_m, shape)
+    if int(samples_per_diameter) != samples_per_diameter or samples_per_diameter < 1:
+        raise ValueError(
+            f"samples_per_diameter must be a positive integer, got {samples_per_diameter}"
+        )
+    x = np.ascontiguousarray(x_m, dtype=float).reshape(-1, 3)
+    r = np.ascontiguousarray(radius_m, dtype=float).reshape(-1)
+    if r.shape[0] != x.shape[0]:
+        raise ValueError(f"{x.shape[0]} centres but {r.shape[0]} radii")
+    use = np.ones(len(r), dtype=np.bool_)
+    return k_diag.solid_fraction(x, r, use, lo, cell, nc, int(samples_per_diameter))
+
+
+def porosity_field(
+    sim: Simulation,
+    lo_m,
+    hi_m,
+    shape,
+    *,
+    samples_per_diameter: int = 24,
+    include_fixed: bool = True,
+) -> np.ndarray:
+    """Porosity (void fraction) of the particles of ``sim`` on a regular grid, shape ``shape``.
+
+    Fixed (rough-wall) particles count as solid unless ``include_fixed`` is False. See
+    :func:`solid_fraction_field` for the sampling.
+    """
+    state = sim.array("alive")
+    use = (state == MOBILE) | ((state == FIXED) & include_fixed)
+    phi = solid_fraction_field(
+        sim.array("x")[use], sim.array("radius")[use], lo_m, hi_m, shape,
+        samples_per_diameter=samples_per_diameter,
+    )  # fmt: skip
+    return 1.0 - phi
+
+
+@dataclass(frozen=True)
+class CellTemperature:
+    """Granular temperature on a grid (particles binned by centre).
+
+    Attributes
+    ----------
+    temperature_m2_s2 : ndarray
+        ``T = sum m |v - u|^2 / (3 sum m)`` per cell [m^2/s^2], ``u`` the cell's mass-weighted
+        mean velocity; nan in cells with fewer than ``min_particles`` particles.
+    mean_velocity_m_s : ndarray, shape ``shape + (3,)``
+        ``u`` [m/s] (nan where T is).
+    count : ndarray of int
+        Particles per cell.
+    """
+
+    temperature_m2_s2: np.ndarray
+    mean_velocity_m_s: np.ndarray
+    count: np.ndarray
+
+
+def granular_temperature_field(
+    x_m, v_m_s, mass_kg, lo_m, hi_m, shape, *, min_particles: int = 2
+) -> CellTemperature:
+    """Granular temperature: the velocity fluctuation about the local (cell) mean.
+
+    Particles are binned by centre into the cells of the grid ``lo_m``..``hi_m`` [m] with
+    ``shape`` cells; those outside are ignored. Arrays: centres (N, 3) [m], velocities (N, 3)
+    [m/s], masses (N,) [kg].
+    """
+    lo, cell, nc = _grid(lo_m, hi_m, shape)
+    if min_particles < 2:
+        raise ValueError(f"min_particles must be >= 2 (a fluctuation needs two): {min_particles}")
+    x = np.asarray(x_m, dtype=float).reshape(-1, 3)
+    v = np.asarray(v_m_s, dtype=float).reshape(-1, 3)
+    m = np.asarray(mass_kg, dtype=float).reshape(-1)
+    if not (len(x) == len(v) == len(m)):
+        raise ValueError(f"{len(x)} centres, {len(v)} velocities and {len(m)} masses differ")
+    idx = np.floor((x - lo) / cell).astype(np.int64)
+    inside = np.all((idx >= 0) & (idx < nc), axis=1)
+    flat = np.ravel_multi_index(tuple(idx[inside].T), tuple(nc))
+    v, m = v[inside], m[inside]
+    size = int(np.prod(nc))
+    cnt = np.bincount(flat, minlength=size)
+    msum = np.bincount(flat, weights=m, minlength=size)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = (
+            np.column_stack(
+                [np.bincount(flat, weights=m * v[:, a], minlength=size) for a in range(3)]
+            )
+            / msum[:, None]
+        )
+        # two-pass: fluctuations about the mean (no cancellation)
+        dv = v - u[flat]
+        t = np.bincount(flat, weights=m * np.sum(dv * dv, axis=1), minlength=size) / (3 * msum)
+    few = cnt < min_particles
+    t[few] = np.nan
+    u[few] = np.nan
+    shp = tuple(int(a) for a in nc)
+    return CellTemperature(t.reshape(shp), u.reshape(shp + (3,)), cnt.reshape(shp))
+
+
+def granular_temperature(
+    sim: Simulation, lo_m, hi_m, shape, *, min_particles: int = 2
+) -> CellTemperature:
+    """Granular temperature of the mobile particles of ``sim`` on a grid (see
+    :func:`granular_temperature_field`)."""
+    a = sim.mobile_mask()
+    return granular_temperature_field(
+        sim.array("x")[a], sim.array("v")[a], sim.array("mass")[a], lo_m, hi_m, shape,
+        min_particles=min_particles,
+    )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class WallStress:
+    """Load of the mobile particles on one wall in the current state.
+
+    Attributes
+    ----------
+    force_N : ndarray, shape (3,)
+        Total contact force on the wall [N].
+    normal_N : float
+        Sum of the contacts' normal components pressing on the wall [N].
+    shear_N : ndarray, shape (3,)
+        Sum of their tangential parts [N] (friction on the wall).
+    n_contacts : int
+    area_m2 : float
+        Area the stresses are referred to [m^2].
+    """
+
+    force_N: np.ndarray
+    normal_N: float
+    shear_N: np.ndarray
+    n_contacts: int
+    area_m2: float
+
+    @property
+    def normal_stress_Pa(self) -> float:
+        """Mean normal stress ``normal_N / area`` [Pa] (compression positive)."""
+        return self.normal_N / self.area_m2
+
+    @property
+    def shear_stress_Pa(self) -> float:
+        """Mean shear stress ``|shear_N| / area`` [Pa]."""
+        return float(np.linalg.norm(self.shear_N)) / self.area_m2
+
+
+def wall_stress(sim: Simulation, wall_index: int, area_m2: float) -> WallStress:
+    """Normal and shear load of wall ``wall_index`` (its place in the ``walls`` list), referred
+    to ``area_m2`` [m^2] (the wall's wetted area: the code cannot know it for an infinite plane).
+
+    The forces are the last step's contact forces (stored histories, current velocities in the
+    dashpot); average over snapshots for a mean stress. Rough walls of fixed particles: sum
+    ``sim.array("force")[sim.fixed_mask()]`` instead.
+    """
+    s = sim._s
+    nw = s["wall_kind"].shape[0]
+    if not 0 <= wall_index < nw:
+        raise ValueError(f"wall_index {wall_index} out of range: the simulation has {nw} walls")
+    if not area_m2 > 0.0:
+        raise ValueError(f"area_m2 must be > 0, got {area_m2}")
+    force, normal, shear, count = k_diag.wall_loads(
+        s["x"], s["v"], s["w"], s["radius"], s["mass"], s["inertia"], s["alive"], s["wmask"],
+        s["whist"], s["wall_kind"], s["wall_f"], s["wall_law"], s["wall_active"],
+    )  # fmt: skip
+    k = wall_index
+    return WallStress(force[k].copy(), float(normal[k]), shear[k].copy(), int(count[k]), area_m2)
 
 
 def write_snapshot(path, sim: Simulation, provenance: dict | None = None) -> None:

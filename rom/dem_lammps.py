@@ -12,7 +12,9 @@ Mapping (LAMMPS 22 Jul 2025, GRANULAR package; Thornton 2015 mass-related parame
 :mod:`dem_core.params`):
 
 * particles -> ``atom_style sphere`` (diameter, density: the same ``rho pi d^3 / 6`` masses and
-  solid-sphere inertia), velocities and angular velocities, atom types by radius;
+  solid-sphere inertia), velocities and angular velocities, atom types by radius; fixed
+  (rough-wall) particles -> own types in a ``fix freeze`` group (LAMMPS then uses the other
+  particle's mass as m*, as the engine does), no fixed-fixed pairs, no wall contacts;
 * particle-particle law -> ``pair_style granular``: ``hooke k_n gamma_n damping mass_velocity``
   (``F_n = k_n delta - m* gamma_n v_n``, not clipped), ``tangential linear_history k_t 0 mu``
   (no tangential dashpot, Coulomb cap on the full normal force), with ``k_n = m*_IJ (pi^2 +
@@ -40,6 +42,8 @@ Differences, stated in every export's ``notes``:
   but a spring instead of chatter at rest for ``constant``;
 * tangential history: LAMMPS rotates it onto the new tangent plane keeping its length before
   adding ``v_t dt``, the engine adds then projects (SPEC slab_silo section 4: 8th digit);
+* friction torque of a particle pair: LAMMPS granular uses the lever ``r_i - delta / 2``, the
+  engine ``r_i`` (walls: both ``r_i``); a few per cent of the torque in soft, deep contacts;
 * polydisperse beds: ``k_n`` is per type pair; with more distinct radii than ``max_types``
   radii are binned and a bin's mean mass sets ``k_n`` (the dashpot uses the true pair masses);
 * external forces (gas drag) are not exported (refused, not dropped).
@@ -76,6 +80,7 @@ from dem_core._kernels.contact import (
     POLYGON,
     REVOLVED,
 )
+from dem_core._kernels.neighbors import FIXED, REMOVED
 from dem_core.observables import DescentProfile, MassFlow
 from rom.case import Case, CaseError
 from rom.provenance import provenance
@@ -323,21 +328,36 @@ class _Types:
     radius: np.ndarray  # (T,) representative radius per type [m]
     inertia: np.ndarray  # (T,) representative moment of inertia [kg m^2]
     exact: bool
+    n_mobile: int  # types 1..n_mobile are mobile, the rest fixed (rough-wall particles)
+
+    def fixed(self, t: int) -> bool:
+        """Whether 0-based type ``t`` holds fixed particles."""
+        return t >= self.n_mobile
 
 
-def _atom_types(radius: np.ndarray, mass: np.ndarray, inertia: np.ndarray, max_types: int):
+def _bin_types(radius: np.ndarray, max_types: int) -> tuple[np.ndarray, bool]:
     uniq = np.unique(radius)
     if len(uniq) <= max_types:
-        idx = np.searchsorted(uniq, radius)
-        exact = True
-    else:
-        edges = np.quantile(radius, np.linspace(0.0, 1.0, max_types + 1)[1:-1])
-        idx = np.searchsorted(edges, radius, side="right")
-        exact = False
+        return np.searchsorted(uniq, radius), True
+    edges = np.quantile(radius, np.linspace(0.0, 1.0, max_types + 1)[1:-1])
+    idx = np.unique(np.searchsorted(edges, radius, side="right"), return_inverse=True)[1]
+    return idx, False
+
+
+def _atom_types(radius, mass, inertia, fixed: np.ndarray, max_types: int) -> _Types:
+    """Atom types by radius (binned beyond ``max_types``), mobile ones first, then fixed."""
+    idx = np.zeros(len(radius), dtype=np.int64)
+    im, exact_m = _bin_types(radius[~fixed], max_types) if np.any(~fixed) else (idx[:0], True)
+    n_mobile = int(im.max()) + 1 if len(im) else 0
+    idx[~fixed] = im
+    exact_f = True
+    if np.any(fixed):
+        jf, exact_f = _bin_types(radius[fixed], max_types)
+        idx[fixed] = n_mobile + jf
     t = int(idx.max()) + 1
     rep = np.array([[radius[idx == k].mean(), mass[idx == k].mean(), inertia[idx == k].mean()]
-                    if np.any(idx == k) else [np.nan] * 3 for k in range(t)])  # fmt: skip
-    return _Types(idx + 1, rep[:, 1], rep[:, 0], rep[:, 2], exact)
+                    for k in range(t)])  # fmt: skip
+    return _Types(idx + 1, rep[:, 1], rep[:, 0], rep[:, 2], exact_m and exact_f, n_mobile)
 
 
 # ---- export --------------------------------------------------------------------------------
@@ -375,6 +395,9 @@ class LammpsDeck:
     notes : tuple of str
         Differences from the engine's law or geometry for this case.
     provenance : dict
+    n_mobile_types : int or None
+        Atom types ``1..n_mobile_types`` are mobile, higher ones fixed (rough-wall particles);
+        None: all mobile.
     """
 
     directory: Path
@@ -385,6 +408,7 @@ class LammpsDeck:
     total_mass_kg: float
     notes: tuple[str, ...]
     provenance: dict = field(repr=False)
+    n_mobile_types: int | None = None
 
     @property
     def input_path(self) -> Path:
@@ -437,13 +461,15 @@ def export_simulation(
         raise LammpsError("per-particle external forces (gas drag) are not exported to LAMMPS")
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
-    alive = sim.array("alive").astype(bool)
+    state = sim.array("alive")
+    alive = state != REMOVED
+    fixed = state[alive] == FIXED
     x, v, w = sim.array("x")[alive], sim.array("v")[alive], sim.array("w")[alive]
     r, m = sim.array("radius")[alive], sim.array("mass")[alive]
     inertia = sim.array("inertia")[alive]
-    if len(r) == 0:
-        raise LammpsError("the simulation has no particles left")
-    types = _atom_types(r, m, inertia, max_types)
+    if not np.any(~fixed):
+        raise LammpsError("the simulation has no mobile particles left")
+    types = _atom_types(r, m, inertia, fixed, max_types)
     notes = _notes(sim, types)
     dt, step0 = sim.dt, sim.step
     t0 = sim.time_s
@@ -484,14 +510,14 @@ def export_simulation(
                 lines.append(f'variable d{rid} equal "{WALL_AWAY_M!r}*({"||".join(away)})"')
                 reg += f" move NULL NULL v_d{rid}"
         lines.append(reg)
-        for t in range(len(types.mass)):
+        for t in range(types.n_mobile):  # fixed particles have no wall contacts
             mi, ri, ii = types.mass[t], types.radius[t], types.inertia[t]
             law = _law_args(wlaw[k], mi, ri, ii + mi * ri * ri)
             lines.append(f"fix {rid}t{t + 1} t{t + 1} wall/gran/region granular {law} region {rid}")
     lines += [
         "compute ke all ke",
         "compute ker all erotate/sphere",
-        "variable kepp equal (c_ke+c_ker)/atoms",
+        "variable kepp equal (c_ke+c_ker)/count(mobile)",
         "thermo_style custom step time atoms c_ke c_ker cpu",
         "thermo_modify lost ignore norm no flush yes",
         f"thermo {max(1, sample_steps)}",
@@ -527,9 +553,10 @@ def export_simulation(
         backend="lammps", n_particles=int(len(r)), dt_s=dt, skin_m=sim.skin,
         start_step=step0, n_samples=n_samples, sample_steps=sample_steps,
         settle=None if settle is None else settle.__dict__, atom_types=int(len(types.mass)),
-        exact_types=types.exact, notes=list(notes),
+        exact_types=types.exact, notes=list(notes), n_fixed=int(fixed.sum()),
     )  # fmt: skip
-    return LammpsDeck(directory, dt, step0, sample_steps, n_samples, float(m.sum()), notes, prov)
+    return LammpsDeck(directory, dt, step0, sample_steps, n_samples, float(m[~fixed].sum()), notes,
+                      prov, types.n_mobile)  # fmt: skip
 
 
 def _first_step(t_s: float, dt: float) -> int:
@@ -546,7 +573,10 @@ def _first_step(t_s: float, dt: float) -> int:
 
 def _notes(sim: dc.Simulation, types: _Types) -> tuple[str, ...]:
     laws = [sim.array("pp_law")] + list(sim.array("wall_law"))
-    out = ["tangential history rotated then incremented (engine: incremented then projected)"]
+    out = [
+        "tangential history rotated then incremented (engine: incremented then projected)",
+        "pair friction torque lever r - delta/2 (LAMMPS granular; engine and walls: r)",
+    ]
     if any(law[MUR] > 0.0 and law[5] == 0.0 for law in laws):
         out.append(
             "rolling: engine model 'constant' (directional torque) exported as LAMMPS 'rolling "
@@ -562,9 +592,7 @@ def _notes(sim: dc.Simulation, types: _Types) -> tuple[str, ...]:
     return tuple(out)
 
 
-def _box(
-    sim: dc.Simulation, x: np.ndarray, r: np.ndarray, kinds, wf
-) -> tuple[np.ndarray, np.ndarray]:
+def _box(sim: dc.Simulation, x, r, fixed, kinds, wf) -> tuple[np.ndarray, np.ndarray]:
     """LAMMPS box: the removal box, cut to the particles and finite walls plus a margin."""
     pts = [x - r[:, None], x + r[:, None]]
     for k in range(len(kinds)):
@@ -576,6 +604,9 @@ def _box(
     pad = np.maximum(20.0 * 2.0 * r.max(), 0.25 * (hi - lo))
     blo = np.maximum(lo - pad, sim.array("box_lo"))
     bhi = np.minimum(hi + pad, sim.array("box_hi"))
+    if np.any(fixed):  # fixed particles are never removed: the box holds them
+        blo = np.minimum(blo, (x[fixed] - r[fixed, None]).min(axis=0))
+        bhi = np.maximum(bhi, (x[fixed] + r[fixed, None]).max(axis=0))
     pbox = sim.array("pbox")
     for a in range(3):
         if pbox[0, a] > 0.0:
@@ -603,12 +634,15 @@ def _deck_header(sim, types: _Types, x, r, kinds, wf) -> list[str]:
     nt = len(types.mass)
     for i in range(nt):
         for j in range(i, nt):
+            # a fixed particle has infinite mass: the pair's m* is the other's mass (LAMMPS
+            # does the same for the damping of atoms in a 'fix freeze' group)
+            fi, fj = types.fixed(i), types.fixed(j)
             mi, mj = types.mass[i], types.mass[j]
             ri, rj = types.radius[i], types.radius[j]
             ii, ij = types.inertia[i] + mi * ri * ri, types.inertia[j] + mj * rj * rj
-            law = _law_args(
-                pp, mi * mj / (mi + mj), ri * rj / (ri + rj), 1.0 / (1.0 / ii + 1.0 / ij)
-            )
+            m_eff = mj if fi else mi if fj else mi * mj / (mi + mj)
+            i_r = ij if fi else ii if fj else 1.0 / (1.0 / ii + 1.0 / ij)
+            law = _law_args(pp, m_eff, ri * rj / (ri + rj), i_r)
             lines.append(f"pair_coeff {i + 1} {j + 1} {law}")
     lines += [
         f"neighbor {_num(sim.skin)} bin",
@@ -621,13 +655,21 @@ def _deck_header(sim, types: _Types, x, r, kinds, wf) -> list[str]:
         lines.append(f"fix grav all gravity {_num(gmag)} vector {gv}")
     for t in range(nt):
         lines.append(f"group t{t + 1} type {t + 1}")
+    lines.append(f"group mobile type 1:{types.n_mobile}")
+    if nt > types.n_mobile:
+        # rough-wall particles: never moved, no contacts among themselves
+        lines += [
+            f"group fixed type {types.n_mobile + 1}:{nt}",
+            "neigh_modify exclude group fixed fixed",
+            "fix freeze fixed freeze",
+        ]
     if sim.damp_rate > 0.0:
         # engine: F -= (m / tau) v, T -= (I / tau) w per particle; LAMMPS: one gamma, scaled by type
         gam = [types.mass[t] * sim.damp_rate for t in range(nt)]
         gamr = [types.inertia[t] * sim.damp_rate for t in range(nt)]
-        sc = " ".join(f"scale {t + 1} {_num(gam[t] / gam[0])}" for t in range(nt))
-        lines.append(f"fix dampv all viscous {_num(gam[0])} {sc}")
-        for t in range(nt):
+        sc = " ".join(f"scale {t + 1} {_num(gam[t] / gam[0])}" for t in range(types.n_mobile))
+        lines.append(f"fix dampv mobile viscous {_num(gam[0])} {sc}")
+        for t in range(types.n_mobile):
             lines.append(f"fix dampr{t + 1} t{t + 1} viscous/sphere {_num(gamr[t])}")
     return lines
 
@@ -649,7 +691,8 @@ def _settle_lines(s: Settle) -> list[str]:
 
 
 def _write_data(path: Path, sim, types: _Types, x, v, w, r, m) -> None:
-    blo, bhi = _box(sim, x, r, sim.array("wall_kind"), sim.array("wall_f"))
+    fixed = types.index > types.n_mobile
+    blo, bhi = _box(sim, x, r, fixed, sim.array("wall_kind"), sim.array("wall_f"))
     vol = 4.0 / 3.0 * math.pi * r**3
     rho = m / vol
     ids = np.arange(1, len(r) + 1)
@@ -863,6 +906,10 @@ def read_run(
     n0 = 0
     for snap in read_snapshots(deck):
         c = snap.columns
+        if deck.n_mobile_types is not None:  # rough-wall particles never count
+            keep = c["type"] <= deck.n_mobile_types
+            c = {k: a[keep] for k, a in c.items()}
+            snap = Snapshot(snap.step, snap.time_s, c)
         if first is None:
             first = snap
             n0 = len(c["id"])
@@ -974,7 +1021,8 @@ def with_contact_laws(
         for k, wl in enumerate(walls_from_simulation(sim))
     ]
     pp = change(_law_from_array(sim.array("pp_law")))
-    alive = sim.array("alive").astype(bool)
+    state = sim.array("alive")
+    alive = state != REMOVED
     r = sim.array("radius")[alive]
     rho = float(np.mean(sim.array("mass")[alive] / (4.0 / 3.0 * math.pi * r**3)))
     pbox = sim.array("pbox")
@@ -992,6 +1040,7 @@ def with_contact_laws(
                              steps_per_collision=dc.MIN_STEPS_PER_COLLISION, threads=sim.threads),
         removal_box_m=(tuple(lo), tuple(hi)), periodic_m=periodic,
         viscous_damping_time_s=None if sim.damp_rate == 0.0 else 1.0 / sim.damp_rate,
+        fixed=(state[alive] == FIXED) if np.any(state == FIXED) else None,
     )  # fmt: skip
     return new
 

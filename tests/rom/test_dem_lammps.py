@@ -303,3 +303,44 @@ def test_tube_discharge_lammps_matches_dem_core(tmp_path):
     assert lmp.bed_height_m == pytest.approx(ref.bed_height_m, abs=case.material.d50_m)
     assert lmp.mass_flow_kg_s == pytest.approx(ref.mass_flow_kg_s, rel=0.10)
     assert lmp.averaged_over_s == pytest.approx(ref.averaged_over_s, rel=1e-6)
+
+
+@pytest.mark.slow
+@needs_lammps
+def test_rough_wall_particles_are_frozen_with_infinite_mass(tmp_path):
+    """Fixed (rough-wall) particles: never moved, infinite mass for the pair damping, no
+    contacts among themselves; a frictionless heap dropped on a rough patch agrees."""
+    from dem_core.insertion import rough_wall_particles
+
+    r = 0.003
+    patch = dc.rectangle((0.0, 0.0, 0.0), (1, 0, 0), (0, 1, 0), 0.03, 0.03)
+    fx = rough_wall_particles(patch, 2 * r, np.random.default_rng(1))
+    g = np.arange(-0.02, 0.021, 2.4 * r)
+    gx, gy = np.meshgrid(g, g)
+    mob = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, 3 * r)])
+    mob = np.vstack([mob, mob + [1.2 * r, 1.2 * r, 2.4 * r]])
+    x = np.vstack([mob, fx])
+    law = dc.ContactParameters(friction=0.0, collision_time_s=1e-3, restitution=0.5)
+    sim = dc.Simulation(
+        radius_m=np.full(len(x), r), density_kg_m3=2500.0, positions_m=x, contact_pp=law,
+        contact_pw=law, walls=[dc.Plane(point_m=(0, 0, -r))], fixed=np.arange(len(x)) >= len(mob),
+        removal_box_m=((-1, -1, -1), (1, 1, 1)),
+    )  # fmt: skip
+    deck = dl.export_simulation(sim, tmp_path, n_samples=1, sample_steps=1500)
+    assert deck.n_mobile_types == 1 and "fix freeze fixed freeze" in deck.input_path.read_text()
+    dl.run_deck(deck)
+    snaps = list(dl.read_snapshots(deck))
+    sim.run(1500)
+    c = snaps[-1].columns
+    ids = c["id"].astype(int) - 1
+    frozen = c["type"] == 2
+    np.testing.assert_allclose(
+        snaps[-1].x[frozen], x[ids[frozen]], rtol=0, atol=1e-13
+    )  # never moved
+    assert np.abs(snaps[-1].x - sim.array("x")[ids]).max() < 1e-9
+    assert np.abs(snaps[-1].v - sim.array("v")[ids]).max() < 1e-7
+    assert np.abs(x[: len(mob), 2] - sim.array("x")[: len(mob), 2]).max() > r  # it fell
+    run = dl.read_run(deck, -10.0)
+    assert run.n_particles == len(mob) and deck.total_mass_kg == pytest.approx(
+        float(sim.array("mass")[: len(mob)].sum())
+    )

@@ -398,6 +398,8 @@ class LammpsDeck:
     n_mobile_types : int or None
         Atom types ``1..n_mobile_types`` are mobile, higher ones fixed (rough-wall particles);
         None: all mobile.
+    z_period_m : float or None
+        Period of a periodic vertical axis [m] (refill at the top), None if bounded.
     """
 
     directory: Path
@@ -409,6 +411,7 @@ class LammpsDeck:
     notes: tuple[str, ...]
     provenance: dict = field(repr=False)
     n_mobile_types: int | None = None
+    z_period_m: float | None = None
 
     @property
     def input_path(self) -> Path:
@@ -547,6 +550,7 @@ def export_simulation(
     ] + [f"# note: {n}" for n in notes]
     (directory / INPUT_NAME).write_text("\n".join(header + lines) + "\n")
     _write_data(directory / DATA_NAME, sim, types, x, v, w, r, m)
+    zper = float(sim.array("pbox")[0, 2]) if sim.array("pbox")[0, 2] > 0.0 else None
     for stale in (DUMP_NAME, LOG_NAME):
         (directory / stale).unlink(missing_ok=True)
     prov = provenance(
@@ -556,7 +560,7 @@ def export_simulation(
         exact_types=types.exact, notes=list(notes), n_fixed=int(fixed.sum()),
     )  # fmt: skip
     return LammpsDeck(directory, dt, step0, sample_steps, n_samples, float(m[~fixed].sum()), notes,
-                      prov, types.n_mobile)  # fmt: skip
+                      prov, types.n_mobile, zper)  # fmt: skip
 
 
 def _first_step(t_s: float, dt: float) -> int:
@@ -872,6 +876,10 @@ class LammpsRun:
         Wall time of the LAMMPS run [s].
     deck : LammpsDeck
     provenance : dict
+    exit_time_s : ndarray, shape (n_particles,)
+        Per particle of the first snapshot (in id order): time after it at which the particle
+        first left (below the outlet, lost, or wrapped round) [s]; nan if it never did. The
+        residence-time distribution of the discharge, resolved to one sample interval.
     """
 
     mass_flow: MassFlow
@@ -881,6 +889,7 @@ class LammpsRun:
     wall_time_s: float
     deck: LammpsDeck
     provenance: dict = field(repr=False)
+    exit_time_s: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
 
 
 def read_run(
@@ -896,26 +905,46 @@ def read_run(
     Parameters
     ----------
     outlet_z_m : float
-        Particles below this height [m] count as discharged (as
-        :func:`dem_core.observables.discharged_mass`).
+        Particles below this height [m] count as discharged: lost particles plus those below
+        it (as :func:`dem_core.observables.discharged_mass`); with a periodic vertical axis
+        (refill at the top) the mass of particles that go below it or wrap round since the last
+        snapshot is summed instead (as ``rom.dem_shaft``).
     profile : DescentProfile, optional
         Accumulates every snapshot from ``profile_from_s`` [s] after the first one.
     """
     t, mass = [], []
     first: Snapshot | None = None
-    n0 = 0
+    half = 0.5 * deck.z_period_m if deck.z_period_m else math.inf
+    z_prev = out_prev = m_id = exit_t = None
+    cum = 0.0
     for snap in read_snapshots(deck):
         c = snap.columns
         if deck.n_mobile_types is not None:  # rough-wall particles never count
             keep = c["type"] <= deck.n_mobile_types
             c = {k: a[keep] for k, a in c.items()}
             snap = Snapshot(snap.step, snap.time_s, c)
+        ids = c["id"].astype(np.int64)
         if first is None:
             first = snap
-            n0 = len(c["id"])
-        present = float(np.sum(c["mass"][c["z"] >= outlet_z_m]))
+            size = int(ids.max()) + 1
+            m_id = np.zeros(size)
+            m_id[ids] = c["mass"]
+            exit_t = np.full(size, np.nan)
+            z_prev = np.full(size, np.nan)
+        z = np.full(len(m_id), np.nan)
+        z[ids[ids < len(m_id)]] = c["z"][ids < len(m_id)]
+        with np.errstate(invalid="ignore"):
+            out = np.isnan(z) | (z < outlet_z_m)
+            if out_prev is not None:
+                event = ~out_prev & (out | (z - z_prev > half))
+                cum += float(m_id[event].sum())
+                exit_t[event & np.isnan(exit_t)] = snap.time_s - first.time_s
+        out_prev, z_prev = out, z
         t.append(snap.time_s)
-        mass.append(deck.total_mass_kg - present)
+        if deck.z_period_m:
+            mass.append(cum)
+        else:
+            mass.append(deck.total_mass_kg - float(np.sum(c["mass"][c["z"] >= outlet_z_m])))
         if (
             profile is not None
             and snap is not first
@@ -927,7 +956,9 @@ def read_run(
     bed = float(np.percentile(first.columns["z"], 99.0))
     flow = MassFlow(np.asarray(t), np.asarray(mass))
     prov = dict(deck.provenance, outlet_z_m=outlet_z_m, wall_time_s=wall_time_s)
-    return LammpsRun(flow, first.time_s, bed, n0, wall_time_s, deck, prov)
+    first_ids = first.columns["id"].astype(np.int64)
+    return LammpsRun(flow, first.time_s, bed, len(first_ids), wall_time_s, deck, prov,
+                     exit_t[first_ids])  # fmt: skip
 
 
 def run_lammps(

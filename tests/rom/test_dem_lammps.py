@@ -168,21 +168,26 @@ def test_gate_window_becomes_an_unfix_at_its_step(tmp_path):
         dl.export_simulation(sim, tmp_path, n_samples=1, sample_steps=1)
 
 
-def test_reader_gives_engine_observables(tmp_path):
-    """A hand-written dump: discharged mass = lost particles + particles below the outlet."""
-    deck = dl.LammpsDeck(tmp_path, 1e-3, 0, 10, 2, 3.0, (), {})
-    rows = [
-        (10, [(1, 1.0, 0.5, -0.1), (2, 1.0, 0.2, -0.2), (3, 1.0, 0.1, -0.3)]),
-        (20, [(1, 1.0, 0.4, -0.1), (2, 1.0, 0.1, -0.2), (3, 1.0, -0.1, -0.3)]),
-        (30, [(1, 1.0, 0.3, -0.1), (3, 1.0, -0.3, -0.3)]),
-    ]
-    with open(deck.dump_path, "w") as f:
+def _write_dump(path, rows) -> None:
+    """A LAMMPS custom text dump: rows of (step, [(id, mass, z, vz), ...])."""
+    with open(path, "w") as f:
         for step, atoms in rows:
             f.write(f"ITEM: TIMESTEP\n{step}\nITEM: NUMBER OF ATOMS\n{len(atoms)}\n")
             f.write("ITEM: BOX BOUNDS ff ff ff\n-1 1\n-1 1\n-1 1\n")
             f.write("ITEM: ATOMS id type radius mass x y z vx vy vz\n")
             for i, m, z, vz in atoms:
                 f.write(f"{i} 1 0.01 {m} 0.1 0 {z} 0 0 {vz}\n")
+
+
+def test_reader_gives_engine_observables(tmp_path):
+    """Hand-written dumps: discharged mass = lost particles + particles below the outlet;
+    with refill (periodic z) the particles that left or wrapped round are summed."""
+    deck = dl.LammpsDeck(tmp_path, 1e-3, 0, 10, 2, 3.0, (), {})
+    _write_dump(deck.dump_path, [
+        (10, [(1, 1.0, 0.5, -0.1), (2, 1.0, 0.2, -0.2), (3, 1.0, 0.1, -0.3)]),
+        (20, [(1, 1.0, 0.4, -0.1), (2, 1.0, 0.1, -0.2), (3, 1.0, -0.1, -0.3)]),
+        (30, [(1, 1.0, 0.3, -0.1), (3, 1.0, -0.3, -0.3)]),
+    ])  # fmt: skip
     prof = DescentProfile([0.3], [0.1], 0.05, 0.0)
     run = dl.read_run(deck, 0.0, profile=prof)
     np.testing.assert_allclose(run.mass_flow.time_s, [0.01, 0.02, 0.03])
@@ -190,6 +195,16 @@ def test_reader_gives_engine_observables(tmp_path):
     assert run.mass_flow.rate_kg_s() == pytest.approx(100.0)
     assert run.n_particles == 3 and run.open_time_s == pytest.approx(0.01)
     assert prof.n_snapshots == 2 and 0.1 < prof.velocity_m_s()[0, 0] < 0.3
+    np.testing.assert_allclose(run.exit_time_s, [np.nan, 0.02, 0.01])
+    per = dl.LammpsDeck(tmp_path, 1e-3, 0, 10, 2, 3.0, (), {}, None, 1.0)
+    _write_dump(per.dump_path, [
+        (10, [(1, 1.0, 0.5, -0.1), (2, 1.0, 0.2, -0.2), (3, 1.0, 0.1, -0.3)]),
+        (20, [(1, 1.0, 0.4, -0.1), (2, 1.0, 0.1, -0.2), (3, 1.0, 0.05, -0.3)]),
+        (30, [(1, 1.0, 0.3, -0.1), (3, 1.0, 0.9, -0.3)]),  # 2 lost, 3 wrapped to the top
+    ])  # fmt: skip
+    run = dl.read_run(per, 0.0)
+    np.testing.assert_allclose(run.mass_flow.mass_kg, [0.0, 0.0, 2.0])
+    np.testing.assert_allclose(run.exit_time_s, [np.nan, 0.02, 0.02])
 
 
 def test_missing_lammps_names_the_install_command(monkeypatch):

@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from rom.jobs import generate
-from rom.multifidelity import CANDIDATES, SurrogateLow, fit_multifidelity, score_table
+from rom.multifidelity import CANDIDATES, MFConfig, SurrogateLow, fit_multifidelity, score_table
 from rom.provenance import REPO_ROOT, file_sha256, git_commit
 from rom.store import OK
 from rom.surrogate import Surrogate, TrainConfig, dataset_inputs, rel_l2, train
@@ -124,6 +124,7 @@ def main() -> None:
     ap.add_argument("--work", default=str(REPO_ROOT / "benchmarks" / "_work" / "multifidelity"))
     ap.add_argument("--n-high", type=int, default=16)
     ap.add_argument("--test-n", type=int, default=8)
+    ap.add_argument("--cv-members", type=int, default=1, help="networks per CV fold")
     ap.add_argument("--no-results", action="store_true", help="do not write the results file")
     args = ap.parse_args()
     work = Path(args.work)
@@ -134,8 +135,9 @@ def main() -> None:
     train_ds, test_ds = fem_sets(work, args.n_high, args.test_n)
     low = SurrogateLow.from_folder(low_dir)
     t0 = time.perf_counter()
+    cfg = MFConfig(cv_members=args.cv_members)
     model = fit_multifidelity(low, train_ds, dataset_hash=file_sha256(work / "fem_train.h5"),
-                              progress=_log)  # fmt: skip
+                              config=cfg, progress=_log)  # fmt: skip
     fit_s = time.perf_counter() - t0
     model.save(work / "mf_model")
     table = score_table(model)
@@ -150,7 +152,7 @@ def main() -> None:
         "date_utc": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
         "host": platform.node(), "cores": os.cpu_count(), "git_commit": git_commit(),
         "command": f"benchmarks/bench_multifidelity.py --n-high {args.n_high} "
-                   f"--test-n {args.test_n}",
+                   f"--test-n {args.test_n} --cv-members {args.cv_members}",
         "load_average_start": load0, "load_average_end": load1,
         "n_high": int((train_ds.status == OK).sum()), "fit_s": fit_s,
         "surrogate_train_s": ref_s, "total_s": time.perf_counter() - t_all,

@@ -102,7 +102,11 @@ class MFConfig:
     network : TrainConfig or None
         Settings of the network route of ``hi_only`` (None: ridge route only).
     routes : tuple of str
-        The ``hi_only`` routes to compare (of ``ridge``, ``net``).
+        The routes of ``hi_only`` and of the correction's ``delta`` to compare (of ``ridge``,
+        ``net``).
+    cv_members : int
+        Networks per fold in the cross-validation of the network route (the final model has
+        ``network.members``); 1 is fastest, ``network.members`` scores the deployed ensemble.
     seed : int
         Seed of the fold split.
     """
@@ -119,6 +123,7 @@ class MFConfig:
         )
     )
     routes: tuple[str, ...] = HI_ROUTES
+    cv_members: int = 1
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -128,6 +133,8 @@ class MFConfig:
             )
         if self.routes == ("net",) and self.network is None:
             raise MultiFidelityError("routes = ('net',) needs network settings")
+        if self.cv_members < 1:
+            raise MultiFidelityError(f"cv_members = {self.cv_members} must be >= 1")
         if self.folds < 2:
             raise MultiFidelityError(f"folds = {self.folds}: cross-validation needs at least 2")
         if not 0.0 < self.alpha < 1.0:
@@ -593,6 +600,13 @@ def _fit_net(
     return _Head(codec, nets)
 
 
+def _net_mean(head: _Head, x: np.ndarray) -> np.ndarray:
+    """Ensemble mean of a head (n, *shape), NaN off its mask."""
+    if len(head.nets) > 1:
+        return Surrogate._member_values(head, x)[0]
+    return _single(head, x)
+
+
 def _single(head: _Head, x: np.ndarray) -> np.ndarray:
     with torch.no_grad():
         t = head.nets[0](torch.as_tensor(np.asarray(x, dtype=np.float32))).double().numpy()
@@ -989,9 +1003,9 @@ def _fit(low, hi, ok, links, feeding, names, maps, cfg, dataset_hash, say):  # t
                 mask, rg = _fit_ridge(x[tr], target, cfg)
                 delta = _place(rg.predict(x[te]), mask, shape)
             else:
-                head = _fit_net(x[tr], target, k, units[k], cfg.network, 1,
+                head = _fit_net(x[tr], target, k, units[k], cfg.network, cfg.cv_members,
                                 residual=cand == "correction")  # fmt: skip
-                delta = _single(head, x[te])
+                delta = _net_mean(head, x[te])
             record(k, f"{cand}:{route}", te, base + delta)
 
     def best_route(k: str, cand: str) -> str:

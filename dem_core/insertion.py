@@ -165,3 +165,117 @@ def rough_wall_particles(
         f"rough walls line ConvexPolygon or RevolvedSegment walls, got {type(wall).__name__} "
         "(use dem_core.walls.rectangle for a finite piece of a plane)"
     )
+
+
+class Pouring:
+    """Pour the pending particles of a simulation into a box-shaped region at a rate.
+
+    The particles keep the radii they were given at construction (sample them from the size
+    distribution there, e.g. by number for a PSD given by mass) and are inserted in index
+    order. At each insertion event the particles due (``rate * elapsed time`` in all) get
+    random centres in the region, ``r`` clear of its faces, that overlap neither a particle in
+    the simulation nor one placed before them (``clearance_m`` extra gap); a particle not
+    placed in ``max_tries`` draws waits for the next event (:attr:`n_behind` counts them).
+
+    Parameters
+    ----------
+    sim : Simulation
+        With ``pending`` particles.
+    lo_m, hi_m : sequence of 3 float
+        Insertion region (above the bed, inside the container) [m].
+    rate_per_s : float
+        Particles per second (> 0); for a mass rate divide by the mean particle mass.
+    rng : numpy.random.Generator
+        Source of the positions.
+    velocity_m_s : sequence of 3 float
+        Velocity of the inserted particles [m/s].
+    clearance_m : float
+        Extra gap to every other particle at insertion [m].
+    max_tries : int
+        Position draws per particle and event.
+    """
+
+    def __init__(
+        self,
+        sim,
+        lo_m,
+        hi_m,
+        rate_per_s: float,
+        rng: np.random.Generator,
+        *,
+        velocity_m_s=(0.0, 0.0, 0.0),
+        clearance_m: float = 0.0,
+        max_tries: int = 50,
+    ) -> None:
+        self.sim = sim
+        self.lo = np.asarray(lo_m, dtype=float).reshape(3)
+        self.hi = np.asarray(hi_m, dtype=float).reshape(3)
+        if np.any(self.hi <= self.lo):
+            raise ValueError(f"pouring region needs hi > lo, got {self.lo} .. {self.hi}")
+        if not rate_per_s > 0.0:
+            raise ValueError(f"rate_per_s must be > 0, got {rate_per_s}")
+        if max_tries < 1 or clearance_m < 0.0:
+            raise ValueError("max_tries must be >= 1 and clearance_m >= 0")
+        pend = sim.pending_indices()
+        if pend.size == 0:
+            raise ValueError("the simulation has no pending particles to pour")
+        if np.any(2.0 * sim.array("radius")[pend][:, None] >= (self.hi - self.lo)[None, :]):
+            raise ValueError("the pouring region is thinner than a pending particle's diameter")
+        self.rate = float(rate_per_s)
+        self.rng = rng
+        self.velocity = np.asarray(velocity_m_s, dtype=float).reshape(3)
+        self.clearance = float(clearance_m)
+        self.max_tries = int(max_tries)
+        self.t0 = sim.time_s
+        self.n_inserted = 0
+        self.n_behind = 0
+
+    def insert_due(self) -> int:
+        """Insert the particles due by now; returns how many were placed."""
+        sim = self.sim
+        pend = sim.pending_indices()
+        due = min(
+            int(np.floor(self.rate * (sim.time_s - self.t0) + 1e-9)) - self.n_inserted, pend.size
+        )
+        if due <= 0:
+            self.n_behind = 0
+            return 0
+        radius = sim.array("radius")
+        live = sim.array("alive") != 0
+        r_new = radius[pend[:due]]
+        reach = float(r_new.max()) + float(radius[live].max(initial=0.0)) + self.clearance
+        x = sim.array("x")
+        near = live & np.all((x > self.lo - reach) & (x < self.hi + reach), axis=1)
+        ox, orad = x[near], radius[near]
+        placed_i, placed_x = [], []
+        for i, r in zip(pend[:due], r_new, strict=True):
+            lo, hi = self.lo + r, self.hi - r
+            cand = self.rng.uniform(lo, hi, (self.max_tries, 3))
+            ok = np.ones(self.max_tries, dtype=bool)
+            if len(ox):
+                d2 = np.sum((cand[:, None, :] - ox[None, :, :]) ** 2, axis=2)
+                ok &= np.all(d2 >= (r + orad[None, :] + self.clearance) ** 2, axis=1)
+            if not np.any(ok):
+                continue
+            c = cand[np.argmax(ok)]
+            placed_i.append(i)
+            placed_x.append(c)
+            ox = np.vstack([ox, c])
+            orad = np.append(orad, r)
+        if placed_i:
+            v = np.tile(self.velocity, (len(placed_i), 1))
+            sim.insert(placed_i, np.asarray(placed_x), v)
+        self.n_inserted += len(placed_i)
+        self.n_behind = due - len(placed_i)
+        return len(placed_i)
+
+    def run(self, n_steps: int, insert_every: int) -> None:
+        """Advance ``n_steps``, inserting the particles due every ``insert_every`` steps."""
+        if insert_every < 1:
+            raise ValueError(f"insert_every must be >= 1, got {insert_every}")
+        done = 0
+        while done < n_steps:
+            k = min(insert_every, n_steps - done)
+            self.sim.run(k)
+            done += k
+            self.insert_due()

@@ -26,12 +26,13 @@ from .simulation import Simulation
 def discharged_mass(sim: Simulation, outlet_z_m: float) -> float:
     """Mass [kg] that has left: removed particles plus live ones below ``outlet_z_m`` [m].
 
-    Fixed (rough-wall) particles never count.
+    Fixed (rough-wall) particles and particles still pending insertion never count.
     """
     state = sim.array("alive")
     m = sim.array("mass")
     below = (state == MOBILE) & (sim.array("x")[:, 2] < outlet_z_m)
-    return float(m[state == REMOVED].sum() + m[below].sum())
+    gone = (state == REMOVED) & (sim.array("pending") == 0)
+    return float(m[gone].sum() + m[below].sum())
 
 
 @dataclass(frozen=True)
@@ -55,6 +56,43 @@ class MassFlow:
         if np.count_nonzero(sel) < 2:
             raise ValueError("need at least two samples to fit a mass flow")
         return float(np.polyfit(self.time_s[sel], self.mass_kg[sel], 1)[0])
+
+    def rate_signal_kg_s(self) -> tuple[np.ndarray, np.ndarray]:
+        """Mass flow between samples: mid-interval times [s] and rates [kg/s]."""
+        return 0.5 * (self.time_s[1:] + self.time_s[:-1]), np.diff(self.mass_kg) / np.diff(
+            self.time_s
+        )
+
+    def steady_from_s(self, window: int, rel_tol: float) -> float | None:
+        """Start time [s] of the first steady stretch of the rate signal (see
+        :func:`stationary_index`), or None if it never becomes steady."""
+        t, q = self.rate_signal_kg_s()
+        k = stationary_index(q, window, rel_tol)
+        return None if k is None else float(t[k - window])
+
+
+def stationary_index(signal, window: int, rel_tol: float) -> int | None:
+    """First index ``k`` at which a signal has become stationary, or None.
+
+    The signal is stationary at ``k`` when the means of the two windows ``signal[k - 2w:k - w]``
+    and ``signal[k - w:k]`` (``w = window`` samples) differ by less than ``rel_tol`` times the
+    magnitude of the later one; ``signal[k - w:k]`` is then the first steady window.
+    """
+    q = np.asarray(signal, dtype=float).ravel()
+    if int(window) != window or window < 1:
+        raise ValueError(f"window must be a positive integer, got {window}")
+    if not rel_tol > 0.0:
+        raise ValueError(f"rel_tol must be > 0, got {rel_tol}")
+    if not np.all(np.isfinite(q)):
+        raise ValueError("signal contains non-finite values")
+    if q.size < 2 * window:
+        return None
+    c = np.concatenate([[0.0], np.cumsum(q)])
+    late = (c[2 * window :] - c[window:-window]) / window
+    early = (c[window:-window] - c[: -2 * window]) / window
+    ok = np.abs(late - early) < rel_tol * np.abs(late)
+    hits = np.flatnonzero(ok)
+    return None if hits.size == 0 else int(hits[0] + 2 * window)
 
 
 def run_discharge(

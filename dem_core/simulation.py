@@ -16,7 +16,7 @@ import numba
 import numpy as np
 
 from ._kernels import step as k_step
-from ._kernels.neighbors import FIXED, MOBILE
+from ._kernels.neighbors import FIXED, MOBILE, REMOVED
 from .params import ContactParameters, Numerics, time_step
 from .walls import wall_table
 
@@ -25,7 +25,7 @@ _STATE = (
     "x", "v", "w", "force", "torque", "radius", "mass", "inv_mass", "inertia", "inv_inertia",
     "alive", "xref", "row", "nbr", "hist", "wmask", "whist", "wall_kind", "wall_f", "wall_law",
     "wall_on", "wall_off", "wall_active", "pp_law", "gravity", "box_lo", "box_hi", "counters",
-    "pbox", "fext",
+    "pbox", "fext", "pending",
 )  # fmt: skip
 _SCALARS = ("dt", "skin", "damp_rate", "density", "threads")
 
@@ -86,6 +86,10 @@ class Simulation:
         must be zero. ``array("alive")`` holds 2 for them (1 mobile, 0 removed); observables,
         :attr:`n_particles` and the energies count mobile particles only; ``array("force")``
         of a fixed particle is the contact force on it at the end of the last run [N].
+    pending : array_like of bool, shape (N,), optional
+        Particles held back for later insertion (:meth:`insert`, e.g. by
+        :class:`dem_core.insertion.Pouring`): out of the simulation until inserted, their
+        positions meanwhile ignored; not counted as removed or discharged.
     """
 
     def __init__(
@@ -105,6 +109,7 @@ class Simulation:
         viscous_damping_time_s: float | None = None,
         periodic_m=None,
         fixed=None,
+        pending=None,
     ) -> None:
         numerics = numerics or Numerics()
         walls = list(walls)
@@ -135,6 +140,18 @@ class Simulation:
             s["alive"][fx] = FIXED
             s["inv_mass"][fx] = 0.0  # infinite mass: never accelerated
             s["inv_inertia"][fx] = 0.0
+        s["pending"] = np.zeros(n, dtype=np.uint8)
+        if pending is not None:
+            pm = np.asarray(pending)
+            if pm.shape != (n,) or pm.dtype.kind not in "bui":
+                raise ValueError(f"pending must be a boolean mask of shape ({n},), got {pm.shape}")
+            pm = pm.astype(bool)
+            if np.any(pm & (s["alive"] == FIXED)):
+                raise ValueError("a particle cannot be both fixed and pending")
+            s["alive"][pm] = REMOVED
+            s["pending"][pm] = 1
+            s["v"][pm] = 0.0
+            s["w"][pm] = 0.0
         s["xref"] = x.copy()
         table = wall_table(walls, contact_pw)
         s["wall_kind"], s["wall_f"], s["wall_law"] = table.kind, table.floats, table.law
@@ -249,6 +266,42 @@ class Simulation:
         a.flags.writeable = False
         return a
 
+    def pending_indices(self) -> np.ndarray:
+        """Indices of the particles still waiting for insertion, in increasing order."""
+        return np.flatnonzero(self._s["pending"])
+
+    def insert(self, indices, positions_m, velocities_m_s=None) -> None:
+        """Bring pending particles into the simulation at the given centres [m], shape (k, 3),
+        with velocities [m/s] (zero by default) and no rotation.
+
+        The caller keeps them clear of other particles and walls (an overlap would launch
+        them). The neighbour list is rebuilt. Raises ValueError for a particle that is not
+        pending, a repeated index or a wrong shape.
+        """
+        s = self._s
+        idx = np.asarray(indices, dtype=np.int64).ravel()
+        if idx.size == 0:
+            return
+        if np.unique(idx).size != idx.size:
+            raise ValueError("insert: repeated particle indices")
+        if np.any(idx < 0) or np.any(idx >= s["x"].shape[0]) or not np.all(s["pending"][idx]):
+            raise ValueError("insert: only pending particles can be inserted")
+        x = np.asarray(positions_m, dtype=float)
+        v = np.zeros_like(x) if velocities_m_s is None else np.asarray(velocities_m_s, float)
+        if x.shape != (idx.size, 3) or v.shape != x.shape:
+            raise ValueError(f"insert: positions and velocities need shape ({idx.size}, 3)")
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(v))):
+            raise ValueError("insert: non-finite position or velocity")
+        s["x"][idx] = x
+        s["xref"][idx] = x
+        s["v"][idx] = v
+        s["w"][idx] = 0.0
+        s["whist"][idx] = 0.0
+        s["pending"][idx] = 0
+        s["alive"][idx] = MOBILE
+        self._rebuild()
+        self._setup_forces()
+
     def set_viscous_damping(self, time_s: float | None) -> None:
         """Switch global viscous damping on (time constant ``time_s`` [s]) or off (None)."""
         self.damp_rate = 0.0 if time_s is None else 1.0 / float(time_s)
@@ -353,9 +406,10 @@ class Simulation:
         """Restore a simulation written by :meth:`save`."""
         from .io import load_state
 
-        arrays, scalars = load_state(path, _STATE, _SCALARS, optional=("pbox", "fext"))
+        arrays, scalars = load_state(path, _STATE, _SCALARS, optional=("pbox", "fext", "pending"))
         arrays.setdefault("pbox", np.zeros((2, 3)))  # checkpoints from before periodic axes
         arrays.setdefault("fext", np.zeros_like(arrays["x"]))  # ... and before external forces
+        arrays.setdefault("pending", np.zeros(arrays["x"].shape[0], dtype=np.uint8))
         sim = cls.__new__(cls)
         sim._s = arrays
         for k in _SCALARS:

@@ -48,11 +48,13 @@ def _fixed(items: tuple[str, ...]) -> dict[str, float | str]:
               help="Relative gain the correction needs over the best single fidelity.")  # fmt: skip
 @click.option("--folds", default=5, show_default=True, type=click.IntRange(min=2),
               help="Cross-validation folds (leave-one-out up to 20 samples).")  # fmt: skip
+@click.option("--cv-members", default=1, show_default=True, type=click.IntRange(min=1),
+              help="Networks per cross-validation fold (the model keeps 5).")  # fmt: skip
 @click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0))
 def train_mf(
     low_dir: str, high_file: str, out: str, json_file: str | None, outputs: tuple[str, ...],
     fixes: tuple[str, ...], from_outputs: tuple[str, ...], no_network: bool, margin: float,
-    folds: int, seed: int,
+    folds: int, cv_members: int, seed: int,
 ) -> None:  # fmt: skip
     """Correct the low-fidelity surrogate --low with the samples of --high; print the table."""
     from rom.multifidelity import (
@@ -70,7 +72,7 @@ def train_mf(
     links = link_inputs(low, hi, fixed=_fixed(fixes), from_outputs=from_outputs)
     default = MFConfig()
     cfg = MFConfig(
-        folds=folds, margin=margin, seed=seed,
+        folds=folds, margin=margin, seed=seed, cv_members=cv_members,
         network=None if no_network else default.network,
         routes=("ridge",) if no_network else default.routes,
     )  # fmt: skip

@@ -218,6 +218,7 @@ class StokesSystem:
             self.fixed = np.zeros(0, dtype=np.int64)
             self.fixed_values = np.zeros(0)
         self.free = np.setdiff1d(np.arange(self.ndofs), self.fixed)
+        self._pattern: _Pattern | None = None
         self._lu: spla.SuperLU | None = None
         self._krylov_limit = REUSE_MAX_ITERATIONS
         self._last: np.ndarray | None = None
@@ -300,20 +301,22 @@ class StokesSystem:
             data.append(ft.nitsche(mu_facets[tag], mu_pen, beta, mu_s).ravel())
             rows.append(ft.rows)
             cols.append(ft.cols)
-        k = sp.coo_matrix(
-            (np.concatenate(data), (np.concatenate(rows), np.concatenate(cols))),
-            shape=(self.nu, self.nu),
-        ).tocsr()
+        if self._pattern is None:
+            self._pattern = _Pattern(self, np.concatenate(rows), np.concatenate(cols))
+        return self._pattern.matrix(np.concatenate(data))
+
+    def _constant_blocks(self) -> sp.coo_matrix:
+        """The viscosity-independent part of the saddle-point matrix (pressure coupling)."""
         bt = self._bt_total  # -(p, div v) + int p v.n
-        blocks = [[k, bt], [bt.T, None]]
+        blocks = [[sp.csr_matrix((self.nu, self.nu)), bt], [bt.T, None]]
         if self.pin_pressure:
             pin = sp.csr_matrix(self._pin[None, :])
             blocks = [
-                [k, bt, None],
+                [sp.csr_matrix((self.nu, self.nu)), bt, None],
                 [bt.T, None, pin.T],
                 [None, pin, None],
             ]
-        return sp.bmat(blocks, format="csc")
+        return sp.bmat(blocks, format="coo")
 
     def newton_term(self, tangent: np.ndarray, strain: np.ndarray) -> sp.csr_matrix:
         """The shear-thinning part of the Newton Jacobian of ``int 2 mu(gamma_dot) D(u):D(v)``.
@@ -441,9 +444,13 @@ class StokesSystem:
         """
         x = np.zeros(self.ndofs)
         x[self.fixed] = self.fixed_values
-        a = matrix.tocsc()
-        b = (rhs - a[:, self.fixed] @ self.fixed_values)[self.free]
-        aff = a[self.free][:, self.free].tocsc()
+        pattern = self._pattern
+        if pattern is not None and pattern.owns(matrix):
+            aff, b = pattern.condense(matrix, rhs)
+        else:
+            a = matrix.tocsc()
+            b = (rhs - a[:, self.fixed] @ self.fixed_values)[self.free]
+            aff = a[self.free][:, self.free].tocsc()
         if reuse and self._lu is not None and self._lu.shape == aff.shape:
             sol = self._krylov(aff, b, rtol)
             if sol is not None:
@@ -498,6 +505,73 @@ class StokesSystem:
         b = np.zeros(self.ndofs)
         b[: self.nu] = self.rhs_u
         return b
+
+
+class _Pattern:
+    """Fixed sparsity of a :class:`StokesSystem` matrix, for assembly without sorting.
+
+    Every Picard iteration assembles the same (row, column) entries with new values: the
+    entries are mapped once to the data array of the CSC matrix (duplicates summed by
+    ``bincount``) and to that of its free-free block, and the coupling of the free rows to the
+    Dirichlet values is kept as a separate sparse product for the right-hand side.
+    """
+
+    def __init__(self, system: StokesSystem, rows: np.ndarray, cols: np.ndarray) -> None:
+        n = system.ndofs
+        const = system._constant_blocks()
+        all_r = np.concatenate([rows, const.row])
+        all_c = np.concatenate([cols, const.col])
+        keys = all_c.astype(np.int64) * n + all_r  # column-major: CSC order after sorting
+        uniq, inverse = np.unique(keys, return_inverse=True)
+        self.n_var = rows.size
+        self.inverse = inverse[: self.n_var]
+        self.nnz = uniq.size
+        self.const = np.bincount(inverse[self.n_var :], weights=const.data, minlength=self.nnz)
+        r, c = uniq % n, uniq // n
+        self.indices = r.astype(np.int32)
+        self.indptr = np.concatenate([[0], np.cumsum(np.bincount(c, minlength=n))]).astype(np.int32)
+        self.shape = (n, n)
+        is_free = np.ones(n, dtype=bool)
+        is_free[system.fixed] = False
+        new = np.full(n, -1, dtype=np.int64)
+        new[system.free] = np.arange(system.free.size)
+        keep = is_free[r] & is_free[c]
+        self.keep = np.flatnonzero(keep)
+        nf = system.free.size
+        self.f_indices = new[r[keep]].astype(np.int32)
+        self.f_indptr = np.concatenate(
+            [[0], np.cumsum(np.bincount(new[c[keep]], minlength=nf))]
+        ).astype(np.int32)
+        self.f_shape = (nf, nf)
+        # Free rows x fixed columns: the Dirichlet values enter the right-hand side.
+        cpl = np.flatnonzero(is_free[r] & ~is_free[c])
+        self.cpl = cpl
+        fixed_pos = np.full(n, -1, dtype=np.int64)
+        fixed_pos[system.fixed] = np.arange(system.fixed.size)
+        self.cpl_rows = new[r[cpl]]
+        self.cpl_vals = system.fixed_values[fixed_pos[c[cpl]]]
+        self.free = system.free
+        self._last: sp.csc_matrix | None = None
+
+    def matrix(self, values: np.ndarray) -> sp.csc_matrix:
+        """The CSC matrix of this pattern with the variable entries ``values``."""
+        data = np.bincount(self.inverse, weights=values, minlength=self.nnz) + self.const
+        m = sp.csc_matrix((data, self.indices, self.indptr), shape=self.shape)
+        self._last = m
+        return m
+
+    def owns(self, matrix: sp.spmatrix) -> bool:
+        """Whether ``matrix`` is the last one this pattern assembled (and unchanged in shape)."""
+        return matrix is self._last and matrix.nnz == self.nnz
+
+    def condense(self, matrix: sp.csc_matrix, rhs: np.ndarray) -> tuple[sp.csc_matrix, np.ndarray]:
+        """Free-free block and the right-hand side with the Dirichlet values moved over."""
+        data = matrix.data
+        aff = sp.csc_matrix((data[self.keep], self.f_indices, self.f_indptr), shape=self.f_shape)
+        b = rhs[self.free] - np.bincount(
+            self.cpl_rows, weights=data[self.cpl] * self.cpl_vals, minlength=self.f_shape[0]
+        )
+        return aff, b
 
 
 #: Relative residual above which a symmetric-mode factorisation is redone with partial pivoting.

@@ -101,6 +101,34 @@ def test_fast_wall_assembly_matches_plain_forms() -> None:
         assert abs(n_fast - n_plain).max() < 1e-12 * abs(n_plain).max()
 
 
+def test_pattern_assembly_and_condensation_match_generic_path() -> None:
+    """The fixed-pattern CSC assembly equals a plain COO sum of the element and wall terms
+    plus the pressure blocks, and its condensed solve equals slicing the full matrix."""
+    system = _demo_system()
+    rng = np.random.default_rng(4)
+    mu = np.exp(rng.normal(size=system.ub.dx.shape))
+    mu_f = {t: np.exp(rng.normal(size=v[1].dx.shape)) for t, v in system.slip.items()}
+    fric = np.exp(rng.normal(size=system.ub.dx.shape))
+    a = system.assemble(mu, mu_f, fric, penalty_viscosity=9.0)
+    ke = np.matmul(system._tvis * np.tile(mu, (1, 3))[:, None, :], system._tvis.transpose(0, 2, 1))
+    tm = system._tmass * np.tile(fric, (1, 2))[:, None, :]
+    ke = ke + np.matmul(tm, system._tmass.transpose(0, 2, 1))
+    k = sp.coo_matrix((ke.ravel(), (system._rows, system._cols)), shape=(system.nu,) * 2)
+    for tag, (beta, _fu, _fp, _pv) in system.slip.items():
+        ft = system._facet[tag]
+        k = k + sp.coo_matrix(
+            (ft.nitsche(mu_f[tag], 9.0, beta).ravel(), (ft.rows, ft.cols)), shape=k.shape
+        )
+    bt = system._bt_total
+    ref = sp.bmat([[k, bt], [bt.T, None]], format="csc")
+    assert abs(a - ref).max() < 1e-12 * abs(ref).max()
+    rhs = system.full_rhs()
+    x_fast = system.solve(a, rhs)
+    x_plain = system.solve(ref, rhs)  # not the pattern's matrix: the generic slicing path
+    np.testing.assert_allclose(x_fast, x_plain, rtol=1e-9, atol=1e-12 * np.abs(x_plain).max())
+    assert np.abs(x_fast[system.fixed] - system.fixed_values).max() == 0.0
+
+
 def test_newton_jacobian_matches_finite_differences() -> None:
     from fem_core.rheology import BinghamPapanastasiou
     from fem_core.solid import _shear_rate_from_strain

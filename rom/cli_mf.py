@@ -29,6 +29,18 @@ def _fixed(items: tuple[str, ...]) -> dict[str, float | str]:
     return out
 
 
+def _pairs(items: tuple[str, ...]) -> dict[str, str]:
+    out = {}
+    for item in items:
+        low, sep, high = item.partition("=")
+        if not low or (sep and not high):
+            raise click.BadParameter(
+                f"{item!r}: expected LOW=HIGH or NAME", param_hint="--from-output"
+            )
+        out[low] = high if sep else low
+    return out
+
+
 @click.command("train-mf")
 @click.option("--low", "low_dir", required=True, type=click.Path(file_okay=False),
               help="Saved low-fidelity surrogate folder.")  # fmt: skip
@@ -42,7 +54,7 @@ def _fixed(items: tuple[str, ...]) -> dict[str, float | str]:
 @click.option("--fixed", "fixes", multiple=True,
               help="NAME=VALUE (SI): a low-fidelity input not in the high data.")  # fmt: skip
 @click.option("--from-output", "from_outputs", multiple=True,
-              help="Low-fidelity input taken from the high-fidelity output NAME.")  # fmt: skip
+              help="LOW=HIGH: low-fidelity input LOW from high-fidelity output HIGH.")  # fmt: skip
 @click.option("--no-network", is_flag=True, help="hi_only by the ridge route only (fast).")
 @click.option("--margin", default=0.05, show_default=True, type=click.FloatRange(0.0, 0.99),
               help="Relative gain the correction needs over the best single fidelity.")  # fmt: skip
@@ -69,7 +81,7 @@ def train_mf(
 
     low = SurrogateLow.from_folder(low_dir)
     hi = load_dataset(high_file)
-    links = link_inputs(low, hi, fixed=_fixed(fixes), from_outputs=from_outputs)
+    links = link_inputs(low, hi, fixed=_fixed(fixes), from_outputs=_pairs(from_outputs))
     default = MFConfig()
     cfg = MFConfig(
         folds=folds, margin=margin, seed=seed, cv_members=cv_members,

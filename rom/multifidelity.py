@@ -301,7 +301,7 @@ def link_inputs(
     hi: Dataset,
     *,
     fixed: dict[str, float | str] | None = None,
-    from_outputs: tuple[str, ...] = (),
+    from_outputs: dict[str, str] | None = None,
 ) -> tuple[InputLink, ...]:
     """Link every low-fidelity input to the high-fidelity data (validated).
 
@@ -314,38 +314,46 @@ def link_inputs(
     fixed : dict, optional
         Constant values of low-fidelity inputs (SI), e.g. a material parameter the
         high-fidelity sweep holds at the base case.
-    from_outputs : tuple of str
-        Low-fidelity inputs to take from the high-fidelity output of the same name even where
-        a high-fidelity input of that name exists.
+    from_outputs : dict, optional
+        Low-fidelity input -> scalar high-fidelity output it is taken from, e.g.
+        ``{"discharge_rate_m3_s": "discharge_m3_s"}`` for a FEM surrogate (which imposes the
+        discharge) corrected by DEM samples (which predict it); wins over a same-name input.
 
     Otherwise a low-fidelity input takes the high-fidelity input of the same name, else the
     scalar high-fidelity output of the same name; anything else is an error.
     """
     fixed = dict(fixed or {})
-    unknown = sorted(set(fixed) - set(low.input_names))
-    unknown += sorted(set(from_outputs) - set(low.input_names))
+    from_out = dict(from_outputs or {})
+    unknown = sorted((set(fixed) | set(from_out)) - set(low.input_names))
     if unknown:
         raise MultiFidelityError(
             f"{', '.join(unknown)}: not low-fidelity inputs ({', '.join(low.input_names)})"
         )
+
+    def scalar_out(name: str) -> bool:
+        return name in hi.outputs and hi.outputs[name].ndim == 1
+
     links = []
     for name in low.input_names:
-        scalar_out = name in hi.outputs and hi.outputs[name].ndim == 1
         if name in fixed:
             links.append(InputLink(name, "fixed", value=fixed[name]))
-        elif name in from_outputs or (name not in hi.inputs and scalar_out):
-            if not scalar_out:
+        elif name in from_out:
+            if not scalar_out(from_out[name]):
                 raise MultiFidelityError(
-                    f"low-fidelity input {name}: no scalar high-fidelity output of that name"
+                    f"low-fidelity input {name}: {from_out[name]} is not a scalar high-fidelity "
+                    f"output ({', '.join(k for k in hi.outputs if scalar_out(k))})"
                 )
-            links.append(InputLink(name, "output", name))
+            links.append(InputLink(name, "output", from_out[name]))
         elif name in hi.inputs:
             links.append(InputLink(name, "input", name))
+        elif scalar_out(name):
+            links.append(InputLink(name, "output", name))
         else:
             raise MultiFidelityError(
                 f"low-fidelity input {name} is neither a high-fidelity input "
                 f"({', '.join(hi.input_order)}) nor a scalar high-fidelity output; "
-                f"give it a fixed value (fixed={{{name!r}: ...}})"
+                f"give it a fixed value (fixed={{{name!r}: ...}}) or an output "
+                f"(from_outputs={{{name!r}: ...}})"
             )
     return tuple(links)
 

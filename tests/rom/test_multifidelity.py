@@ -148,6 +148,15 @@ def test_output_fed_input_is_predicted_hi_only_and_chained():
     p = model.predict(inp)  # no q among the inputs: it is predicted first
     assert np.median(rel_l2(p.mean["q"], 1.0 + inp["b"] + 0.01 * inp["a"])) < 1e-3
     assert model.meta["scores"]["profile"]["pays"]
+    # under another name (the FEM input discharge_rate_m3_s from the DEM output discharge_m3_s)
+    renamed = FunctionLow("rate", lambda inp: lo_q({"a": inp["a"], "q": inp["rate"]}),
+                          ("a", "rate"), {"profile": (3, 20)}, GRIDS)  # fmt: skip
+    links = link_inputs(renamed, ds, from_outputs={"rate": "q"})
+    assert links[1] == InputLink("rate", "output", "q")
+    with pytest.raises(MultiFidelityError, match="from_outputs"):
+        link_inputs(renamed, ds)
+    with pytest.raises(MultiFidelityError, match="not a scalar high-fidelity output"):
+        link_inputs(renamed, ds, from_outputs={"rate": "profile"})
 
 
 @pytest.fixture(scope="module")

@@ -15,6 +15,7 @@ import click
 from rom import __version__
 from rom.case import Case, CaseError
 from rom.codec import CaseFormatError
+from rom.compare import CompareError
 from rom.errors import OptimiseError, SurrogateError
 from rom.measured import MeasuredDataError, load_measured
 from rom.report import (
@@ -29,7 +30,7 @@ from rom.sweep import SpecError
 #: Errors that mean "bad input": reported in one line with exit status 2.
 INPUT_ERRORS = (
     CaseError, CaseFormatError, MeasuredDataError, SpecError, StoreError, SurrogateError,
-    OptimiseError,
+    OptimiseError, CompareError,
 )  # fmt: skip
 
 
@@ -316,13 +317,20 @@ def demo(
 
 
 def _register_engine_commands() -> None:
-    """The engine and loop command groups live in their own modules (imported lazily there)."""
+    """The engine, coupling, comparison, multi-fidelity and loop commands live in their own
+    modules (heavy imports lazily there)."""
+    from rom.cli_compare import compare_cmd
+    from rom.cli_coupling import coupling
     from rom.cli_dem import dem
     from rom.cli_fem import fem
     from rom.cli_loop import loop
+    from rom.cli_mf import train_mf
 
     cli.add_command(fem)
     cli.add_command(dem)
+    cli.add_command(coupling)
+    cli.add_command(compare_cmd)
+    cli.add_command(train_mf)
     cli.add_command(loop)
 
 

@@ -33,6 +33,11 @@ import numpy as np
 from rom.case import Case, CaseError, ShaftGeometry
 from rom.provenance import provenance
 
+
+class CompareError(ValueError):
+    """A comparison cannot be made (e.g. the DEM outlet jammed); the message says why."""
+
+
 #: Width of the near-wall band in particle diameters (d50 of the case material) [-].
 WALL_BAND_DIAMETERS = 5.0
 
@@ -99,6 +104,31 @@ def fem_profiles(case: Case, *, mesh_size_m: float | None = None) -> ProfileSet:
             "discharge_source": run.discharge_source, "wall_s": round(run.wall_s, 3),
             "rheology": dataclasses.asdict(case.material.rheology),
         },
+    )  # fmt: skip
+
+
+def dem_profiles(case: Case, reduction=None, **run_kwargs) -> ProfileSet:  # type: ignore[no-untyped-def]
+    """Run the DEM shaft (:func:`rom.dem_shaft.run_shaft`) and return its :class:`ProfileSet`.
+
+    Raises CompareError when the outlet jammed or did not flow (the profiles would be empty).
+    """
+    from rom.dem_shaft import run_shaft
+
+    run = run_shaft(case, reduction, **run_kwargs)
+    if run.jammed or not (math.isfinite(run.discharge_m3_s) and run.discharge_m3_s > 0.0):
+        raise CompareError(
+            f"the DEM outlet jammed or did not flow at {1e3 * case.operating.slide_opening_m:.0f} "
+            "mm: use a larger opening or a smaller coarse factor"
+        )
+    return ProfileSet(
+        solver="dem", level_names=tuple(n for n, _ in run.levels),
+        level_z_m=np.array([z for _, z in run.levels]), x_m=np.asarray(run.x_m),
+        profiles_m_s=np.asarray(run.profiles_m_s), discharge_m3_s=float(run.discharge_m3_s),
+        rtd_mean_s=float(run.rtd_mean_s), rtd_cv=float(run.rtd_cv),
+        half_width_m=0.5 * case.geometry.width_m,
+        provenance={**run.provenance, "n_particles": run.n_particles, "wall_s": run.wall_s,
+                    "steady": run.steady, "steady_time_s": run.steady_time_s,
+                    "continuity_error": run.continuity_error},
     )  # fmt: skip
 
 
@@ -470,11 +500,13 @@ __all__ = [
     "WALL_BAND_DIAMETERS",
     "BandError",
     "Calibration",
+    "CompareError",
     "Comparison",
     "ProfileSet",
     "calibrate_fem",
     "compare",
     "default_wall_band_m",
+    "dem_profiles",
     "fem_profiles",
     "plot_comparison",
     "profile_rel_l2",

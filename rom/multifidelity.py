@@ -664,11 +664,18 @@ class MFPrediction:
 
 @dataclass
 class _OutputModel:
+    """One candidate of one output, fitted on all high-fidelity samples.
+
+    ``route`` is the ``ridge``/``net`` route of a hi_only or correction candidate; ``mask`` the
+    points the candidate predicts; ``maps`` the low -> high grid maps; ``q`` and ``scale`` the
+    conformal quantile and per-point scale (mask.sum(),) of its CV residuals.
+    """
+
     name: str
     shape: tuple[int, ...]
     unit: str
-    chosen: str
-    route: str  # the hi_only route, or "" for the other candidates
+    candidate: str
+    route: str
     mask: np.ndarray
     maps: list[list[int] | None] | None  # low -> high grid maps; None without a counterpart
     rho: float = 0.0
@@ -678,7 +685,7 @@ class _OutputModel:
 
     def to_json(self) -> dict[str, object]:
         return {
-            "shape": list(self.shape), "unit": self.unit, "chosen": self.chosen,
+            "shape": list(self.shape), "unit": self.unit, "candidate": self.candidate,
             "route": self.route, "mask": self.mask.tolist(), "maps": self.maps, "rho": self.rho,
             "ridge": None if self.ridge is None else self.ridge.to_json(), "q": self.q,
             "scale": None if self.scale is None else self.scale.tolist(),
@@ -689,7 +696,7 @@ class _OutputModel:
         mask = np.asarray(d["mask"], dtype=bool)
         ridge = None if d["ridge"] is None else _RidgePOD.from_json(d["ridge"], int(mask.sum()))
         scale = None if d["scale"] is None else np.asarray(d["scale"], dtype=float)
-        return cls(name, tuple(d["shape"]), d["unit"], d["chosen"], d["route"], mask, d["maps"],
+        return cls(name, tuple(d["shape"]), d["unit"], d["candidate"], d["route"], mask, d["maps"],
                    float(d["rho"]), ridge, float(d["q"]), scale)  # fmt: skip
 
 
@@ -751,7 +758,7 @@ class MultiFidelityModel:
         lo_vals: dict[str, np.ndarray] | None = None
         for name in order:
             h = heads[name]
-            if h.chosen == "hi_only":
+            if h.candidate == "hi_only":
                 mean[name] = self._delta(h, x, net_means, n)
                 continue
             if lo_vals is None:
@@ -759,7 +766,7 @@ class MultiFidelityModel:
                 inside = inside & lo_inside
             assert h.maps is not None
             f = _apply_maps(lo_vals[name], h.maps)
-            if h.chosen == "lo_only":
+            if h.candidate == "lo_only":
                 mean[name] = _place(f.reshape(n, -1)[:, h.mask], h.mask, h.shape)
             else:
                 base = _place(h.rho * _lo_at(f, h.mask), h.mask, h.shape)
@@ -775,7 +782,7 @@ class MultiFidelityModel:
             assert h.scale is not None
             half = _place(np.broadcast_to(h.q * h.scale, (n, h.scale.size)), h.mask, h.shape)
             lower[name], upper[name] = mean[name] - half, mean[name] + half
-        used = {k: h.chosen + (f" ({h.route})" if h.route else "") for k, h in heads.items()}
+        used = {k: h.candidate + (f" ({h.route})" if h.route else "") for k, h in heads.items()}
         return MFPrediction(mean, lower, upper, inside, used)
 
     @staticmethod
@@ -784,7 +791,7 @@ class MultiFidelityModel:
     ) -> np.ndarray:
         """The fitted part of a hi_only or correction head (n, *shape), NaN off its mask."""
         if h.route == "net":
-            tag = h.name if h.chosen == "hi_only" else f"{h.name}@{h.chosen}"
+            tag = h.name if h.candidate == "hi_only" else f"{h.name}@{h.candidate}"
             v = net_means[tag].reshape(n, -1)[:, h.mask]
         else:
             assert h.ridge is not None

@@ -282,6 +282,110 @@ class DemTubeSolver:
         )  # fmt: skip
 
 
+class DemShaftSolver:
+    """The DEM shaft demonstrator (:func:`rom.dem_shaft.run_shaft`) as a dataset solver.
+
+    Shaft cases. Outputs named as the ``fem`` solver's where they mean the same (descent profiles
+    on the evaluation levels on the folded FEM grid ``x_m``, bulk discharge at the case depth,
+    residence-time mean and CV of the surface layer, continuity error), plus the DEM's own:
+    mass discharge, arrived tracer fraction, simulated time to a steady state (NaN if none),
+    particle count and wall time per simulated second. Numerics: the reduction (``depth_d``,
+    ``coarse``, ``front_back``, ``refill``), ``sim_time_s``, ``threads``,
+    ``steps_per_collision``, and the steady-state criterion (``window_s``, ``windows``,
+    ``tolerance``). The sample seed sets sizes, jitter and initial velocities. This is the
+    high-fidelity level of the FEM -> DEM multi-fidelity surrogate.
+    """
+
+    name = "dem_shaft"
+    _allowed: dict[str, type] = {
+        "depth_d": float, "coarse": float, "front_back": str, "refill": str,
+        "sim_time_s": float, "threads": int, "steps_per_collision": int, "window_s": float,
+        "windows": int, "tolerance": float,
+    }  # fmt: skip
+
+    def check_numerics(self, numerics: dict[str, object]) -> None:
+        from rom.dem_shaft import ShaftReduction, SteadyCriterion
+
+        _check_keys(self.name, numerics, self._allowed)
+        red = {
+            k: numerics[k] for k in ("depth_d", "coarse", "front_back", "refill") if k in numerics
+        }
+        try:
+            ShaftReduction(**red)  # type: ignore[arg-type]
+            SteadyCriterion(**{k: numerics[k] for k in ("window_s", "windows", "tolerance")
+                               if k in numerics})  # type: ignore[arg-type]  # fmt: skip
+        except ValueError as exc:
+            raise ValueError(f"dem_shaft: {exc}") from exc
+        t = numerics.get("sim_time_s", 6.0)
+        if isinstance(t, float) and not 0.0 < t <= 600.0:
+            raise ValueError(f"dem_shaft: numerics.sim_time_s = {t} s outside (0, 600] s")
+        for k, lo in (("threads", 1), ("steps_per_collision", 20)):
+            v = numerics.get(k, lo)
+            if isinstance(v, int) and v < lo:
+                raise ValueError(f"dem_shaft: numerics.{k} = {v} must be >= {lo}")
+
+    @staticmethod
+    def _grid(case: Case) -> np.ndarray:
+        from rom.fem_run import profile_grid
+
+        if not isinstance(case.geometry, ShaftGeometry):
+            raise CaseError("the dem_shaft solver needs a shaft case")
+        return profile_grid(0.5 * case.geometry.width_m)
+
+    def outputs(self, case: Case, numerics: dict[str, object]) -> tuple[OutputSpec, ...]:
+        nx = len(self._grid(case))
+        n_levels = len(case.geometry.evaluation_levels)  # type: ignore[union-attr]
+        return (
+            OutputSpec("profiles_m_s", (n_levels, nx), "m/s",
+                       "downward velocity per evaluation level on grid x_m (folded); NaN inside "
+                       "internals"),
+            OutputSpec("discharge_m3_s", (), "m3/s", "bulk volume discharge at the case depth"),
+            OutputSpec("discharge_kg_s", (), "kg/s", "mass discharge at the case depth"),
+            OutputSpec("rtd_mean_s", (), "s", "mean residence time, surface layer to outlet"),
+            OutputSpec("rtd_cv", (), "-", "coefficient of variation of the residence time"),
+            OutputSpec("rtd_arrived_fraction", (), "-", "surface tracers that left in the run"),
+            OutputSpec("continuity_error", (), "-", "largest relative level-flux error"),
+            OutputSpec("steady_time_s", (), "s", "simulated time from opening to steady flow"),
+            OutputSpec("n_particles", (), "-", "particles simulated"),
+            OutputSpec("wall_s_per_simulated_s", (), "s/s", "cost of one simulated second"),
+        )  # fmt: skip
+
+    def grids(self, case: Case, numerics: dict[str, object]) -> dict[str, np.ndarray]:
+        g = case.geometry
+        return {"x_m": self._grid(case),
+                "level_z_m": np.array([lv.z_m for lv in g.evaluation_levels])}  # type: ignore[union-attr]  # fmt: skip
+
+    def solve(self, case: Case, numerics: dict[str, object], seed: int) -> SolveOutput:
+        import dem_core as dc
+        from rom.dem_shaft import ShaftReduction, SteadyCriterion, run_shaft
+
+        nm = dict(numerics)
+        red = ShaftReduction(**{k: nm.pop(k) for k in ("depth_d", "coarse", "front_back", "refill")
+                                if k in nm})  # type: ignore[arg-type]  # fmt: skip
+        crit = SteadyCriterion(**{k: nm.pop(k) for k in ("window_s", "windows", "tolerance")
+                                  if k in nm})  # type: ignore[arg-type]  # fmt: skip
+        spc = int(nm.pop("steps_per_collision", 20))  # type: ignore[call-overload]
+        r = run_shaft(case, red, sim_time_s=float(nm.pop("sim_time_s", 6.0)),  # type: ignore[arg-type]
+                      steady=crit, numerics=dc.Numerics(steps_per_collision=spc),
+                      threads=int(nm.pop("threads", 1)), seed=seed % 2**31)  # type: ignore[call-overload]  # fmt: skip
+        vals = {
+            "profiles_m_s": r.profiles_m_s, "discharge_m3_s": r.discharge_m3_s,
+            "discharge_kg_s": r.discharge_kg_s, "rtd_mean_s": r.rtd_mean_s, "rtd_cv": r.rtd_cv,
+            "rtd_arrived_fraction": r.rtd_arrived_fraction,
+            "continuity_error": r.continuity_error, "steady_time_s": r.steady_time_s,
+            "n_particles": float(r.n_particles),
+            "wall_s_per_simulated_s": r.wall_s_per_simulated_s,
+        }  # fmt: skip
+        prov = {
+            "reduction": repr(red), "steady_criterion": repr(crit),
+            "dt_s": str(r.provenance["inputs"]["dt_s"]), "steady": str(r.steady),  # type: ignore[index]
+            "jammed": str(r.jammed), "settle_time_s": str(r.settle_time_s),
+            "bulk_density_kg_m3": str(r.bulk_density_kg_m3),
+            "beverloo_size_factor": str(r.beverloo_size_factor),
+        }  # fmt: skip
+        return SolveOutput({k: np.asarray(v, dtype=float) for k, v in vals.items()}, prov)
+
+
 def _mesh_hash(solid: object) -> str:
     """SHA-256 of the mesh points and triangles actually used."""
     import hashlib
@@ -300,6 +404,7 @@ SOLVERS: dict[str, Solver] = {
     "kinematic": KinematicSolver(),
     "fem": FemSolver(),
     "dem_tube": DemTubeSolver(),
+    "dem_shaft": DemShaftSolver(),
 }
 
 

@@ -1,0 +1,210 @@
+"""rom/dem_shaft.py: the shaft demonstrator in dem_core (walls, reductions, run, solver)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+import dem_core as dc
+from rom.case import Case, CaseError, ChristmasTree, Cylinder, OperatingPoint, ShaftGeometry
+from rom.defaults import demonstrator_case, tube_case
+from rom.dem_bridge import contact_law
+from rom.dem_shaft import (
+    ReductionError,
+    ShaftReduction,
+    SteadyCriterion,
+    _first_steady,
+    beverloo_size_factor,
+    default_reduced_case,
+    internals_clearance,
+    run_shaft,
+    shaft_simulation,
+)
+from rom.fem_run import profile_grid
+from rom.measured import builtin_material
+from rom.solvers import get_solver
+
+#: the tiny test reduction: 43 mm spheres, a 4 d periodic slab (about 800 particles)
+TINY = ShaftReduction(coarse=3.0, depth_d=4.0)
+
+
+def tiny_case(opening_m: float = 0.30) -> Case:
+    """A scaled-down shaft with all internals; the 0.3 m slot holds 7 scaled diameters."""
+    geo = ShaftGeometry(
+        height_m=0.9, width_m=0.5, depth_m=0.3, fill_height_m=0.7, hopper_outlet_width_m=0.3,
+        cylinders=(Cylinder(-0.13, 0.45, 0.06), Cylinder(0.13, 0.45, 0.06)),
+        christmas_tree=ChristmasTree(0.06, 0.08, 0.10), level_offset_m=0.05, gas_inlets=(),
+    )  # fmt: skip
+    return Case("tiny_shaft", geo, builtin_material("dr_pellet"), OperatingPoint(opening_m))
+
+
+def _outside(geo: ShaftGeometry, x: np.ndarray) -> np.ndarray:
+    hw = np.vectorize(geo.half_width_at)(np.maximum(x[:, 2], 0.0))
+    return (np.abs(x[:, 0]) > hw) | (internals_clearance(geo, x[:, 0], x[:, 2]) < 0.0)
+
+
+def test_walls_and_fill_come_from_the_case_geometry():
+    case = tiny_case(0.25)
+    s = shaft_simulation(case, TINY)
+    sim, geo = s.simulation, case.geometry
+    assert s.wall_names == (
+        "left wall", "right wall", "left hopper panel", "right hopper panel", "left slide plate",
+        "right slide plate", "slide gate", "cylinder 0", "cylinder 1", "tree left face",
+        "tree right face", "tree base",
+    )  # fmt: skip
+    assert s.gate_index == 6 and sim.array("wall_active")[6] == 1
+    x, r = sim.array("x"), sim.array("radius")
+    assert 400 < len(x) < 1500
+    np.testing.assert_allclose(2.0 * r, 3.0 * 0.0143)
+    # clear of every wall and internal, inside the slab
+    hw = np.vectorize(geo.half_width_at)(x[:, 2])
+    assert np.all(np.abs(x[:, 0]) + r < hw)
+    assert np.all(internals_clearance(geo, x[:, 0], x[:, 2]) > r)
+    assert np.all((x[:, 1] > 0.0) & (x[:, 1] < s.slab_depth_m))
+    assert s.slab_depth_m == pytest.approx(4.0 * 3.0 * 0.0143)
+    # contact times scaled with the particle size, friction and restitution kept
+    mat = case.material
+    laws = [replace(contact_law(c), collision_time_s=3.0 * c.collision_time_s)
+            for c in (mat.contact_pp, mat.contact_pw)]  # fmt: skip
+    assert sim.dt == pytest.approx(dc.time_step(laws, dc.Numerics(steps_per_collision=20)))
+    # the fill count holds the fill height at the material porosity
+    area = 0.5 * 0.7 - 0.1 * geo.hopper_height_m - 2 * math.pi * 0.03**2 - 0.5 * 0.1 * 0.08
+    v = math.pi / 6.0 * (3.0 * 0.0143) ** 3
+    assert s.n_inserted == pytest.approx(area * s.slab_depth_m * (1 - 0.421) / v, rel=0.02)
+    # plates at the full opening: no slide plates, front and back plates instead
+    s2 = shaft_simulation(tiny_case(0.30), replace(TINY, front_back="plates"))
+    assert "left slide plate" not in s2.wall_names
+    assert s2.wall_names[-2:] == ("front plate", "back plate")
+
+
+def test_reduction_errors_name_what_is_allowed():
+    with pytest.raises(ReductionError, match="coarse = 0.5"):
+        ShaftReduction(coarse=0.5)
+    with pytest.raises(ReductionError, match="front_back"):
+        ShaftReduction(front_back="glass")
+    with pytest.raises(ReductionError, match="refill"):
+        ShaftReduction(refill="sideways")
+    with pytest.raises(ReductionError, match=r"thinner than 3 list cutoffs.*depth_d >= 3.9"):
+        shaft_simulation(tiny_case(), replace(TINY, depth_d=3.0))
+    with pytest.raises(ReductionError, match="scaled diameters"):
+        shaft_simulation(demonstrator_case(), ShaftReduction(coarse=3.0))
+    with pytest.raises(CaseError, match="ShaftGeometry"):
+        shaft_simulation(tube_case(), TINY)
+    assert issubclass(ReductionError, ValueError)
+
+
+def test_default_reduced_case_opens_the_gates_and_beverloo_factor():
+    case = default_reduced_case(demonstrator_case())
+    assert case.operating.slide_opening_m == case.geometry.hopper_outlet_width_m == 0.2
+    assert "fully open" in case.operating.sources[0][1] or "fully open" in str(
+        case.operating.sources
+    )
+    assert beverloo_size_factor(0.2, 0.0143, 1.0) == 1.0
+    f = beverloo_size_factor(0.2, 0.0143, 2.0)
+    assert f == pytest.approx(((0.2 - 3 * 0.0143) / (0.2 - 1.5 * 0.0143)) ** 1.5)
+    assert 0.0 < f < 1.0
+
+
+def test_steady_detection_on_series():
+    crit = SteadyCriterion(window_s=1.0, windows=3, tolerance=0.1)
+    rates = np.array([30.0, 12.0, 10.5, 10.0, 9.8, 10.1])
+    l1 = np.array([0.01, 0.05, 0.06, 0.06, 0.061, 0.059])
+    assert _first_steady(rates, l1, crit) == 2
+    assert (
+        _first_steady(rates[:4], l1[:4], crit) is None
+        or _first_steady(rates[:4], l1[:4], crit) == 1
+    )
+    assert _first_steady(np.zeros(5), np.ones(5), crit) is None
+    with pytest.raises(ValueError, match="windows >= 2"):
+        SteadyCriterion(windows=1)
+
+
+@pytest.fixture(scope="module")
+def drained():
+    """The tiny shaft without refill, 1.5 s after opening."""
+    crit = SteadyCriterion(window_s=0.5, windows=2, tolerance=0.3)
+    return run_shaft(tiny_case(), replace(TINY, refill="none"), sim_time_s=1.5, steady=crit)
+
+
+@pytest.fixture(scope="module")
+def refilled():
+    """The tiny shaft with refill at the top, 1.5 s after opening."""
+    crit = SteadyCriterion(window_s=0.5, windows=2, tolerance=0.3)
+    return run_shaft(tiny_case(), TINY, sim_time_s=1.5, steady=crit, seed=3)
+
+
+def test_mass_is_conserved_without_refill(drained):
+    r = drained
+    assert r.discharged_mass_kg > 0.1 * r.inserted_mass_kg
+    assert r.discharged_mass_kg + r.bed_mass_kg == pytest.approx(r.inserted_mass_kg, rel=1e-12)
+    assert r.n_escaped == 0
+    assert r.mass_flow_kg_s > 0.0 and not r.jammed
+
+
+def test_refill_keeps_every_particle_and_level_fluxes_match_the_outlet(refilled):
+    r = refilled
+    # every particle is in the bed or in flight: passages are counted, none is lost
+    assert r.n_escaped == 0
+    assert r.bed_mass_kg == pytest.approx(r.inserted_mass_kg, rel=0.1)
+    assert r.discharged_mass_kg > 0.3 * r.inserted_mass_kg
+    assert r.continuity_error < 0.25
+    assert np.all(r.level_flux_kg_s > 0.0)
+    assert r.discharge_kg_s == pytest.approx(r.mass_flow_kg_s * 0.3 / (4 * 3 * 0.0143))
+    assert r.discharge_m3_s == pytest.approx(r.discharge_kg_s / r.bulk_density_kg_m3)
+    assert 1500.0 < r.bulk_density_kg_m3 < 2500.0
+    prov = r.provenance["inputs"]
+    assert prov["reduction"] == {"depth_d": 4.0, "front_back": "periodic", "coarse": 3.0,
+                                 "refill": "top"}  # fmt: skip
+    assert prov["case_hash"] == tiny_case().hash and prov["seed"] == 3
+
+
+def test_profiles_on_the_fem_grid_finite_in_the_open_and_nan_in_internals(refilled):
+    r = refilled
+    geo = tiny_case().geometry
+    np.testing.assert_array_equal(r.x_m, profile_grid(0.5 * geo.width_m))
+    assert r.profiles_m_s.shape == (4, len(r.x_m))
+    assert [name for name, _ in r.levels] == ["level_1", "level_2", "level_3", "level_4"]
+    z = np.array([z for _, z in r.levels])[:, None] + 0.0 * r.x_m
+    x = np.broadcast_to(r.x_m, z.shape)
+    blocked = (internals_clearance(geo, x, z) < 0.0) | (x > np.vectorize(geo.half_width_at)(z))
+    assert blocked[1].any()  # level 2 cuts the cylinders
+    assert np.all(np.isnan(r.profiles_m_s[blocked]))
+    open_ = r.profiles_m_s[~blocked]
+    assert np.all(np.isfinite(open_)) and np.all(open_ > 0.0)
+    assert r.n_particles > 400 and r.wall_s_per_simulated_s > 0.0
+
+
+def test_solver_is_registered_and_validates_numerics():
+    s = get_solver("dem_shaft")
+    assert s.name == "dem_shaft"
+    s.check_numerics({"depth_d": 4.0, "coarse": 2.0, "front_back": "plates", "sim_time_s": 3.0})
+    with pytest.raises(ValueError, match="unknown numerics key 'dt'"):
+        s.check_numerics({"dt": 1e-5})
+    with pytest.raises(ValueError, match="must be float"):
+        s.check_numerics({"coarse": 2})
+    with pytest.raises(ValueError, match="front_back"):
+        s.check_numerics({"front_back": "glass"})
+    with pytest.raises(ValueError, match="sim_time_s"):
+        s.check_numerics({"sim_time_s": -1.0})
+    case = tiny_case()
+    outs = {o.name: o.shape for o in s.outputs(case, {})}
+    grids = s.grids(case, {})
+    assert outs["profiles_m_s"] == (4, len(grids["x_m"]))
+    np.testing.assert_array_equal(grids["x_m"], profile_grid(0.25))
+    for name in ("discharge_m3_s", "rtd_mean_s", "rtd_cv", "steady_time_s", "n_particles"):
+        assert outs[name] == ()
+    with pytest.raises(CaseError, match="shaft"):
+        s.outputs(tube_case(), {})
+
+
+@pytest.mark.slow
+def test_default_reduced_case_level_fluxes_are_continuous():
+    """The default reduction on the demonstrator: level mass fluxes match the outlet flow."""
+    r = run_shaft(default_reduced_case(demonstrator_case()), sim_time_s=4.0)
+    assert not r.jammed and r.n_escaped == 0
+    assert 10000 < r.n_particles < 16000
+    assert r.continuity_error < 0.08
+    assert np.all(np.isfinite(r.profiles_m_s[0]))

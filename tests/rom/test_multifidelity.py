@@ -31,7 +31,7 @@ X = np.linspace(0.0, 1.0, 20)
 LEVELS = np.array([0.5, 1.0, 1.5])
 GRIDS = {"x_m": X, "level_z_m": LEVELS}
 RIDGE = MFConfig(network=None, routes=("ridge",))
-TINY_NET = TrainConfig(members=2, width=16, depth=2, max_epochs=60, lbfgs_steps=5, patience=2,
+TINY_NET = TrainConfig(members=2, width=8, depth=1, max_epochs=30, lbfgs_steps=2, patience=1,
                        lr=1e-2, seed=3)  # fmt: skip
 
 

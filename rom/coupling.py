@@ -49,6 +49,7 @@ Choices (documented, not hidden):
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -350,29 +351,49 @@ def _axis_weights(s: np.ndarray, edges: np.ndarray, sigma: float) -> tuple[np.nd
     return idx, w
 
 
+#: Sample spacing of the tabulated ring shares, in kernel standard deviations.
+_RING_TABLE_STEP = 0.01
+
+
+@functools.lru_cache(maxsize=16)
+def _ring_table(sigma: float, edges: tuple[float, ...]) -> np.ndarray:
+    """Ring shares of a horizontal 2D Gaussian against its distance from the axis.
+
+    Row k, column n: the share of a Gaussian of standard deviation ``sigma`` centred at
+    ``r = n * _RING_TABLE_STEP * sigma`` that falls in ring k. The squared distance from the axis
+    over sigma^2 is non-central chi-square with 2 degrees of freedom and non-centrality
+    ``(r / sigma)^2``, so a share is a difference of that distribution's CDF at the ring edges.
+    """
+    e = np.asarray(edges)
+    n = int(math.ceil((e[-1] / sigma + KERNEL_CUTOFF_SIGMA) / _RING_TABLE_STEP)) + 2
+    a = np.arange(n) * _RING_TABLE_STEP
+    cdf = ncx2.cdf((e[:, None] / sigma) ** 2, 2, a[None, :] ** 2)
+    return np.maximum(np.diff(cdf, axis=0), 0.0)
+
+
 def _radial_weights(
     r: np.ndarray, edges: np.ndarray, sigma: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """Rings of an axisymmetric grid: the share of a horizontal 2D Gaussian centred at
-    distance ``r`` from the axis that falls in each ring, (indices, weights), (N, m).
+    distance ``r`` from the axis that falls in each ring near it, (indices, weights), (N, m).
 
-    The squared distance from the axis over sigma^2 of a 2D Gaussian point is non-central
-    chi-square with 2 degrees of freedom and non-centrality ``(r / sigma)^2``, so a ring's share
-    is a difference of that distribution's CDF at its edges (exact also on the axis, where a
-    1D kernel in r would pile volume into the small inner rings).
+    Exact also on the axis, where a 1D kernel in r would pile volume into the small inner
+    rings; the shares are interpolated linearly in r from :func:`_ring_table` (spacing
+    sigma / 100: relative error about 1e-5), rings beyond 3 sigma left out.
     """
     cut = KERNEL_CUTOFF_SIGMA * sigma
     n_cells = edges.size - 1
     lo = np.clip(np.searchsorted(edges, r - cut, side="right") - 1, 0, n_cells - 1)
     hi = np.clip(np.searchsorted(edges, r + cut, side="right") - 1, 0, n_cells - 1)
     m = int(np.max(hi - lo)) + 1 if r.size else 1
-    idx = np.minimum(lo[:, None] + np.arange(m)[None, :], n_cells - 1)
-    valid = (lo[:, None] + np.arange(m)[None, :]) <= hi[:, None]
-    nc = (r / sigma)[:, None] ** 2
-    x2 = np.concatenate([edges[idx], edges[idx + 1]], axis=1) ** 2 / sigma**2
-    cdf = ncx2.cdf(x2, 2, nc)
-    w = cdf[:, m:] - cdf[:, :m]
-    return idx, np.where(valid, np.maximum(w, 0.0), 0.0)
+    raw = lo[:, None] + np.arange(m)[None, :]
+    idx = np.minimum(raw, n_cells - 1)
+    table = _ring_table(float(sigma), tuple(float(v) for v in edges))
+    t = np.minimum(r / (sigma * _RING_TABLE_STEP), table.shape[1] - 1.000001)
+    i0 = t.astype(int)
+    f = (t - i0)[:, None]
+    w = table[idx, i0[:, None]] * (1.0 - f) + table[idx, i0[:, None] + 1] * f
+    return idx, np.where(raw <= hi[:, None], w, 0.0)
 
 
 def kernel_weights(

@@ -418,7 +418,16 @@ def solve_viscoplastic(
                     t: state["mu_s", t] if t in layer else state["mu_f", t] for t in tags
                 },
             )
-            x_new = system.solve(matrix, rhs, reuse=num.reuse_factorisation, rtol=_KRYLOV_RTOL)
+            # Inexact Picard: the linear solve need only be accurate relative to the current
+            # nonlinear change (Eisenstat & Walker 1996, SIAM J. Sci. Comput. 17:16,
+            # doi:10.1137/0917003), never looser than _KRYLOV_RTOL_MAX. Not with feedback:
+            # the pressure of near-rigid zones amplifies the linear error (245 instead of 138
+            # iterations on the demonstrator at h = 0.1 m).
+            last = history[-1] if history else 1.0
+            rtol = _KRYLOV_RTOL
+            if not feedback:
+                rtol = float(np.clip(_KRYLOV_FORCING * last, _KRYLOV_RTOL, _KRYLOV_RTOL_MAX))
+            x_new = system.solve(matrix, rhs, reuse=num.reuse_factorisation, rtol=rtol)
             u = x_new[: system.nu]
             change = _rel_change(u, x[: system.nu]) if have_x else 1.0
             x, have_x = x_new, True
@@ -457,9 +466,14 @@ def solve_viscoplastic(
     )
 
 
-#: Relative residual of the reused-factorisation GMRES solves: two orders below the Picard
-#: tolerance on the velocity change, so that linear-solve error does not pollute it.
+#: Tightest relative residual of the reused-factorisation GMRES solves: two orders below the
+#: Picard tolerance on the velocity change, so that linear-solve error does not pollute it.
 _KRYLOV_RTOL = 1e-6
+#: Linear tolerance per unit of the last relative Picard change (the forcing term): on the
+#: demonstrator (h = 0.1 m) it halves the LU factorisations (12 -> 6) at the same Picard count.
+_KRYLOV_FORCING = 1e-1
+#: Loosest relative residual of a linear solve.
+_KRYLOV_RTOL_MAX = 1e-3
 
 
 def _anderson_update(

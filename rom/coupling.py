@@ -1009,7 +1009,7 @@ def particle_forces(
     eps_cap = solution.porosity.ravel()[c]
     phi = 1.0 - field_.porosity.ravel()[c]
     u = solution.velocity_m_s.reshape(-1, 2)[c]
-    e_lat = grid.lateral_unit(x[i])
+    e_lat = grid.lateral_unit(x)[i]
     slip = u[:, :1] * e_lat - eps_cap[:, None] * v[i]
     slip[:, 2] += u[:, 1]
     speed = np.sqrt(np.sum(slip**2, axis=1))

@@ -9,7 +9,7 @@ gets (``rolling sds``); LAMMPS runs once per seed (both models export to the sam
     PYTHONPATH=benchmarks/_work/lammps-venv/lib/python3.11/site-packages \\
         .venv/bin/python benchmarks/bench_dem_lammps_backend.py --fill 0.12 --seeds 0 1 2
 
-Prints one line per run and a summary (mean, standard deviation over seeds, LAMMPS / dem_core
+CPU seconds are the process's (LAMMPS runs in a thread of it). Prints one line per run and a summary (mean, standard deviation over seeds, LAMMPS / dem_core
 ratios); writes benchmarks/_work/lammps_backend.json.
 """
 
@@ -71,7 +71,7 @@ def main() -> None:
     for seed in args.seeds:
         for code in ("dem_core", "dem_core_epsd", "lammps"):
             load0 = os.getloadavg()[0]
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             if code == "dem_core":
                 r = tube_discharge(case, fill_height_m=args.fill, transient_s=args.transient,
                                    measure_s=args.measure, seed=seed)  # fmt: skip
@@ -88,25 +88,27 @@ def main() -> None:
                 res = {"rate": r.mass_flow_kg_s, "bed": r.bed_height_m, "settle": r.settle_time_s,
                        "n": r.n_particles}  # fmt: skip
             res.update(code=code, seed=seed, wall_s=time.perf_counter() - t0,
+                       cpu_s=time.process_time() - c0,
                        load=(load0, os.getloadavg()[0]))  # fmt: skip
             rows.append(res)
             print(f"{code:14s} seed {seed}: N {res['n']}, bed {res['bed'] * 1e3:.1f} mm, "
                   f"open at {res['settle']:.3f} s, rate {res['rate']:.4f} kg/s, "
-                  f"wall {res['wall_s']:.1f} s, load {load0:.1f}", flush=True)  # fmt: skip
+                  f"wall {res['wall_s']:.1f} s, cpu {res['cpu_s']:.1f} s, load {load0:.1f}", flush=True)  # fmt: skip
     summary = {}
     for code in ("dem_core", "dem_core_epsd", "lammps"):
         sel = [r for r in rows if r["code"] == code]
         summary[code] = {k: (float(np.mean([r[k] for r in sel])),
                              float(np.std([r[k] for r in sel], ddof=1)) if len(sel) > 1 else 0.0)
-                         for k in ("rate", "bed", "settle", "wall_s")}  # fmt: skip
+                         for k in ("rate", "bed", "settle", "wall_s", "cpu_s")}  # fmt: skip
     for code, s in summary.items():
         print(f"{code:14s} rate {s['rate'][0]:.4f} +- {s['rate'][1]:.4f} kg/s, bed "
               f"{s['bed'][0] * 1e3:.1f} +- {s['bed'][1] * 1e3:.1f} mm, open {s['settle'][0]:.3f}"
-              f" s, wall {s['wall_s'][0]:.1f} s")  # fmt: skip
+              f" s, wall {s['wall_s'][0]:.1f} s, cpu {s['cpu_s'][0]:.1f} s")  # fmt: skip
     for ref in ("dem_core", "dem_core_epsd"):
         print(f"lammps / {ref}: rate {summary['lammps']['rate'][0] / summary[ref]['rate'][0]:.4f}, "
               f"bed {summary['lammps']['bed'][0] / summary[ref]['bed'][0]:.4f}, "
-              f"wall {summary['lammps']['wall_s'][0] / summary[ref]['wall_s'][0]:.3f}")  # fmt: skip
+              f"wall {summary['lammps']['wall_s'][0] / summary[ref]['wall_s'][0]:.3f}, "
+              f"cpu {summary['lammps']['cpu_s'][0] / summary[ref]['cpu_s'][0]:.3f}")  # fmt: skip
     out = {"args": vars(args), "rows": rows, "summary": summary, "host": platform.node(),
            "cpus": os.cpu_count()}  # fmt: skip
     WORK.mkdir(exist_ok=True)

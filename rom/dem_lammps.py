@@ -8,6 +8,20 @@ in.case`` on a cluster, or in this process through the ``lammps`` Python package
 :class:`dem_core.observables.DescentProfile`) and, for the tube rig, into the same
 :class:`rom.dem_bridge.TubeDischarge` as the dem_core run.
 
+Usage (``python -m pip install "lammps[mpi]"`` in the environment; the main environment does
+not need it)::
+
+    setup = rom.dem_bridge.tube_simulation(case, fill_height_m=0.12)       # or dem_shaft
+    settle = Settle(setup.gate_index, ke_limit_J, collapse_steps, check_steps, max_checks)
+    deck = export_simulation(setup.simulation, "run1", n_samples=40, sample_steps=200,
+                             settle=settle)                                # in.case, data.case
+    run_deck(deck, ranks=1)               # or on a cluster: mpirun -np 64 lmp -in in.case
+    res = read_run(deck, outlet_z_m=0.0, profile=DescentProfile(levels, dist, w, 0.0))
+    res.mass_flow.rate_kg_s(t_from), res.exit_time_s                       # MassFlow, residence
+
+:func:`tube_discharge_lammps` does all of it for the tube rig and returns the dem_core run's
+:class:`rom.dem_bridge.TubeDischarge`.
+
 Mapping (LAMMPS 22 Jul 2025, GRANULAR package; Thornton 2015 mass-related parameters as in
 :mod:`dem_core.params`):
 

@@ -4,7 +4,7 @@ Stage ``default``: the demonstrator (DR pellets, 2.3 m fill) on the default redu
 4 d periodic slab, refill at the top) at the default reduced opening (slide gates open, 200 mm):
 particles, wall time per simulated second, steps/s, steady-state time, discharge, continuity.
 Stage ``reductions``: the same case with one reduction changed at a time (frictional plates
-instead of periodic front/back; a 6 d slab; coarse 1.6), shorter runs; discharge and the level-1
+instead of periodic front/back; a 6 d slab; coarse 1.6 or 2.5), shorter runs; discharge and the level-1
 profile difference against the default.
 
     .venv/bin/python benchmarks/bench_dem_shaft.py --stage default --sim-time 5 --json out.json
@@ -32,6 +32,7 @@ VARIANTS = {
     "plates": ShaftReduction(front_back="plates"),
     "depth_6d": ShaftReduction(depth_d=6.0),
     "coarse_1.6": ShaftReduction(coarse=1.6),
+    "coarse_2.5": ShaftReduction(coarse=2.5),
 }
 
 
@@ -45,6 +46,7 @@ def one(name: str, sim_time_s: float, threads: int) -> dict:
         "variant": name, "reduction": VARIANTS[name].__dict__, "wall_s": time.perf_counter() - t0,
         "load_before": load0, "load_after": os.getloadavg(), "n_particles": r.n_particles,
         "wall_s_per_simulated_s": r.wall_s_per_simulated_s, "steps_per_s": r.steps_per_s,
+        "cpu_s_per_simulated_s": r.cpu_s_per_simulated_s,
         "particle_steps_per_s": r.steps_per_s * r.n_particles, "dt_s": r.provenance["inputs"]["dt_s"],
         "settle_time_s": r.settle_time_s, "steady": r.steady, "jammed": r.jammed,
         "steady_time_s": r.steady_time_s, "mass_flow_kg_s": r.mass_flow_kg_s,
@@ -76,7 +78,8 @@ def main() -> None:
         res["runs"].append(one(n, a.sim_time, a.threads))
         a.json.write_text(json.dumps(res, indent=1), encoding="utf-8")
         r = res["runs"][-1]
-        print(f"{n}: N={r['n_particles']} {r['wall_s_per_simulated_s']:.1f} s/sim-s "
+        print(f"{n}: N={r['n_particles']} {r['wall_s_per_simulated_s']:.1f} wall s/sim-s "
+              f"{r['cpu_s_per_simulated_s']:.1f} cpu s/sim-s "
               f"{r['particle_steps_per_s'] / 1e6:.2f} M p-steps/s Q={r['discharge_kg_s']:.3f} "
               f"kg/s steady={r['steady']} t_ss={r['steady_time_s']} cont={r['continuity_error']:.3f}",
               flush=True)  # fmt: skip

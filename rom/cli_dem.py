@@ -1,4 +1,4 @@
-"""``shaftrom dem ...``: the DEM engine's commands (benchmark, tube-rig discharge).
+"""``shaftrom dem ...``: DEM commands (benchmark, tube-rig discharge, shaft demonstrator).
 
 Registered in ``rom.cli`` as the ``dem`` group. Heavy imports (numba kernels) happen inside the
 commands so that ``shaftrom --help`` stays fast.
@@ -138,3 +138,141 @@ def tube(material: str, orifice_m: float, fill_m: float, density: float | None,
     _write_json(json_path, out)
     click.echo(f"{material} orifice {orifice_m:g} m: {res.mass_flow_kg_s:.3f} kg/s over "
                f"{res.averaged_over_s:.2f} s simulated ({res.n_particles} particles)")  # fmt: skip
+
+
+@dem.command("shaft")
+@click.option(
+    "--case",
+    "case_path",
+    type=click.Path(exists=True, dir_okay=False),
+    default=None,
+    help="Case TOML (default: the demonstrator with the slide gates fully open).",
+)
+@click.option(
+    "--opening-mm",
+    type=click.FloatRange(min=0.0, min_open=True),
+    default=None,
+    help="Slide opening [mm] (default: the case's; 200 mm for the default case).",
+)
+@click.option(
+    "--depth-d",
+    type=click.FloatRange(min=1.0),
+    default=4.0,
+    show_default=True,
+    help="Slab depth in scaled particle diameters.",
+)
+@click.option(
+    "--front-back",
+    type=click.Choice(["periodic", "plates"]),
+    default="periodic",
+    show_default=True,
+    help="Periodic front/back or frictional plates.",
+)
+@click.option(
+    "--coarse",
+    type=click.FloatRange(min=1.0),
+    default=2.0,
+    show_default=True,
+    help="Coarse-graining factor on the particle diameters.",
+)
+@click.option(
+    "--refill",
+    type=click.Choice(["top", "none"]),
+    default="top",
+    show_default=True,
+    help="Re-insert leaving particles at the top, or remove them.",
+)
+@click.option(
+    "--sim-time",
+    type=click.FloatRange(min=0.0, min_open=True),
+    default=6.0,
+    show_default=True,
+    help="Simulated discharge time after the gate opens [s].",
+)
+@click.option("--threads", type=click.IntRange(min=1), default=1, show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--snapshots", is_flag=True, help="Also write particle snapshots (HDF5) to --out.")
+@click.option("--no-progress", is_flag=True, help="No progress bar.")
+@click.option(
+    "--out",
+    "out_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="Folder for profiles.csv, rtd.csv and run.json.",
+)
+@click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path),
+              default=None, help="Summary and provenance as JSON.")  # fmt: skip
+def shaft(case_path: str | None, opening_mm: float | None, depth_d: float, front_back: str,
+          coarse: float, refill: str, sim_time: float, threads: int, seed: int, snapshots: bool,
+          no_progress: bool, out_dir: Path | None, json_path: Path | None) -> None:  # fmt: skip
+    """DEM run of the shaft demonstrator on a documented reduction: profiles, discharge, RTD.
+
+    Fills the shaft of the case to its fill height, settles, opens the slide gate and
+    discharges for --sim-time simulated seconds; reports the descent profiles on the evaluation
+    levels (the FEM's folded x grid), the discharge scaled to the case depth, the residence
+    times of the surface layer and the simulated time to a steady state.
+    """
+    import csv
+    import dataclasses
+
+    from rom.case import Case, CaseError
+    from rom.defaults import demonstrator_case
+    from rom.dem_shaft import ShaftReduction, default_reduced_case, run_shaft
+
+    try:
+        case = Case.load(case_path) if case_path else default_reduced_case(demonstrator_case())
+        if opening_mm is not None:
+            op = dataclasses.replace(case.operating, slide_opening_m=1e-3 * opening_mm)
+            case = case.with_(operating=op)
+        red = ShaftReduction(depth_d=depth_d, front_back=front_back, coarse=coarse, refill=refill)
+        if out_dir is not None:
+            out_dir.mkdir(parents=True, exist_ok=True)
+        snap = out_dir / "snapshots.h5" if (snapshots and out_dir is not None) else None
+        if snapshots and out_dir is None:
+            raise click.UsageError("--snapshots needs --out")
+        bar = None
+        prog = None
+        if not no_progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=sim_time, desc="DEM shaft", unit="sim s", dynamic_ncols=True,
+                       bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} sim s "
+                                  "[{elapsed}<{remaining}]")  # fmt: skip
+            state = {"last": 0.0}
+
+            def prog(done_s: float, total_s: float) -> None:
+                bar.update(done_s - state["last"])
+                state["last"] = done_s
+
+            bar.set_postfix_str("settling")
+        try:
+            run = run_shaft(case, red, sim_time_s=sim_time, threads=threads, seed=seed,
+                            snapshot_path=snap, progress=prog)  # fmt: skip
+        finally:
+            if bar is not None:
+                bar.close()
+    except (CaseError, ValueError) as exc:
+        raise click.UsageError(str(exc)) from exc
+    summary = run.summary()
+    if out_dir is not None:
+        with (out_dir / "profiles.csv").open("w", newline="", encoding="utf-8") as f:
+            w = csv.writer(f)
+            w.writerow(["level", "z_m", "x_m", "v_down_m_s", "v_std_m_s"])
+            for i, (name, z) in enumerate(run.levels):
+                for j, x in enumerate(run.x_m):
+                    w.writerow([name, f"{z:.6g}", f"{x:.6g}", f"{run.profiles_m_s[i, j]:.6g}",
+                                f"{run.profiles_std_m_s[i, j]:.6g}"])  # fmt: skip
+        with (out_dir / "rtd.csv").open("w", newline="", encoding="utf-8") as f:
+            w = csv.writer(f)
+            w.writerow(["residence_time_s"])
+            w.writerows([[f"{t:.6g}"] for t in run.rtd_times_s])
+        _write_json(out_dir / "run.json", summary)
+    if json_path is not None:
+        _write_json(json_path, summary)
+    state_s = f"steady after {run.steady_time_s:.2f} s" if run.steady else "not steady"
+    click.echo(
+        f"{case.name} opening {case.operating.slide_opening_m * 1e3:g} mm, {run.n_particles} "
+        f"particles: {run.discharge_kg_s:.3f} kg/s ({run.discharge_m3_s * 1e3:.3f} dm3/s at the "
+        f"case depth), {state_s}{', JAMMED' if run.jammed else ''}, continuity "
+        f"{run.continuity_error:.3f}, {run.wall_s_per_simulated_s:.1f} s wall per simulated s"
+    )

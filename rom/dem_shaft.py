@@ -502,6 +502,12 @@ class DemShaftRun:
     window_time_s, window_mass_flow_kg_s, window_level1_m_s : ndarray
         Window start times after opening, outlet flow and level-1 mean descent of each window.
     settle_time_s, simulated_s, wall_s, wall_s_per_simulated_s, steps_per_s : float
+        Simulated settling time before the gate opened, simulated discharge time, wall time of
+        the whole run, wall time per simulated second and time steps per wall second of the
+        discharge.
+    cpu_s_per_simulated_s : float
+        Process CPU time per simulated second of the discharge (all threads; on a shared host
+        the figure that load does not inflate).
     n_particles : int
     bed_height_m : float
         Surface height of the settled bed (99th percentile of the centres).
@@ -540,6 +546,7 @@ class DemShaftRun:
     simulated_s: float
     wall_s: float
     wall_s_per_simulated_s: float
+    cpu_s_per_simulated_s: float
     steps_per_s: float
     n_particles: int
     bed_height_m: float
@@ -688,6 +695,7 @@ def run_shaft(
                       numerics=asdict(numerics or dc.Numerics(steps_per_collision=20)),
                       profile_width_m=width, walls=list(setup.wall_names))  # fmt: skip
     t_run0 = time.perf_counter()
+    cpu0 = time.process_time()
     step0 = sim.step
     stopped_early = ""
     done = 0
@@ -729,6 +737,7 @@ def run_shaft(
                 break
     n_done = len(profiles)
     wall_run = time.perf_counter() - t_run0
+    cpu_run = time.process_time() - cpu0
     sim_run = (sim.step - step0) * sim.dt
     rates = w_mass[:n_done] / (per_window * steps * sim.dt)
     vel = np.array([p.velocity_m_s() for p in profiles])  # (windows, levels, x)
@@ -783,7 +792,8 @@ def run_shaft(
         steady_time_s=k0 * crit.window_s if is_steady else math.nan,
         window_time_s=np.arange(n_done) * crit.window_s, window_mass_flow_kg_s=rates,
         window_level1_m_s=l1, settle_time_s=t_open, simulated_s=sim_run, wall_s=wall,
-        wall_s_per_simulated_s=wall_run / sim_run, steps_per_s=(sim.step - step0) / wall_run,
+        wall_s_per_simulated_s=wall_run / sim_run, cpu_s_per_simulated_s=cpu_run / sim_run,
+        steps_per_s=(sim.step - step0) / wall_run,
         n_particles=setup.n_inserted, bed_height_m=bed, inserted_mass_kg=setup.inserted_mass_kg,
         discharged_mass_kg=float(np.sum(w_mass[:n_done])),
         bed_mass_kg=float(np.sum(mass[alive][inside])), n_escaped=escaped, provenance=prov,

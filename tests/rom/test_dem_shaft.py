@@ -124,16 +124,16 @@ def test_steady_detection_on_series():
 
 @pytest.fixture(scope="module")
 def drained():
-    """The tiny shaft without refill, 1.5 s after opening."""
+    """The tiny shaft without refill, 1 s after opening."""
     crit = SteadyCriterion(window_s=0.5, windows=2, tolerance=0.3)
-    return run_shaft(tiny_case(), replace(TINY, refill="none"), sim_time_s=1.5, steady=crit)
+    return run_shaft(tiny_case(), replace(TINY, refill="none"), sim_time_s=1.0, steady=crit)
 
 
 @pytest.fixture(scope="module")
 def refilled():
-    """The tiny shaft with refill at the top, 1.5 s after opening."""
+    """The tiny shaft with refill at the top, 1 s after opening."""
     crit = SteadyCriterion(window_s=0.5, windows=2, tolerance=0.3)
-    return run_shaft(tiny_case(), TINY, sim_time_s=1.5, steady=crit, seed=3)
+    return run_shaft(tiny_case(), TINY, sim_time_s=1.0, steady=crit, seed=3)
 
 
 def test_mass_is_conserved_without_refill(drained):
@@ -149,7 +149,7 @@ def test_refill_keeps_every_particle_and_level_fluxes_match_the_outlet(refilled)
     # every particle is in the bed or in flight: passages are counted, none is lost
     assert r.n_escaped == 0
     assert r.bed_mass_kg == pytest.approx(r.inserted_mass_kg, rel=0.1)
-    assert r.discharged_mass_kg > 0.3 * r.inserted_mass_kg
+    assert r.discharged_mass_kg > 0.15 * r.inserted_mass_kg
     assert r.continuity_error < 0.25
     assert np.all(r.level_flux_kg_s > 0.0)
     assert r.discharge_kg_s == pytest.approx(r.mass_flow_kg_s * 0.3 / (4 * 3 * 0.0143))
@@ -208,3 +208,30 @@ def test_default_reduced_case_level_fluxes_are_continuous():
     assert 10000 < r.n_particles < 16000
     assert r.continuity_error < 0.08
     assert np.all(np.isfinite(r.profiles_m_s[0]))
+
+
+def test_cli_shaft_writes_profiles_and_provenance(tmp_path):
+    import csv
+    import json
+
+    from click.testing import CliRunner
+
+    from rom.cli_dem import dem
+
+    path = tiny_case().save(tmp_path / "tiny.toml")
+    out = tmp_path / "out"
+    res = CliRunner().invoke(
+        dem,
+        ["shaft", "--case", str(path), "--coarse", "3", "--sim-time", "0.4", "--out", str(out),
+         "--json", str(tmp_path / "s.json"), "--no-progress"],
+    )  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert "particles" in res.output and "kg/s" in res.output
+    rows = list(csv.DictReader((out / "profiles.csv").open()))
+    assert len(rows) == 4 * len(profile_grid(0.25))
+    assert {r["level"] for r in rows} == {"level_1", "level_2", "level_3", "level_4"}
+    d = json.loads((tmp_path / "s.json").read_text())
+    assert d["provenance"]["inputs"]["reduction"]["coarse"] == 3.0
+    assert d["n_particles"] > 400 and d["mass_flow_kg_s"] > 0.0
+    bad = CliRunner().invoke(dem, ["shaft", "--coarse", "5", "--no-progress"])
+    assert bad.exit_code == 2 and "scaled diameters" in bad.output

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -106,3 +107,60 @@ def test_calibration_refuses_bad_requests():
         calibrate_fem(demonstrator_case(), ref, parameters=("cohesion",))
     with pytest.raises(ValueError, match="too small"):
         calibrate_fem(demonstrator_case(), ref, parameters=("wall_slip",), max_solves=2)
+
+
+# ---------------------------------------------------------------------------------------------
+# shaftrom compare on a tiny shaft (DEM and FEM for real)
+# ---------------------------------------------------------------------------------------------
+
+
+#: tests/rom/test_dem_shaft.py's tiny shaft (0.5 m wide, all internals) at a 0.3 m opening
+TINY_CASE = Path(__file__).resolve().parents[1] / "data" / "tiny_shaft.toml"
+
+
+def _run_compare(tmp_path, *extra):
+    from click.testing import CliRunner
+
+    from rom.cli import cli
+
+    out = tmp_path / "cmp"
+    args = ["compare", "--case", str(TINY_CASE), "--coarse", "3",
+            "--sim-time", "1.0", "--mesh-size", "0.04", "--no-progress", "--out", str(out),
+            "--json", str(tmp_path / "s.json"), *extra]  # fmt: skip
+    res = CliRunner().invoke(cli, args)
+    assert res.exit_code == 0, res.output + repr(res.exception)
+    return out, json.loads((tmp_path / "s.json").read_text()), res.output
+
+
+def test_compare_cli_runs_dem_and_fem_on_one_case(tmp_path):
+    out, s, text = _run_compare(tmp_path)
+    assert {"profile_rel_l2", "bands", "discharge", "residence_time", "reduction"} <= set(s)
+    assert s["reduction"]["coarse"] == 3.0
+    assert math.isfinite(s["profile_rel_l2"]) and s["profile_rel_l2"] > 0.0
+    bands = {(b["level"], b["band"]) for b in s["bands"]}
+    assert {("level_1", "centre"), ("level_1", "near_wall")} <= bands
+    assert s["discharge"]["dem_m3_s"] > 0.0 and s["discharge"]["fem_m3_s"] > 0.0
+    assert s["provenance"]["dem"]["n_particles"] > 100
+    assert (out / "compare.png").exists() and "FEM vs DEM" in text
+
+
+@pytest.mark.slow
+def test_compare_cli_calibrates_and_reports_a_held_out_opening(tmp_path):
+    _, s, _ = _run_compare(tmp_path, "--calibrate", "--parameters", "wall_slip,papanastasiou",
+                           "--max-solves", "12", "--holdout-opening-mm", "260")  # fmt: skip
+    cal = s["calibration"]
+    assert cal["error_after"] <= cal["error_before"]
+    h = cal["holdout"]
+    assert h["slide_opening_m"] == pytest.approx(0.26)
+    assert math.isfinite(h["error_before"]) and math.isfinite(h["error_after"])
+
+
+def test_compare_cli_refuses_bad_options(tmp_path):
+    from click.testing import CliRunner
+
+    from rom.cli import cli
+
+    r = CliRunner().invoke(cli, ["compare", "--out", str(tmp_path), "--parameters", "cohesion"])
+    assert r.exit_code != 0 and "allowed" in r.output
+    r = CliRunner().invoke(cli, ["compare", "--out", str(tmp_path), "--holdout-opening-mm", "100"])
+    assert r.exit_code != 0 and "needs --calibrate" in r.output

@@ -241,6 +241,8 @@ def shaft(case_path: str | None, opening_mm: float | None, depth_d: float, front
             state = {"last": 0.0}
 
             def prog(done_s: float, total_s: float) -> None:
+                if state["last"] == 0.0:
+                    bar.set_postfix_str("discharging")
                 bar.update(done_s - state["last"])
                 state["last"] = done_s
 

@@ -28,9 +28,12 @@ stored in the result's provenance:
   bed stays at its fill height and a steady state exists); ``"none"`` removes leaving particles
   and the run stops when the bed surface comes near the highest evaluation level.
 
-The default reduction (coarse 2, 4 d periodic slab, refill at the top) gives about 14 000
-particles for the demonstrator at 2.3 m fill and costs of the order of a minute of one core per
-simulated second (see ``benchmarks/results/dem-shaft.md``).
+The default reduction (coarse 2, 4 d periodic slab, refill at the top) gives 12 149 particles
+for the demonstrator at 2.3 m fill (dt 68 us, 14 800 steps per simulated second). At the
+demonstrator's 106 mm the slot holds only 3.7 scaled diameters (in the test shaft 4.7 jammed
+after a short burst, 7 flowed steadily), so the default reduced *case* opens the slide gates
+fully (:func:`default_reduced_case`, 200 mm = 7 scaled diameters); cost and what each
+reduction changes: ``benchmarks/results/dem-shaft.md``.
 
 Outputs (:class:`DemShaftRun`): coarse-grained descent profiles on the evaluation levels on the
 FEM's folded x grid (:func:`rom.fem_run.profile_grid`), NaN inside internals; outlet mass flow
@@ -78,10 +81,10 @@ RTD_MIN_ARRIVED = 0.9
 def default_reduced_case(case: Case) -> Case:
     """The case with the slide gates fully open (opening = hopper bottom gap): the default run.
 
-    At the demonstrator's 106 mm the DR pellets (mu 0.9) need coarse ~1 to flow in the DEM
-    (about 56 000 particles in a 4 d slab): in the test shaft a slot of 4.7 scaled diameters
-    jammed after a short burst and one of 7 flowed steadily. The 200 mm gap holds 7 diameters
-    at coarse 2, the default reduction.
+    In the scaled-down test shaft (DR pellets, mu 0.9, 4 d periodic slab) a slot of 4.7 scaled
+    diameters jammed after a short burst and one of 7 flowed steadily; at the demonstrator's
+    106 mm, 7 diameters means coarse ~1 (about 56 000 particles in a 4 d slab). The 200 mm gap
+    holds 7 diameters at coarse 2, the default reduction.
     """
     geo = case.geometry
     if not isinstance(geo, ShaftGeometry):
@@ -639,8 +642,10 @@ def run_shaft(
     crit = steady or SteadyCriterion()
     if not sim_time_s > 0.0:
         raise ValueError(f"sim_time_s = {sim_time_s} must be > 0")
-    if not 0.0 < sample_s <= crit.window_s:
-        raise ValueError(f"sample_s = {sample_s} must lie in (0, window_s = {crit.window_s}]")
+    # a run shorter than one window is one window of the run's length
+    window_s = min(crit.window_s, sim_time_s)
+    if not 0.0 < sample_s <= window_s:
+        raise ValueError(f"sample_s = {sample_s} must lie in (0, window = {window_s}] s")
     t_wall0 = time.perf_counter()
     setup = shaft_simulation(case, reduction, numerics=numerics, seed=seed, threads=threads)
     red = setup.reduction
@@ -676,8 +681,8 @@ def run_shaft(
     box = (np.abs(x[:, 0]) < x_c) & (x[:, 2] > z_a) & (x[:, 2] < z_b)
     bulk = float(np.sum(mass[box])) / (2.0 * x_c * setup.slab_depth_m * max(z_b - z_a, 1e-9))
 
-    n_windows = max(1, int(math.floor(sim_time_s / crit.window_s + 1e-9)))
-    per_window = max(1, round(crit.window_s / sample_s))
+    n_windows = max(1, int(math.floor(sim_time_s / window_s + 1e-9)))
+    per_window = max(1, round(window_s / sample_s))
     steps = max(1, round(sample_s / sim.dt))
     snap_every = max(1, round(snapshot_every_s / sample_s))
     first_exit = np.full(len(mass), np.nan)
@@ -778,6 +783,7 @@ def run_shaft(
     escaped = int(np.sum(bad))
     prov["inputs"].update(settled=settled, stopped_early=stopped_early,  # type: ignore[union-attr]
                           n_tracers=int(tracer.sum()), slab_depth_m=setup.slab_depth_m,
+                          window_s_used=window_s,
                           diameter_m=d, depth_scale=depth_scale,
                           discharge_scaling="slab flow x case depth / slab depth")  # fmt: skip
     return DemShaftRun(
@@ -789,8 +795,8 @@ def run_shaft(
                                                   red.coarse),
         rtd_mean_s=rtd_mean, rtd_cv=rtd_cv, rtd_arrived_fraction=frac, rtd_times_s=times,
         steady=is_steady, jammed=bool(rates[-1] == 0.0),
-        steady_time_s=k0 * crit.window_s if is_steady else math.nan,
-        window_time_s=np.arange(n_done) * crit.window_s, window_mass_flow_kg_s=rates,
+        steady_time_s=k0 * window_s if is_steady else math.nan,
+        window_time_s=np.arange(n_done) * window_s, window_mass_flow_kg_s=rates,
         window_level1_m_s=l1, settle_time_s=t_open, simulated_s=sim_run, wall_s=wall,
         wall_s_per_simulated_s=wall_run / sim_run, cpu_s_per_simulated_s=cpu_run / sim_run,
         steps_per_s=(sim.step - step0) / wall_run,

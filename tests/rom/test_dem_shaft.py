@@ -113,10 +113,8 @@ def test_steady_detection_on_series():
     rates = np.array([30.0, 12.0, 10.5, 10.0, 9.8, 10.1])
     l1 = np.array([0.01, 0.05, 0.06, 0.06, 0.061, 0.059])
     assert _first_steady(rates, l1, crit) == 2
-    assert (
-        _first_steady(rates[:4], l1[:4], crit) is None
-        or _first_steady(rates[:4], l1[:4], crit) == 1
-    )
+    assert _first_steady(rates[:4], l1[:4], crit) is None  # 12 vs 10 is outside 10 %
+    assert _first_steady(rates[:4], l1[:4], replace(crit, tolerance=0.12)) == 1
     assert _first_steady(np.zeros(5), np.ones(5), crit) is None
     with pytest.raises(ValueError, match="windows >= 2"):
         SteadyCriterion(windows=1)
@@ -130,10 +128,17 @@ def drained():
 
 
 @pytest.fixture(scope="module")
-def refilled():
+def snapshots(tmp_path_factory):
+    """HDF5 file the refilled run writes its snapshots to."""
+    return tmp_path_factory.mktemp("dem_shaft") / "snapshots.h5"
+
+
+@pytest.fixture(scope="module")
+def refilled(snapshots):
     """The tiny shaft with refill at the top, 1 s after opening."""
     crit = SteadyCriterion(window_s=0.5, windows=2, tolerance=0.3)
-    return run_shaft(tiny_case(), TINY, sim_time_s=1.0, steady=crit, seed=3)
+    return run_shaft(tiny_case(), TINY, sim_time_s=1.0, steady=crit, seed=3,
+                     snapshot_path=snapshots, snapshot_every_s=0.5)  # fmt: skip
 
 
 def test_mass_is_conserved_without_refill(drained):
@@ -159,6 +164,19 @@ def test_refill_keeps_every_particle_and_level_fluxes_match_the_outlet(refilled)
     assert prov["reduction"] == {"depth_d": 4.0, "front_back": "periodic", "coarse": 3.0,
                                  "refill": "top"}  # fmt: skip
     assert prov["case_hash"] == tiny_case().hash and prov["seed"] == 3
+
+
+def test_snapshots_carry_the_state_and_provenance(refilled, snapshots):
+    import json
+
+    import h5py
+
+    with h5py.File(snapshots, "r") as f:
+        groups = sorted(k for k in f if k.startswith("step_"))
+        assert len(groups) == 2
+        assert f[groups[-1]]["x"].shape == (refilled.n_particles, 3)
+        prov = json.loads(f.attrs["provenance"])
+    assert prov["inputs"]["reduction"]["coarse"] == 3.0
 
 
 def test_profiles_on_the_fem_grid_finite_in_the_open_and_nan_in_internals(refilled):
@@ -200,6 +218,18 @@ def test_solver_is_registered_and_validates_numerics():
         s.outputs(tube_case(), {})
 
 
+def test_solver_solve_gives_the_declared_outputs():
+    s = get_solver("dem_shaft")
+    case = tiny_case()
+    nm = {"coarse": 3.0, "sim_time_s": 0.5, "window_s": 0.25, "windows": 2}
+    s.check_numerics(nm)
+    out = s.solve(case, nm, seed=5)
+    for spec in s.outputs(case, nm):
+        assert out.values[spec.name].shape == spec.shape, spec.name
+    assert out.values["discharge_m3_s"] > 0.0 and out.values["n_particles"] > 400
+    assert "coarse=3.0" in out.provenance["reduction"]
+
+
 @pytest.mark.slow
 def test_default_reduced_case_level_fluxes_are_continuous():
     """The default reduction on the demonstrator: level mass fluxes match the outlet flow."""
@@ -222,7 +252,7 @@ def test_cli_shaft_writes_profiles_and_provenance(tmp_path):
     out = tmp_path / "out"
     res = CliRunner().invoke(
         dem,
-        ["shaft", "--case", str(path), "--coarse", "3", "--sim-time", "0.4", "--out", str(out),
+        ["shaft", "--case", str(path), "--coarse", "3", "--sim-time", "0.2", "--out", str(out),
          "--json", str(tmp_path / "s.json"), "--no-progress"],
     )  # fmt: skip
     assert res.exit_code == 0, res.output

@@ -177,6 +177,13 @@ def write_results(p: dict, table: str) -> None:  # type: ignore[type-arg]
                     + f" | {cell(r['surrogate.train on high'])} | {r['chosen']} "
                     f"| {r['coverage_90']:.2f} |")  # fmt: skip
     notes = [f"- {k}: {sc['note']}" for k, sc in p["cv"].items()]
+    notes += [
+        f"- {k} by route (CV median): "
+        + "; ".join(f"{c} " + ", ".join(f"{r} {v:.3g}" for r, v in rv.items())
+                    for c, rv in sc["routes"].items())
+        + f"; rho {sc['rho']:.4g}"
+        for k, sc in p["cv"].items()
+    ]  # fmt: skip
     text = "\n".join([
         "# Multi-fidelity correction: kinematic (low) -> FEM (high)", "",
         f"- date {p['date_utc']}, host {p['host']}, {p['cores']} cores, commit {p['git_commit']}",

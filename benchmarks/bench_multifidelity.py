@@ -1,25 +1,28 @@
-"""Multi-fidelity correction: kinematic model (low) corrected by a few FEM samples (high).
+"""Multi-fidelity correction: a cheap model (low) corrected by a few FEM samples (high).
 
 Usage::
 
-    .venv/bin/python benchmarks/bench_multifidelity.py [--work DIR] [--n-high 16] [--test-n 8]
+    .venv/bin/python benchmarks/bench_multifidelity.py [--work DIR] [--n-high 16] [--test-n 16]
+        [--cv-members 5] [--low kinematic|fem_coarse] [--output NAME ...] [--results FILE]
 
-1. Low fidelity: a kinematic (Nedderman-Tuzun) sweep of the demonstrator over slide opening and
-   discharge (64 Sobol samples, a box enclosing the FEM one) and a surrogate trained on it
-   (:func:`rom.surrogate.train`, default settings), saved as the low-fidelity model.
+1. Low fidelity (``--low``): a kinematic (Nedderman-Tuzun) sweep of the demonstrator over slide
+   opening and discharge (64 Sobol samples, a box enclosing the FEM one), or the default FEM
+   sweep on a coarse mesh (48 Sobol samples, another seed, ``--coarse-mesh``), and a surrogate
+   trained on it (:func:`rom.surrogate.train`, default settings): the low-fidelity model.
 2. High fidelity: the first ``--n-high`` samples of the default FEM sweep (Sobol, the five
    parameters of ``datasets/specs/default_fem.toml``) and ``--test-n`` fresh Latin-hypercube
    FEM points in the same box, held out from everything.
-3. :func:`rom.multifidelity.fit_multifidelity` with default settings: cross-validated median
-   / p95 relative L2 error of ``lo_only``, ``hi_only`` and ``correction`` per shared output,
-   the choice and whether the correction pays.
+3. :func:`rom.multifidelity.fit_multifidelity` with default settings (``--cv-members``
+   networks per fold): cross-validated median / p95 relative L2 error of ``lo_only``,
+   ``hi_only`` and ``correction`` per shared output, the choice and whether the correction
+   pays.
 4. The held-out FEM points: the errors of every candidate (fitted on all ``--n-high``
    samples), of the project's network surrogate trained on the same FEM samples alone
    (:func:`rom.surrogate.train`), and the coverage of the chosen model's 90 % intervals.
 
-The FEM files resume when they exist (re-running costs only the fits). Results are printed,
-written to ``WORK/bench_multifidelity.json`` and to ``benchmarks/results/multifidelity.md``
-with machine, cores, date and load.
+The dataset files resume when they exist (re-running costs only the fits). Results are
+printed, written to ``WORK/bench_multifidelity_<low>.json`` and to ``--results`` (default
+``benchmarks/results/multifidelity.md``) with machine, cores, date and load.
 """
 
 from __future__ import annotations
@@ -65,15 +68,22 @@ def _log(msg: str) -> None:
     print(msg, flush=True)
 
 
-def low_model(work: Path) -> Path:
-    """The kinematic sweep and its surrogate (trained once, reused)."""
-    folder = work / "low_model"
+def low_model(work: Path, low: str, coarse_mesh_m: float, outputs: tuple[str, ...] | None) -> Path:
+    """The low-fidelity sweep and its surrogate (trained once, reused)."""
+    folder = work / f"low_model_{low}"
     if (folder / "model.json").is_file():
         return folder
-    path = work / "kinematic.h5"
-    ds = generate(parse_spec(LOW_SPEC), path, workers=0, progress=False, log=_log)
+    if low == "kinematic":
+        spec = parse_spec(LOW_SPEC)
+    else:
+        base = load_spec(FEM_SPEC)
+        spec = replace(base, name="bench_mf_fem_coarse", samples=48, seed=17,
+                       numerics=(("mesh_size_m", coarse_mesh_m),))  # fmt: skip
+        spec = replace(spec, source_text=spec.to_toml())
+    path = work / f"{low}.h5"
+    ds = generate(spec, path, workers=0, progress=False, log=_log)
     t0 = time.perf_counter()
-    model = train(ds, dataset_hash=file_sha256(path), progress=_log)
+    model = train(ds, outputs=outputs, dataset_hash=file_sha256(path), progress=_log)
     _log(f"low-fidelity surrogate trained in {time.perf_counter() - t0:.0f} s")
     model.save(folder)
     return folder
@@ -124,20 +134,27 @@ def main() -> None:
     ap.add_argument("--work", default=str(REPO_ROOT / "benchmarks" / "_work" / "multifidelity"))
     ap.add_argument("--n-high", type=int, default=16)
     ap.add_argument("--test-n", type=int, default=8)
-    ap.add_argument("--cv-members", type=int, default=1, help="networks per CV fold")
+    ap.add_argument("--cv-members", type=int, default=5, help="networks per CV fold")
+    ap.add_argument("--low", choices=("kinematic", "fem_coarse"), default="kinematic",
+                    help="low fidelity: the kinematic model, or the FEM on a coarse mesh")  # fmt: skip
+    ap.add_argument("--coarse-mesh", type=float, default=0.14, help="mesh size of fem_coarse [m]")
+    ap.add_argument("--output", dest="outputs", action="append",
+                    help="output to model (repeat; default all shared)")  # fmt: skip
+    ap.add_argument("--results", default=str(RESULTS), help="markdown results file")
     ap.add_argument("--no-results", action="store_true", help="do not write the results file")
     args = ap.parse_args()
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
     t_all = time.perf_counter()
     load0 = os.getloadavg()
-    low_dir = low_model(work)
+    outputs = tuple(args.outputs) if args.outputs else None
+    low_dir = low_model(work, args.low, args.coarse_mesh, outputs)
     train_ds, test_ds = fem_sets(work, args.n_high, args.test_n)
     low = SurrogateLow.from_folder(low_dir)
     t0 = time.perf_counter()
     cfg = MFConfig(cv_members=args.cv_members)
-    model = fit_multifidelity(low, train_ds, dataset_hash=file_sha256(work / "fem_train.h5"),
-                              config=cfg, progress=_log)  # fmt: skip
+    model = fit_multifidelity(low, train_ds, outputs=outputs, config=cfg, progress=_log,
+                              dataset_hash=file_sha256(work / "fem_train.h5"))  # fmt: skip
     fit_s = time.perf_counter() - t0
     model.save(work / "mf_model")
     table = score_table(model)
@@ -152,22 +169,24 @@ def main() -> None:
         "date_utc": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
         "host": platform.node(), "cores": os.cpu_count(), "git_commit": git_commit(),
         "command": f"benchmarks/bench_multifidelity.py --n-high {args.n_high} "
-                   f"--test-n {args.test_n} --cv-members {args.cv_members}",
+                   f"--test-n {args.test_n} --cv-members {args.cv_members} --low {args.low}"
+                   + "".join(f" --output {o}" for o in outputs or ()),
+        "low": args.low, "coarse_mesh_m": args.coarse_mesh if args.low == "fem_coarse" else None,
         "load_average_start": load0, "load_average_end": load1,
         "n_high": int((train_ds.status == OK).sum()), "fit_s": fit_s,
         "surrogate_train_s": ref_s, "total_s": time.perf_counter() - t_all,
         "cv": model.meta["scores"], "held_out": test,
         "fem_wall_s_per_sample": float(np.nanmean(train_ds.wall_s)),
     }  # fmt: skip
-    (work / "bench_multifidelity.json").write_text(json.dumps(payload, indent=2) + "\n")
+    (work / f"bench_multifidelity_{args.low}.json").write_text(json.dumps(payload, indent=2) + "\n")
     lines = [f"{k}: " + ", ".join(f"{c} {v}" for c, v in r.items()) for k, r in test.items()]
     _log("\n".join(lines))
     if not args.no_results:
-        write_results(payload, table)
+        write_results(payload, table, Path(args.results))
     _log(f"total {payload['total_s']:.0f} s")
 
 
-def write_results(p: dict, table: str) -> None:  # type: ignore[type-arg]
+def write_results(p: dict, table: str, path: Path = RESULTS) -> None:  # type: ignore[type-arg]
     def cell(v: object) -> str:
         return f"{v[0]:.3g} / {v[1]:.3g}" if isinstance(v, list) else "-"
 
@@ -185,7 +204,7 @@ def write_results(p: dict, table: str) -> None:  # type: ignore[type-arg]
         for k, sc in p["cv"].items()
     ]  # fmt: skip
     text = "\n".join([
-        "# Multi-fidelity correction: kinematic (low) -> FEM (high)", "",
+        f"# Multi-fidelity correction: {p.get('low', 'kinematic')} (low) -> FEM (high)", "",
         f"- date {p['date_utc']}, host {p['host']}, {p['cores']} cores, commit {p['git_commit']}",
         f"- load average at start {p['load_average_start'][0]:.1f}, at end "
         f"{p['load_average_end'][0]:.1f} (machine shared by several helpers: timings are "
@@ -201,9 +220,9 @@ def write_results(p: dict, table: str) -> None:  # type: ignore[type-arg]
         "| 90 % coverage |",
         "|---|---|---|---|---|---|---|", *rows, "",
     ])  # fmt: skip
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(text, encoding="utf-8")
-    _log(f"wrote {RESULTS}")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text, encoding="utf-8")
+    _log(f"wrote {path}")
 
 
 if __name__ == "__main__":

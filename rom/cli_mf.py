@@ -60,8 +60,8 @@ def _pairs(items: tuple[str, ...]) -> dict[str, str]:
               help="Relative gain the correction needs over the best single fidelity.")  # fmt: skip
 @click.option("--folds", default=5, show_default=True, type=click.IntRange(min=2),
               help="Cross-validation folds (leave-one-out up to 20 samples).")  # fmt: skip
-@click.option("--cv-members", default=1, show_default=True, type=click.IntRange(min=1),
-              help="Networks per cross-validation fold (the model keeps 5).")  # fmt: skip
+@click.option("--cv-members", default=5, show_default=True, type=click.IntRange(min=1),
+              help="Networks per cross-validation fold (1 is faster).")  # fmt: skip
 @click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0))
 def train_mf(
     low_dir: str, high_file: str, out: str, json_file: str | None, outputs: tuple[str, ...],

@@ -105,8 +105,10 @@ class MFConfig:
         The routes of ``hi_only`` and of the correction's ``delta`` to compare (of ``ridge``,
         ``net``).
     cv_members : int
-        Networks per fold in the cross-validation of the network route (the final model has
-        ``network.members``); 1 is fastest, ``network.members`` scores the deployed ensemble.
+        Networks per fold in the cross-validation of the network routes (the final model has
+        ``network.members``). The default scores the deployed ensemble size: single networks
+        are noisier than the ensemble and misled the choice on the kinematic -> FEM benchmark
+        (``benchmarks/results/multifidelity.md``); 1 is five times faster.
     seed : int
         Seed of the fold split.
     """
@@ -123,7 +125,7 @@ class MFConfig:
         )
     )
     routes: tuple[str, ...] = HI_ROUTES
-    cv_members: int = 1
+    cv_members: int = 5
     seed: int = 0
 
     def __post_init__(self) -> None:

@@ -182,7 +182,7 @@ def test_save_load_round_trip(tmp_path, lo_folder):
     shutil.copytree(lo_folder, tmp_path / "lo")
     low = SurrogateLow.from_folder(tmp_path / "lo")
     ds = hi_dataset("unrelated", 12)
-    cfg = MFConfig(network=TINY_NET, routes=("net",), loo_max=4, folds=3)
+    cfg = MFConfig(network=TINY_NET, routes=("net",), loo_max=4, folds=3, cv_members=1)
     # the low-fidelity surrogate was trained on a smaller box than the high-fidelity samples
     with pytest.warns(OutOfDomainWarning, match="outside the low-fidelity model's domain"):
         model = fit_multifidelity(low, ds, outputs=("q",), config=cfg)

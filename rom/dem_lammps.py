@@ -1100,3 +1100,75 @@ def _law_from_array(law: np.ndarray) -> dc.ContactParameters:
         rolling_model="epsd" if law[5] == 1.0 else "constant",
         rolling_damping_ratio=float(law[ETA_R]),
     )  # fmt: skip
+
+
+# ---- the demonstrator shaft ----------------------------------------------------------------
+@dataclass(frozen=True)
+class ShaftLammps:
+    """A shaft discharge run with LAMMPS (:func:`shaft_discharge_lammps`).
+
+    Attributes
+    ----------
+    run : LammpsRun
+        Mass flow through ``z_exit`` (exits and refill wraps, as ``rom.dem_shaft``), the
+        per-particle exit times (residence times) and provenance.
+    levels : tuple of (name, z_m)
+        The case's evaluation levels.
+    x_m : ndarray
+        Folded profile grid (``rom.fem_run.profile_grid``) [m].
+    profiles_m_s : ndarray, shape (levels, x)
+        Time-averaged downward velocity [m/s] (coarse-grained with ``rom.dem_shaft``'s width).
+    mass_flow_kg_s : float
+        Slab mass flow fitted over the discharge after ``transient_s`` [kg/s].
+    """
+
+    run: LammpsRun
+    levels: tuple
+    x_m: np.ndarray
+    profiles_m_s: np.ndarray
+    mass_flow_kg_s: float
+
+
+def shaft_discharge_lammps(
+    case: Case,
+    directory,
+    reduction=None,  # type: ignore[no-untyped-def]
+    *,
+    sim_time_s: float = 2.0,
+    sample_s: float = 0.02,
+    transient_s: float = 0.5,
+    profile_from_s: float = 0.0,
+    seed: int = 0,
+    ranks: int = 1,
+    progress: Callable[[int, int], None] | None = None,
+) -> ShaftLammps:
+    """``rom.dem_shaft.run_shaft``'s bed and protocol (0.3 s collapse, settle to the same
+    kinetic-energy criterion, at most 5 s, open the gate), then ``sim_time_s`` of discharge in
+    LAMMPS, sampled every ``sample_s``: profiles on the evaluation levels (snapshots from
+    ``profile_from_s`` after the opening), mass flow (fitted from ``transient_s``), exit times.
+    """
+    from rom import dem_shaft as ds
+    from rom.dem_bridge import SETTLED_KE_FRACTION
+    from rom.fem_run import profile_grid
+
+    if not 0.0 < sample_s <= sim_time_s:
+        raise LammpsError(f"sample_s = {sample_s} must lie in (0, sim_time_s = {sim_time_s}]")
+    setup = ds.shaft_simulation(case, reduction, seed=seed)
+    sim = setup.simulation
+    geo = case.geometry
+    ke = SETTLED_KE_FRACTION * float(np.mean(sim.array("mass"))) * 9.81 * setup.diameter_m
+    check = max(1, round(0.05 / sim.dt))
+    settle = Settle(setup.gate_index, ke, round(0.3 / sim.dt), check,
+                    math.ceil(round(5.0 / sim.dt) / check))  # fmt: skip
+    steps = max(1, round(sample_s / sim.dt))
+    n = max(1, round(sim_time_s / sample_s))
+    levels = tuple((lv.name, lv.z_m) for lv in geo.evaluation_levels)
+    grid = profile_grid(0.5 * geo.width_m)
+    prof = DescentProfile([z for _, z in levels], grid, ds.PROFILE_WIDTH_D50 * case.material.d50_m,
+                          0.0)  # fmt: skip
+    deck = export_simulation(sim, directory, n_samples=n, sample_steps=steps, settle=settle)
+    wall = run_deck(deck, ranks=ranks, progress=progress)
+    run = read_run(deck, setup.z_exit_m, profile=prof, profile_from_s=profile_from_s,
+                   wall_time_s=wall)  # fmt: skip
+    rate = run.mass_flow.rate_kg_s(run.open_time_s + min(transient_s, 0.5 * sim_time_s))
+    return ShaftLammps(run, levels, grid, prof.velocity_m_s(), rate)

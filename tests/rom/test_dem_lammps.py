@@ -362,3 +362,25 @@ def test_rough_wall_particles_are_frozen_with_infinite_mass(tmp_path):
     assert run.n_particles == len(mob) and deck.total_mass_kg == pytest.approx(
         float(sim.array("mass")[: len(mob)].sum())
     )
+
+
+@pytest.mark.slow
+@needs_lammps
+def test_shaft_discharge_lammps_gives_profiles_flow_and_exits(tmp_path):
+    """The reduced demonstrator settled and opened in LAMMPS: the slot discharges, exits are
+    timed after the opening, and the four levels carry a downward profile."""
+    ds = pytest.importorskip("rom.dem_shaft")
+    from rom.defaults import demonstrator_case
+
+    case = ds.default_reduced_case(demonstrator_case())
+    res = dl.shaft_discharge_lammps(case, tmp_path, ds.ShaftReduction(coarse=3.0),
+                                    sim_time_s=0.2, sample_s=0.02, transient_s=0.1)  # fmt: skip
+    run = res.run
+    assert len(res.levels) == 4 and res.profiles_m_s.shape == (4, len(res.x_m))
+    assert np.nanmean(res.profiles_m_s) > 0.0
+    assert res.mass_flow_kg_s > 0.0 and run.mass_flow.mass_kg[-1] > 0.0
+    left = run.exit_time_s[np.isfinite(run.exit_time_s)]
+    assert len(left) > 0 and np.all((left > 0.0) & (left <= 0.2 + 1e-9))
+    assert run.deck.z_period_m is not None  # refill at the top
+    with pytest.raises(dl.LammpsError, match="sample_s"):
+        dl.shaft_discharge_lammps(case, tmp_path, sim_time_s=0.1, sample_s=0.2)

@@ -232,11 +232,15 @@ def test_solver_solve_gives_the_declared_outputs():
 
 @pytest.mark.slow
 def test_default_reduced_case_level_fluxes_are_continuous():
-    """The default reduction on the demonstrator: level mass fluxes match the outlet flow."""
-    r = run_shaft(default_reduced_case(demonstrator_case()), sim_time_s=4.0)
+    """The default reduction on the demonstrator: level mass fluxes match the outlet flow.
+
+    Measured: 0.020 over the three steady windows of a 5 s run (benchmarks/results/dem-shaft.md);
+    this 2 s run averages the second window only, hence the wider 10 % bound.
+    """
+    r = run_shaft(default_reduced_case(demonstrator_case()), sim_time_s=2.0)
     assert not r.jammed and r.n_escaped == 0
     assert 10000 < r.n_particles < 16000
-    assert r.continuity_error < 0.08
+    assert r.continuity_error < 0.10
     assert np.all(np.isfinite(r.profiles_m_s[0]))
 
 

@@ -47,34 +47,36 @@ WORK = HERE / "_work"
 WOOD15 = {"density_kg_m3": 750.0, "contact_from": "wood_12"}
 
 
-def pressure_drops(threads: int) -> list[dict]:
+def pressure_drops(threads: int, materials: list[str] | None, drags: list[str]) -> list[dict]:
     data = load_measured(REPO_ROOT / "datasets" / "measured")
-    mats = sorted({p.material for p in data.pressure_drop})
+    mats = materials or sorted({p.material for p in data.pressure_drop})
     out = []
-    for mat in mats:
+    for mat, drag in [(m, g) for g in drags for m in mats]:
         extra = {}
         if mat == "wood_15":
             extra = {"density_kg_m3": WOOD15["density_kg_m3"],
                      "contact_from": builtin_material(WOOD15["contact_from"])}  # fmt: skip
-        for n_radial in (1, 6) if mat == "wood_12" else (1,):
+        for n_radial in (1, 6) if mat == "wood_12" and drag == "ergun" else (1,):
             t0 = time.perf_counter()
             res = tube_pressure_drop(tube_case(mat), n_radial=n_radial, threads=threads,
-                                     measured=data, **extra)  # fmt: skip
+                                     measured=data, settings=CouplingSettings(drag=drag),
+                                     **extra)  # fmt: skip
             row = res.as_dict()
-            row.update(wall_s=time.perf_counter() - t0, n_radial=n_radial)
+            row.update(wall_s=time.perf_counter() - t0, n_radial=n_radial, drag=drag)
             out.append(row)
             for p in res.points:
-                print(f"# {mat} rings {n_radial} {p.case_id}: coupled {p.dp_per_m_Pa_m:.0f} Pa/m, "
+                print(f"# {mat} {drag} rings {n_radial} {p.case_id}: coupled {p.dp_per_m_Pa_m:.0f} Pa/m, "
                       f"Ergun {p.ergun_Pa_m:.0f}, measured {p.measured_Pa_m:.0f}, eps "
                       f"{p.mean_porosity:.3f}", flush=True)  # fmt: skip
     return out
 
 
-def discharges(threads: int, quick: bool) -> list[dict]:
+def discharges(threads: int, orifices_mm: list[float] | None) -> list[dict]:
     data = load_measured(REPO_ROOT / "datasets" / "measured")
     rows = [p for p in data.discharge if p.material == "wood_12"]
-    if quick:
-        rows = [p for p in rows if abs(p.orifice_diameter_m - 0.106) < 1e-6]
+    if orifices_mm:
+        rows = [p for p in rows if any(abs(p.orifice_diameter_m - o * 1e-3) < 1e-6
+                                       for o in orifices_mm)]  # fmt: skip
     out = []
     for p in rows:
         t0 = time.perf_counter()
@@ -133,7 +135,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--quick", action="store_true", help="only the 106 mm discharge pair")
+    ap.add_argument("--orifices-mm", nargs="*", type=float, default=None,
+                    help="discharge rows of these orifices only")  # fmt: skip
     ap.add_argument("--skip", nargs="*", default=(), choices=("dp", "discharge", "cost"))
+    ap.add_argument("--materials", nargs="*", default=None, help="default: all with rows")
+    ap.add_argument("--drags", nargs="*", default=["ergun"], choices=("ergun", "di_felice"))
+    ap.add_argument("--out", default="coupling.json", help="JSON file name under _work/")
     args = ap.parse_args()
     t0 = time.perf_counter()
     out: dict = {
@@ -144,17 +151,17 @@ def main() -> None:
     if "cost" not in args.skip:
         out["cost"] = cost(args.threads)
     if "dp" not in args.skip:
-        out["pressure_drop"] = pressure_drops(args.threads)
+        out["pressure_drop"] = pressure_drops(args.threads, args.materials, args.drags)
     if "discharge" not in args.skip:
-        out["discharge"] = discharges(args.threads, args.quick)
+        out["discharge"] = discharges(args.threads, [106.0] if args.quick else args.orifices_mm)
     out["load_after"] = os.getloadavg()
     out["wall_s"] = time.perf_counter() - t0
     WORK.mkdir(parents=True, exist_ok=True)
-    (WORK / "coupling.json").write_text(json.dumps(out, indent=2, default=float) + "\n")
+    (WORK / args.out).write_text(json.dumps(out, indent=2, default=float) + "\n")
     print(f"# total {out['wall_s']:.0f} s, load {out['load_before']} -> {out['load_after']}")
     for row in out.get("pressure_drop", []):
         for p in row["points"]:
-            print(f"| {row['material']} | {row['n_radial']} | {p['case_id']} | "
+            print(f"| {row['material']} | {row['drag']} | {row['n_radial']} | {p['case_id']} | "
                   f"{p['gas_flow_m3_s'] * 3600:.0f} | {p['mean_porosity']:.3f} | "
                   f"{p['dp_per_m_Pa_m']:.0f} | {p['ergun_Pa_m']:.0f} | {p['measured_Pa_m']:.0f} | "
                   f"{p['ratio_to_ergun']:.3f} | {p['ratio_to_measured']:.3f} |")  # fmt: skip

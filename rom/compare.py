@@ -297,6 +297,10 @@ CALIBRATION_PARAMETERS: dict[str, tuple[str, float, float, bool]] = {
 #: Change of the relative profile misfit across a parameter's whole range below which the
 #: parameter counts as not identifiable from the profiles [-].
 IDENTIFIABLE_SENSITIVITY = 0.01
+#: Ends (in the scaled range [0, 1]) at which each parameter is tried alone.
+OAT_ENDS = (0.05, 0.95)
+#: Step (in the scaled range) of the local sensitivity at the optimum.
+LOCAL_STEP = 0.02
 
 
 @dataclass(frozen=True)
@@ -320,6 +324,10 @@ class Calibration:
         return with_rheology(case, **fields)
 
 
+class _BudgetSpent(Exception):
+    """The calibration used its ``max_solves``."""
+
+
 def _check_names(names: Sequence[str]) -> None:
     bad = [n for n in names if n not in CALIBRATION_PARAMETERS]
     if bad or not names:
@@ -340,21 +348,24 @@ def calibrate_fem(
 ) -> Calibration:
     """Fit the FEM's rheology to the profiles of ``target`` (e.g. a DEM run of ``case``).
 
-    The FEM runs at the target's discharge; the misfit is :func:`profile_rel_l2`. Bounded
-    least squares (scipy ``least_squares``, trust region reflective) in the scaled parameter
-    space (log for the viscosity, regularisation and slip length), started from the case's
-    rheology. A FEM solve that does not converge counts as a large misfit (it is recorded in
-    ``failed_solves``), so the fit steers away from it instead of stopping.
+    The FEM runs at the target's discharge; the misfit is :func:`profile_rel_l2`, in the scaled
+    parameter space (log for the viscosity, regularisation and slip length). Three stages share
+    ``max_solves``: each parameter alone at both ends of its range from the case's rheology
+    (its sensitivity, ``Calibration.sensitivity``), a scrambled Sobol design over the box, and
+    bounded least squares (scipy ``least_squares``, trust region reflective) from the best point
+    seen; the best evaluated point is returned. A FEM solve that does not converge counts as a
+    large misfit (it is recorded in ``failed_solves``), so the fit steers away from it instead
+    of stopping.
     """
     from scipy.optimize import least_squares
 
     from fem_core.errors import ConvergenceError
 
     _check_names(parameters)
-    if max_solves < 2 * len(parameters) + 2:
+    if max_solves < 4 * len(parameters) + 3:
         raise ValueError(
             f"max_solves = {max_solves} is too small for {len(parameters)} parameters "
-            f"(at least {2 * len(parameters) + 2})"
+            f"(at least {4 * len(parameters) + 3})"
         )
     base = with_discharge(case, target.discharge_m3_s)
     rh = case.material.rheology
@@ -399,22 +410,63 @@ def calibrate_fem(
             progress(len(history), err)
         return d
 
+    def budgeted(u: np.ndarray) -> np.ndarray:
+        if len(history) >= max_solves - k:
+            raise _BudgetSpent
+        return residual(u)
+
     u0 = to_u(start_vals)
     r0 = residual(u0)
     if failed[0]:
         raise ValueError("the FEM does not converge at the case's own rheology: cannot calibrate")
-    # the best evaluated point is kept, not the optimiser's last iterate
-    sol = least_squares(residual, u0, bounds=(0.0, 1.0), method="trf", diff_step=0.02,
-                        max_nfev=max(1, (max_solves - 1) // (len(parameters) + 1)),
-                        x_scale=1.0)  # fmt: skip
+    k = len(parameters)
+    # global stage 1: each parameter alone at both ends of its range (its sensitivity over the
+    # whole range, where a local derivative can vanish: m_p deep in the plastic limit)
+    span = {}
+    for i, name in enumerate(parameters):
+        errs = []
+        for end in (OAT_ENDS[0], OAT_ENDS[1]):
+            u = u0.copy()
+            u[i] = end
+            errs.append(float(np.linalg.norm(residual(u))))
+        errs.append(float(np.linalg.norm(r0)))
+        span[name] = max(errs) - min(errs)
+    # global stage 2: a scrambled Sobol design over the box, then local least squares from the
+    # best point seen; the best evaluated point is kept, not the optimiser's last iterate
+    from scipy.stats import qmc
+
+    n_sobol = min(2 ** math.ceil(math.log2(4 * k)), max(0, max_solves - 3 * k - 1 - 2 * (k + 1)))
+    if n_sobol > 0:
+        for u in qmc.Sobol(k, scramble=True, seed=0).random(n_sobol):
+            residual(u)
+    finite = [(v, e) for v, e in history if math.isfinite(e)]
+    best_vals, _ = min(finite, key=lambda ve: ve[1])
+    left = max_solves - len(history) - k  # k solves kept for the local sensitivity at the end
+    if left >= k + 1:
+        try:
+            least_squares(budgeted, to_u(list(best_vals.values())), bounds=(0.0, 1.0),
+                          method="trf", diff_step=0.02)  # fmt: skip
+        except _BudgetSpent:
+            pass
     finite = [(v, e) for v, e in history if math.isfinite(e)]
     best_vals, best_err = min(finite, key=lambda ve: ve[1])
-    # sensitivity of the relative misfit to each parameter over its whole range: a parameter
-    # that moves the profiles by less than IDENTIFIABLE_SENSITIVITY cannot be calibrated from
-    # them (e.g. the friction angle when the yield stress scales a lithostatic pressure: a
-    # uniform viscosity factor leaves a flux-driven Stokes flow unchanged)
-    jac = np.asarray(sol.jac)
-    sens = {n: float(np.linalg.norm(jac[:, i])) for i, n in enumerate(parameters)}
+    # local sensitivity at the best point: misfit change over a tenth of each range, linearised
+    u_best = to_u(list(best_vals.values()))
+    r_best = residual(u_best)
+    sens = {}
+    for i, name in enumerate(parameters):
+        h = LOCAL_STEP if u_best[i] + LOCAL_STEP <= 1.0 else -LOCAL_STEP
+        u = u_best.copy()
+        u[i] += h
+        local = float(np.linalg.norm(residual(u) - r_best)) / abs(h)
+        # a parameter that moves the relative misfit by less than IDENTIFIABLE_SENSITIVITY over
+        # its whole range from the start and over a tenth of it at the optimum cannot be
+        # calibrated from these profiles (e.g. the friction angle when the yield stress scales
+        # a lithostatic pressure: a uniform viscosity factor leaves a flux-driven Stokes flow
+        # unchanged)
+        sens[name] = max(span[name], 0.1 * local)
+    finite = [(v, e) for v, e in history if math.isfinite(e)]
+    best_vals, best_err = min(finite, key=lambda ve: ve[1])
     return Calibration(
         parameters=best_vals, start=from_u(u0), error_before=float(np.linalg.norm(r0)),
         error_after=float(best_err), n_solves=len(history), failed_solves=failed[0],

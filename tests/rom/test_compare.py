@@ -106,7 +106,7 @@ def test_calibration_refuses_bad_requests():
     with pytest.raises(ValueError, match="one of"):
         calibrate_fem(demonstrator_case(), ref, parameters=("cohesion",))
     with pytest.raises(ValueError, match="too small"):
-        calibrate_fem(demonstrator_case(), ref, parameters=("wall_slip",), max_solves=2)
+        calibrate_fem(demonstrator_case(), ref, parameters=("wall_slip",), max_solves=6)
 
 
 # ---------------------------------------------------------------------------------------------

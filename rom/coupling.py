@@ -11,8 +11,9 @@ The pieces, each usable alone:
   cell's *open fraction* (the part inside the container) so that cells cut by a wall use their
   fluid volume.
 * :func:`kernel_weights` and :func:`porosity_field`: each particle's volume is spread over the
-  cells by a Gaussian kernel integrated exactly over each cell (error functions), multiplied by
-  the cells' open fractions and normalised per particle, so the solid volume on the grid equals
+  cells by a Gaussian kernel integrated exactly over each cell (error functions along x and z,
+  the horizontal 2D Gaussian's ring shares on axisymmetric grids), multiplied by the cells' open
+  fractions and normalised per particle, so the solid volume on the grid equals
   the particle volume (to round-off) also next to walls. The kernel width is the smoothing: the
   RUB report names porosity discontinuities of cell-assignment methods as a cause of its 10-20 %
   pressure-drop over-prediction.
@@ -28,6 +29,9 @@ The pieces, each usable alone:
   (drag plus the pressure-gradient force ``-V grad p``), so that for a fixed bed the sum over the
   particles equals the pressure-drop force on the gas (Newton's third law).
 * :class:`GasCoupling`: alternates DEM steps and coupling updates at a fixed interval.
+* The tube rig (:func:`tube_pressure_drop`, :func:`tube_discharge_coupled`) and, for the
+  demonstrator slab, :func:`shaft_grid` / :func:`shaft_inflows` from the one
+  :class:`rom.case.ShaftGeometry` (outline minus cylinders and Christmas tree, side inlets).
 
 Choices (documented, not hidden):
 

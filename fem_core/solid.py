@@ -36,8 +36,8 @@ lithostatic at h = 0.07 m); clipped, the yield stress there vanishes, the materi
 and the outlet must hold it back, and the iteration swings between the two states, driven by
 the node-to-node oscillation of the P1 pressure at the singular corners. Continuation from
 m_p = 10 s keeps each stage near its fixed point, the filter removes the corner oscillation.
-The converged pressure shows the arching of a silo: 2-6 kPa on the axis above the inserts
-where lithostatic gives 4-33 kPa.
+The converged pressure shows the arching of a silo: 2-6 kPa on the axis between 1.0 m and
+1.8 m where lithostatic gives 11-28 kPa.
 
 An exact Newton linearisation is available in :mod:`fem_core.stokes` (``newton_term``,
 ``facet_newton_term``, verified against finite differences) but is not used: on the
@@ -134,6 +134,8 @@ class SolidNumerics:
         Element sizes for :func:`solve_solid`.
     tolerance : float
         Final tolerance on the relative change of velocity and yield pressure per iteration (-).
+        A change, not an error: on the demonstrator the descent profiles at 1e-4 differ from
+        the converged ones (1e-6) by 0.1-0.6 % (relative L2; h = 0.07 and 0.1 m).
     stage_tolerance : float
         Looser tolerance that ends each continuation stage (-).
     max_iterations : int
@@ -162,9 +164,9 @@ class SolidNumerics:
         the fed-back pressure; 0 only clips. On the demonstrator (h = 0.07 m) the feedback
         stalls at a relative change of 0.1-0.2 from m_p = 100 s on without the filter and at
         m_p = 316 s with l = 0.05 m: the P1 pressure at the singular outlet and insert corners
-        swings between iterations. 0.1 m is about 7 pellet
-        diameters, below the 0.2-0.6 m scale of the flow features; on a closed-form Janssen
-        column it biases the pressure by about 1 % (filter slope zero at the boundaries).
+        swings between iterations. 0.1 m is about 7 pellet diameters, below the 0.2-0.6 m
+        scale of the flow features; on a closed-form Janssen column it biases the pressure by
+        about 1 % (filter slope zero at the boundaries).
     friction_velocity_floor : float
         Regularisation of ``|u|`` in the plate friction, as a fraction of the mean surface
         descent (-).

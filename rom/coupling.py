@@ -272,7 +272,9 @@ def _inside_polygon(
     return inside
 
 
-def shaft_grid(geometry, cell_m: float, z_max_m: float | None = None) -> CouplingGrid:  # type: ignore[no-untyped-def]
+def shaft_grid(  # type: ignore[no-untyped-def]
+    geometry, cell_m: float, z_max_m: float | None = None, depth_m: float | None = None
+) -> CouplingGrid:
     """Planar grid of a :class:`rom.case.ShaftGeometry` slab: outline minus the internals.
 
     Parameters
@@ -283,6 +285,9 @@ def shaft_grid(geometry, cell_m: float, z_max_m: float | None = None) -> Couplin
         Target cell size [m] in x and z.
     z_max_m : float, optional
         Top of the grid (the gas outlet) [m]; default the fill height.
+    depth_m : float, optional
+        Depth of the simulated slab [m] (default the geometry's). A slab thinner than the rig
+        takes the gas flow scaled by ``depth_m / geometry.depth_m``.
     """
     if not cell_m > 0.0:
         raise CouplingError(f"cell_m must be > 0 m, got {cell_m}")
@@ -301,8 +306,9 @@ def shaft_grid(geometry, cell_m: float, z_max_m: float | None = None) -> Couplin
             ok &= ~_inside_polygon(x, z, tree)
         return ok
 
+    depth = geometry.depth_m if depth_m is None else float(depth_m)
     return planar_grid(np.linspace(-hw, hw, nx + 1), np.linspace(0.0, top, nz + 1),
-                       geometry.depth_m, inside)  # fmt: skip
+                       depth, inside)  # fmt: skip
 
 
 def shaft_inflows(geometry, flow_m3_s: float) -> tuple[GasInflow, ...]:  # type: ignore[no-untyped-def]
@@ -1078,7 +1084,9 @@ class GasCoupling:
     inflows : sequence of GasInflow
     settings : CouplingSettings
     shape_factor : float
-        Sphericity of the real particles: effective diameter ``shape_factor * 2 r``.
+        Effective diameter over DEM diameter, ``d_eff = shape_factor * 2 r``: the sphericity of
+        the real particles (divided by the coarse-graining factor for coarse-grained spheres,
+        so that the drag per unit bed volume stays that of the real bed).
     """
 
     grid: CouplingGrid

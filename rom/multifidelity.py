@@ -751,9 +751,6 @@ class MultiFidelityModel:
         }  # fmt: skip
         x, inside = self.space.encode(inputs)
         n = len(x)
-        net_means = {}
-        if self.hi_net is not None:
-            net_means = self.hi_net.predict(inputs, warn=False).mean
         mean: dict[str, np.ndarray] = {}
         feeding = {lk.name for lk in self.links if lk.source == "output"}
         order = sorted(heads, key=lambda k: k not in feeding)  # feeding outputs first
@@ -761,7 +758,7 @@ class MultiFidelityModel:
         for name in order:
             h = heads[name]
             if h.candidate == "hi_only":
-                mean[name] = self._delta(h, x, net_means, n)
+                mean[name] = self._delta(h, x, n)
                 continue
             if lo_vals is None:
                 lo_vals, lo_inside = self.low.evaluate(_lo_inputs(self.links, inputs, mean, n))
@@ -772,7 +769,7 @@ class MultiFidelityModel:
                 mean[name] = _place(f.reshape(n, -1)[:, h.mask], h.mask, h.shape)
             else:
                 base = _place(h.rho * _lo_at(f, h.mask), h.mask, h.shape)
-                mean[name] = base + self._delta(h, x, net_means, n)
+                mean[name] = base + self._delta(h, x, n)
         if warn and not inside.all():
             warnings.warn(
                 f"{int((~inside).sum())} of {len(inside)} inputs lie outside the training domain "
@@ -787,14 +784,16 @@ class MultiFidelityModel:
         used = {k: h.candidate + (f" ({h.route})" if h.route else "") for k, h in heads.items()}
         return MFPrediction(mean, lower, upper, inside, used)
 
-    @staticmethod
-    def _delta(
-        h: _OutputModel, x: np.ndarray, net_means: dict[str, np.ndarray], n: int
-    ) -> np.ndarray:
-        """The fitted part of a hi_only or correction head (n, *shape), NaN off its mask."""
+    def _delta(self, h: _OutputModel, x: np.ndarray, n: int) -> np.ndarray:
+        """The fitted part of a hi_only or correction head (n, *shape), NaN off its mask.
+
+        Only the networks of the heads asked for are evaluated (features ``x`` of the same
+        input space as the network heads).
+        """
         if h.route == "net":
+            assert self.hi_net is not None
             tag = h.name if h.candidate == "hi_only" else f"{h.name}@{h.candidate}"
-            v = net_means[tag].reshape(n, -1)[:, h.mask]
+            v = _net_mean(self.hi_net.heads[tag], x).reshape(n, -1)[:, h.mask]
         else:
             assert h.ridge is not None
             v = h.ridge.predict(x)

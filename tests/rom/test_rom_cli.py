@@ -12,7 +12,9 @@ from rom.cli import main
 COMMANDS = [
     [], ["case"], ["case", "show"], ["measured"], ["measured", "check"], ["correlations"],
     ["demo"], ["dataset"], ["dataset", "generate"], ["dataset", "info"], ["train"], ["check"],
-    ["optimise"], ["fem"], ["fem", "solve"], ["dem"], ["dem", "bench"], ["loop"],
+    ["optimise"], ["fem"], ["fem", "solve"], ["dem"], ["dem", "bench"], ["dem", "tube"],
+    ["dem", "shaft"], ["coupling"], ["coupling", "tube"], ["coupling", "discharge"],
+    ["compare"], ["train-mf"], ["loop"],
 ]  # fmt: skip
 
 

@@ -34,7 +34,7 @@ from numba import prange
 
 from ._jit import jit, jit_parallel
 from .contact import ROLL_EPSD, ROLL_MODEL, contact_force, wall_geometry
-from .neighbors import FIXED, MOBILE, build_half_list, min_image, wall_candidates
+from .neighbors import FIXED, REMOVED, build_half_list, min_image, wall_candidates
 
 
 @jit
@@ -297,34 +297,7 @@ def kick_rows(
     moved = 0
     for i in range(i0, i1):
         st = alive[i]
-        if st != MOBILE:
-            if st == FIXED and reduce:
-                # a fixed particle never moves; its contact force is kept (wall stress)
-                fx = 0.0
-                fy = 0.0
-                fz = 0.0
-                tx = 0.0
-                ty = 0.0
-                tz = 0.0
-                for cc in range(nc):
-                    fx += fbuf[cc, i, 0]
-                    fy += fbuf[cc, i, 1]
-                    fz += fbuf[cc, i, 2]
-                    tx += tbuf[cc, i, 0]
-                    ty += tbuf[cc, i, 1]
-                    tz += tbuf[cc, i, 2]
-                    fbuf[cc, i, 0] = 0.0
-                    fbuf[cc, i, 1] = 0.0
-                    fbuf[cc, i, 2] = 0.0
-                    tbuf[cc, i, 0] = 0.0
-                    tbuf[cc, i, 1] = 0.0
-                    tbuf[cc, i, 2] = 0.0
-                force[i, 0] = fx
-                force[i, 1] = fy
-                force[i, 2] = fz
-                torque[i, 0] = tx
-                torque[i, 1] = ty
-                torque[i, 2] = tz
+        if st == REMOVED:
             continue
         if reduce:
             fx = 0.0
@@ -346,6 +319,15 @@ def kick_rows(
                 tbuf[cc, i, 0] = 0.0
                 tbuf[cc, i, 1] = 0.0
                 tbuf[cc, i, 2] = 0.0
+            if st == FIXED:
+                # a fixed particle never moves; its contact force is kept (wall stress)
+                force[i, 0] = fx
+                force[i, 1] = fy
+                force[i, 2] = fz
+                torque[i, 0] = tx
+                torque[i, 1] = ty
+                torque[i, 2] = tz
+                continue
             mi = mass[i]
             ii = inertia[i]
             fx += mi * gravity[0] + fext[i, 0] - damp_rate * mi * v[i, 0]
@@ -363,6 +345,8 @@ def kick_rows(
                 torque[i, 1] = ty
                 torque[i, 2] = tz
         else:
+            if st == FIXED:
+                continue
             fx = force[i, 0]
             fy = force[i, 1]
             fz = force[i, 2]

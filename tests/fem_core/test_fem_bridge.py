@@ -91,12 +91,17 @@ def test_tube_case_gas_solve_matches_rom_ergun(tmp_path) -> None:
 
 @pytest.mark.slow
 def test_descent_profile_mesh_convergence(tmp_path) -> None:
-    """Descent profiles on the four levels at h = 0.07 m and 0.05 m.
+    """Descent profiles on the four levels at h = 0.07 m and 0.05 m, refined 6x near the outlet
+    and the internals, Picard tolerance 1e-5 (the default 1e-4 leaves 0.1-0.6 % of iteration
+    error in the profiles).
 
-    Measured (slip-layer wall law): relative L2 difference 1.7 %, largest pointwise difference
-    3.2 % of the peak (iteration error about 0.1 %; the bulk wall law gives 1.5 % and 3.7 %).
-    Issue 3 asks for 1 %: not met yet (the shear layers of a local rheology are set by the
-    mesh); this test guards the present level.
+    Norm: relative L2 difference of the four profiles on the fixed 25 mm grid together (points
+    inside internals excluded, nothing else). Measured: 1.44 %, largest pointwise difference
+    2.9 % of the peak; issue 3 asks for 1 %: not met. With the default 3x refinement
+    the same pair differs by 1.7 % (and 0.1 vs 0.07 m by 1.7 %). The differences sit in the
+    shear layers next to the cylinders and at the edge of the flowing core above the tree,
+    plus a 1 % shift of the central descent; the edge of the core lies outside the refined
+    zones, so only uniform refinement (not affordable here) would reach 1 %.
     """
     import numpy as np
 
@@ -107,16 +112,16 @@ def test_descent_profile_mesh_convergence(tmp_path) -> None:
     x = np.arange(0.0, inputs.half_width_m, 0.025)
     profiles = []
     for h in (0.07, 0.05):
-        result = solve_solid(
-            inputs.domain, inputs.solid, SolidNumerics(mesh=MeshOptions(h), cache_dir=str(tmp_path))
+        numerics = SolidNumerics(
+            mesh=MeshOptions(h, refine_factor=6.0), tolerance=1e-5, cache_dir=str(tmp_path)
         )
-        ev = VelocityEvaluator(result)
+        ev = VelocityEvaluator(solve_solid(inputs.domain, inputs.solid, numerics))
         profiles.append(
             np.concatenate([descent_profile(ev, n, z, x).v_m_s for n, z in inputs.levels])
         )
     a, b = profiles
     ok = ~np.isnan(a) & ~np.isnan(b)
-    assert np.linalg.norm(a[ok] - b[ok]) / np.linalg.norm(b[ok]) < 0.025
+    assert np.linalg.norm(a[ok] - b[ok]) / np.linalg.norm(b[ok]) < 0.02
 
 
 def test_wood_discharge_sanity_against_measured_descent(tmp_path, measured_dir) -> None:

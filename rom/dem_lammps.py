@@ -778,7 +778,9 @@ def run_deck(
 
         def work() -> None:
             cwd = os.getcwd()
-            lmp = lammps.lammps(cmdargs=["-screen", "none", "-log", LOG_NAME, "-nocite"])
+            # the log path is absolute: LAMMPS opens it before the working folder changes
+            lmp = lammps.lammps(cmdargs=["-screen", "none", "-log", str(Path(d) / LOG_NAME),
+                                         "-nocite"])  # fmt: skip
             try:
                 os.chdir(d)
                 lmp.command(f"log {LOG_NAME}")

@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 
@@ -476,7 +477,8 @@ class DemShaftRun:
     x_m : ndarray
         Folded profile grid (the FEM's, :func:`rom.fem_run.profile_grid`).
     profiles_m_s : ndarray, shape (levels, x)
-        Mean downward velocity over the steady windows; NaN inside internals and outside.
+        Mean downward velocity over the steady windows (over the second half of the windows
+        when no steady state was found); NaN inside internals and outside the container.
     profiles_std_m_s : ndarray
         Standard deviation of the window means (statistical spread of the profiles).
     mass_flow_kg_s : float
@@ -746,17 +748,14 @@ def run_shaft(
     sim_run = (sim.step - step0) * sim.dt
     rates = w_mass[:n_done] / (per_window * steps * sim.dt)
     vel = np.array([p.velocity_m_s() for p in profiles])  # (windows, levels, x)
-    l1 = np.array([np.nanmean(v[0]) if len(level_z) else np.nan for v in vel])
-    k0 = _first_steady(rates, l1, crit)
-    is_steady = k0 is not None
-    use = slice(k0, n_done) if is_steady else slice(n_done // 2, n_done)
-    with np.errstate(invalid="ignore"):
-        import warnings
-
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            prof_mean = np.nanmean(vel[use], axis=0)
-            prof_std = np.nanstd(vel[use], axis=0)
+    with warnings.catch_warnings():  # all-NaN slices (no particle near a point) stay NaN
+        warnings.simplefilter("ignore", RuntimeWarning)
+        l1 = np.array([np.nanmean(v[0]) if len(level_z) else np.nan for v in vel])
+        k0 = _first_steady(rates, l1, crit)
+        is_steady = k0 is not None
+        use = slice(k0, n_done) if is_steady else slice(n_done // 2, n_done)
+        prof_mean = np.nanmean(vel[use], axis=0)
+        prof_std = np.nanstd(vel[use], axis=0)
     gx = np.broadcast_to(grid, prof_mean.shape)
     gz = np.broadcast_to(level_z[:, None], prof_mean.shape)
     blocked = (internals_clearance(geo, gx, gz) < 0.0) | (gx > np.vectorize(geo.half_width_at)(gz))

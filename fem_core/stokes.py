@@ -22,7 +22,6 @@ zones do not loosen the constraint (FEM_NOTES pitfall 4).
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import ClassVar
@@ -51,6 +50,18 @@ NITSCHE_GAMMA = 10.0
 REUSE_MAX_ITERATIONS = 20
 #: A reuse attempt may cost at most this fraction of a fresh factorisation (in LU solves).
 KRYLOV_BUDGET = 0.5
+
+
+def _factorisation_to_solve_ratio(lu: spla.SuperLU) -> float:
+    """Operations of the factorisation over those of one triangular solve pair [-].
+
+    Eliminating column j costs about ``nnz(L[:, j]) x nnz(U[j, :])`` multiply-adds, a solve
+    ``nnz(L) + nnz(U)``: a deterministic stand-in for the time ratio, so that how often a
+    Picard sequence refactorises never depends on the load of the machine.
+    """
+    lc = np.diff(lu.L.tocsc().indptr).astype(float)
+    ur = np.diff(lu.U.tocsr().indptr).astype(float)
+    return float(lc @ ur) / float(lu.L.nnz + lu.U.nnz)
 
 VectorField = Callable[[np.ndarray], np.ndarray]
 
@@ -457,17 +468,15 @@ class StokesSystem:
                 x[self.free] = sol
                 self._last = sol
                 return x
-        t0 = time.perf_counter()
         self._lu = factorise(aff)
-        t1 = time.perf_counter()
         sol = self._lu.solve(b)
-        t2 = time.perf_counter()
         if not _small_residual(aff, sol, b):
             self._lu = factorise(aff, symmetric=False)
             sol = self._lu.solve(b)
         self.factorisations += 1
-        # Krylov budget: iterations that cost a fraction of one factorisation.
-        ratio = (t1 - t0) / max(t2 - t1, 1e-9)
+        # Krylov budget: iterations that cost a fraction of one factorisation, from operation
+        # counts of the factors (not from timings: the result must not depend on the load)
+        ratio = _factorisation_to_solve_ratio(self._lu)
         self._krylov_limit = int(np.clip(KRYLOV_BUDGET * ratio, 2, REUSE_MAX_ITERATIONS))
         self._last = sol
         x[self.free] = sol

@@ -63,6 +63,7 @@ def _factorisation_to_solve_ratio(lu: spla.SuperLU) -> float:
     ur = np.diff(lu.U.tocsr().indptr).astype(float)
     return float(lc @ ur) / float(lu.L.nnz + lu.U.nnz)
 
+
 VectorField = Callable[[np.ndarray], np.ndarray]
 
 

@@ -53,7 +53,9 @@ class ContactParameters:
         Rolling-friction coefficient mu_r [-]: torque magnitude mu_r R* |F_n|; 0 disables it.
     rolling_model : {"constant", "epsd"}
         "constant": directional constant torque (Ai et al. 2011 model A); "epsd":
-        elastic-plastic spring-dashpot (model C), with rolling stiffness 2.25 k_n mu_r^2 R*^2.
+        elastic-plastic spring-dashpot (model C), with rolling stiffness 2.25 k_n mu_r^2 R*^2;
+        rolling at full mobilisation it gives the constant torque, but its dashpot adds an
+        impulse while a contact mobilises (see ``dem_core._kernels.contact``).
     rolling_damping_ratio : float
         EPSD dashpot as a fraction eta_r of the critical rolling damping [-].
     """

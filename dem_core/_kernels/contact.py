@@ -16,9 +16,16 @@ mass-related form of Thornton 2015, doi:10.1007/978-3-319-18711-2):
   Chen, Rotter & Ooi 2011, doi:10.1016/j.powtec.2010.09.030); ``mu_r`` is dimensionless;
 * rolling, ``ROLL_EPSD``: elastic-plastic spring-dashpot (model C of Ai et al. 2011): spring
   torque history ``M += -k_r w_r dt`` with ``k_r = 2.25 k_n mu_r^2 R*^2``, capped at
-  ``mu_r R* |F_n|`` (full mobilisation, then no dashpot), dashpot ``-eta_r 2 sqrt(I_r k_r) w_r``
-  below the cap, ``I_r`` the reduced rolling inertia ``(1/(I_i + m_i r_i^2) + 1/(I_j + m_j
-  r_j^2))^-1``. Unlike the constant torque it holds a sphere at rest without chatter.
+  ``M_m = mu_r R* |F_n|`` (full mobilisation, then no dashpot), dashpot ``-C_r w_r`` with
+  ``C_r = 2 eta_r sqrt(I_r k_r)`` below the cap, ``I_r`` the reduced rolling inertia
+  ``(1/(I_i + m_i r_i^2) + 1/(I_j + m_j r_j^2))^-1``. Unlike the constant torque it holds a
+  sphere at rest without chatter. As in Ai et al. (and LIGGGHTS ``epsd``) only the spring is
+  capped: while it mobilises, the total torque ``M - C_r w_r`` exceeds ``M_m`` (up to
+  ``C_r |w_r| / M_m`` times: about 9 for the test's 12 mm sphere rolling at 0.1 m/s), an extra
+  angular impulse of about ``C_r M_m / k_r`` each time a contact mobilises. Fully mobilised
+  (steady rolling) the torque is exactly ``M_m`` and the dashpot is off (issue #4,
+  tests/dem_core/test_dem_physics.py). LAMMPS ``rolling sds`` caps spring plus dashpot
+  (``-k xi - gamma v``) instead, so it has no such impulse.
 
 A law is a float64 array of ``LAW_SIZE`` entries:
 ``[kn_coef, gn_coef, kappa, mu, mu_r, rolling model, eta_r]``.

@@ -361,6 +361,70 @@ def test_epsd_sphere_on_incline_held_below_tan_theta_mu_r(tan_theta, rolls):
         assert abs(x2 - x1) < 1e-7
 
 
+def _soft_rolling_sphere(model, v0, eta):
+    """A 12 mm wood sphere (750 kg/m^3) launched rolling on a plane with a soft contact
+    (t_c = 4 ms, kappa 0.3, mu_r 0.2): the case of the LAMMPS comparison (issue #4)."""
+    r = 0.006
+    law = dc.ContactParameters(friction=0.6, collision_time_s=4e-3, restitution=0.45,
+                               stiffness_ratio=0.3, rolling_friction=0.2, rolling_model=model,
+                               rolling_damping_ratio=eta)  # fmt: skip
+    sim = dc.Simulation(
+        radius_m=[r], density_kg_m3=750.0, positions_m=[[0.0, 0.0, r - G / law.stiffness_per_mass()]],
+        velocities_m_s=[[v0, 0.0, 0.0]], angular_velocities_rad_s=[[0.0, v0 / r, 0.0]],
+        contact_pp=law, contact_pw=law, walls=[dc.Plane()],
+        numerics=dc.Numerics(steps_per_collision=50),
+    )  # fmt: skip
+    return sim, law, r
+
+
+def _fit_rolling_with_beat(sim, law, t_end, every=5):
+    """Run to ``t_end`` and fit ``v_x = v_c - a t + A sin(w t) + B cos(w t)``: the undamped
+    tangential spring makes the speed beat at ``w = sqrt(kappa k_n / (2/7 m))`` (solid sphere on
+    a wall), which a straight line over a non-integer number of beats misreads by +-20 %."""
+    t = [0.0]
+    v = [sim.array("v")[0, 0]]
+    while sim.time_s < t_end:
+        sim.run(every)
+        t.append(sim.time_s)
+        v.append(sim.array("v")[0, 0])
+    t = np.array(t)
+    om = math.sqrt(3.5 * law.stiffness_ratio * law.stiffness_per_mass())
+    basis = np.stack([np.ones_like(t), -t, np.sin(om * t), np.cos(om * t)], axis=1)
+    keep = t > 0.003  # after the rolling spring has mobilised
+    (v_c, a, s, c), *_ = np.linalg.lstsq(basis[keep], np.array(v)[keep], rcond=None)
+    return v_c, a, math.hypot(s, c)
+
+
+def test_epsd_steady_rolling_deceleration_is_the_constant_torque_one():
+    """Issue #4: fully mobilised EPSD (model C) rolls at a = -mu_r g / 1.4 like the constant
+    torque (no dashpot at the cap); the dashpot only acts while the spring mobilises, an extra
+    angular impulse C_r M_m / k_r (less the ramp-up of the spring, M_m^2 / (2 k_r w0)) that
+    lowers the rolling speed once: a fit with that offset in it reads a few per cent too much
+    deceleration. After the stop the spring holds the sphere still."""
+    v0 = 0.1
+    mu_r = 0.2
+    fits = {}
+    for model in ("constant", "epsd"):
+        sim, law, r = _soft_rolling_sphere(model, v0, eta=0.3)
+        fits[model] = _fit_rolling_with_beat(sim, law, 0.04)
+        assert fits[model][1] == pytest.approx(mu_r * G / 1.4, rel=0.01), model
+        assert fits[model][2] > 1e-3  # the beat [m/s] is there: the plain line fit would misread
+    m = sim.array("mass")[0]
+    i_roll = 1.4 * m * r * r
+    k_r = 2.25 * law.normal_stiffness(m) * mu_r**2 * r**2
+    m_max = mu_r * r * m * G
+    c_r = law.rolling_damping_ratio * 2.0 * math.sqrt(i_roll * k_r)
+    dv = (c_r * m_max / k_r - m_max**2 / (2.0 * k_r * v0 / r)) / (1.4 * m * r)
+    assert fits["constant"][0] == pytest.approx(v0, rel=1e-3)
+    assert fits["constant"][0] - fits["epsd"][0] == pytest.approx(dv, rel=0.03)
+    # and it stops for good: the EPSD spring holds it at rest
+    sim.run(round((0.3 - sim.time_s) / sim.dt))
+    x1 = sim.array("x")[0, 0]
+    sim.run(round(0.05 / sim.dt))
+    assert abs(sim.array("x")[0, 0] - x1) < 1e-8
+    assert np.abs(sim.array("v")[0]).max() < 1e-6
+
+
 def test_collision_across_a_periodic_boundary():
     """Two spheres approaching through the periodic boundary x = 0 = L rebound with e."""
     e = 0.7

@@ -24,12 +24,17 @@ import numpy as np
 
 import dem_core as dc
 from dem_core.insertion import lattice_in_cylinder
-from dem_core.observables import run_discharge
+from dem_core.observables import MassFlow, run_discharge
 from rom.case import Case, CaseError, QuantilePSD, TablePSD, TubeGeometry
 
 #: mean kinetic energy per particle below which a bed counts as settled, in units of the
 #: potential energy of lifting the particle by 1e-4 of its diameter (scale-free criterion)
 SETTLED_KE_FRACTION = 1e-4
+
+#: steady-flow detection on the sampled discharge rate (:func:`fit_start_s`): two consecutive
+#: windows of this length [s] whose mean rates differ by less than the relative tolerance
+STEADY_WINDOW_S = 0.5
+STEADY_REL_TOL = 0.03
 
 
 def contact_law(c) -> dc.ContactParameters:
@@ -146,7 +151,13 @@ def tube_simulation(
 
 @dataclass(frozen=True)
 class TubeDischarge:
-    """Result of a DEM tube discharge."""
+    """Result of a DEM tube discharge.
+
+    Times are from the gate opening [s]: the mass flow is fitted over ``averaged_from_s`` to
+    ``averaged_to_s``; ``steady_from_s`` is where the rate signal became steady (None if it did
+    not, or if the protocol had no steady-state detection); the fit starts at the later of it
+    and the minimum transient.
+    """
 
     mass_flow_kg_s: float
     averaged_from_s: float
@@ -155,11 +166,52 @@ class TubeDischarge:
     bed_height_m: float
     bed_mass_kg: float
     settle_time_s: float
+    steady_from_s: float | None = None
 
     @property
     def averaged_over_s(self) -> float:
         """Simulated time the mass flow was fitted over [s]."""
         return self.averaged_to_s - self.averaged_from_s
+
+
+def fit_start_s(
+    flow: MassFlow,
+    t_min_s: float,
+    window_s: float = STEADY_WINDOW_S,
+    rel_tol: float = STEADY_REL_TOL,
+) -> tuple[float, float | None]:
+    """Start of a mass-flow fit: the first sample at or after the end of the start-up transient.
+
+    The transient ends where :meth:`dem_core.observables.MassFlow.steady_from_s` finds the rate
+    signal steady (two consecutive windows of ``window_s`` [s] whose mean rates differ by less
+    than ``rel_tol``), but not before ``t_min_s`` [s] (absolute time).
+
+    Returns
+    -------
+    tuple
+        ``(t_from, t_steady)``: the fit start [s] (``t_min_s`` itself when the steady start is
+        not later or was not found) and the detected steady start [s] (the sample opening the
+        first steady rate interval) or None.
+
+    Raises
+    ------
+    ValueError
+        If ``window_s`` is shorter than one sample interval or ``rel_tol`` is not positive.
+    """
+    t = np.asarray(flow.time_s)
+    dt_sample = float(np.min(np.diff(t))) if t.size > 1 else math.inf
+    if not window_s >= dt_sample:
+        raise ValueError(
+            f"window_s = {window_s} s must cover at least one sample interval ({dt_sample:.4g} s)"
+        )
+    t_mid = flow.steady_from_s(max(1, round(window_s / dt_sample)), rel_tol)
+    if t_mid is None:
+        return float(t_min_s), None
+    # the first steady rate is that of the interval centred on t_mid: the fit starts at the
+    # sample that opens it
+    mids = 0.5 * (t[1:] + t[:-1])
+    t_steady = float(t[int(np.argmin(np.abs(mids - t_mid)))])
+    return max(float(t_min_s), t_steady), t_steady
 
 
 def tube_discharge(
@@ -173,11 +225,14 @@ def tube_discharge(
     seed: int = 0,
     threads: int = 1,
 ) -> TubeDischarge:
-    """Settle the tube bed, open the gate, fit the mass flow after a start-up transient.
+    """Settle the tube bed, open the gate, fit the mass flow after the start-up transient.
 
-    The default fill (0.6 m of lattice, about 0.36 m of settled bed, 12 mm spheres) keeps the
-    outlet flow independent of the bed height (Beverloo regime: bed above about one container
-    diameter while measuring) and lasts longer than ``transient_s + measure_s``.
+    The fit starts where the sampled rate becomes steady (:func:`fit_start_s`), at least
+    ``transient_s`` after the opening; a later start extends the run so that the fit still
+    covers ``measure_s`` (the start-up lasts 1-1.5 s for the wood rows, benchmarks/results/
+    dem.md). The default fill (0.6 m of lattice, about 0.36 m of settled bed, 12 mm spheres)
+    keeps the outlet flow independent of the bed height (Beverloo regime: bed above about one
+    container diameter while measuring) and lasts longer than ``transient_s + measure_s``.
     """
     setup = tube_simulation(case, fill_height_m=fill_height_m, density_kg_m3=density_kg_m3,
                             contact_from=contact_from, seed=seed, threads=threads)  # fmt: skip
@@ -195,9 +250,17 @@ def tube_discharge(
     n_samples = 40
     steps = max(1, round((transient_s + measure_s) / n_samples / sim.dt))
     flow = run_discharge(sim, n_samples, steps, outlet_z_m=0.0)
-    t_from = t_open + transient_s
+    t_from, t_steady = fit_start_s(flow, t_open + transient_s)
+    extra = int(np.count_nonzero(flow.time_s < t_from)) - int(
+        np.count_nonzero(flow.time_s < t_open + transient_s)
+    )
+    if extra > 0:  # the fit starts later: keep measure_s of data after it
+        more = run_discharge(sim, extra, steps, outlet_z_m=0.0)
+        flow = MassFlow(np.concatenate([flow.time_s, more.time_s[1:]]),
+                        np.concatenate([flow.mass_kg, more.mass_kg[1:]]))  # fmt: skip
     return TubeDischarge(
         mass_flow_kg_s=flow.rate_kg_s(t_from), averaged_from_s=t_from - t_open,
         averaged_to_s=float(flow.time_s[-1]) - t_open, n_particles=len(x), bed_height_m=bed,
         bed_mass_kg=float(np.sum(sim.array("mass"))), settle_time_s=t_open,
+        steady_from_s=None if t_steady is None else t_steady - t_open,
     )  # fmt: skip

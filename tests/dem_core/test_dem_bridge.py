@@ -8,9 +8,16 @@ import numpy as np
 import pytest
 
 import dem_core as dc
+from dem_core.observables import MassFlow
 from rom.case import CaseError, QuantilePSD
 from rom.defaults import tube_case
-from rom.dem_bridge import contact_law, sample_diameters, tube_discharge, tube_simulation
+from rom.dem_bridge import (
+    contact_law,
+    fit_start_s,
+    sample_diameters,
+    tube_discharge,
+    tube_simulation,
+)
 from rom.measured import builtin_material
 
 
@@ -62,9 +69,37 @@ def test_tube_simulation_geometry():
                         contact_from=builtin_material("wood_12"))  # fmt: skip
 
 
+def _discharge_with_startup(t_ramp, q_ss, noise, q0=0.8, seed=0):
+    """A sampled discharge (0.05 s samples over 2 s) whose rate rises linearly from q0 q_ss
+    to q_ss during ``t_ramp`` [s] and stays there, with relative noise on each interval."""
+    t = np.arange(41) * 0.05
+    mid = 0.5 * (t[1:] + t[:-1])
+    q = q_ss * np.where(mid < t_ramp, q0 + (1.0 - q0) * mid / t_ramp, 1.0)
+    q *= 1.0 + noise * np.random.default_rng(seed).standard_normal(q.size)
+    return MassFlow(t, np.concatenate([[0.0], np.cumsum(q * 0.05)]))
+
+
+def test_fit_starts_after_the_startup_transient_not_before_the_minimum():
+    flow = _discharge_with_startup(1.2, 2.0, 0.01)
+    t_from, t_steady = fit_start_s(flow, 0.5)
+    assert 1.1 <= t_steady <= 1.5  # the end of the ramp, within a window's resolution
+    assert t_from == t_steady and t_from in flow.time_s
+    assert flow.rate_kg_s(t_from) == pytest.approx(2.0, rel=0.01)
+    assert flow.rate_kg_s(0.5) < 0.98 * 2.0  # the fixed start reads the transient in
+    # steady from the start: the minimum transient is kept, as before
+    t_from, t_steady = fit_start_s(_discharge_with_startup(0.05, 2.0, 0.01), 0.5)
+    assert t_from == 0.5 and t_steady <= 0.5
+    # never steady (a ramp over the whole run): fall back to the minimum, report None
+    assert fit_start_s(_discharge_with_startup(5.0, 2.0, 0.0, q0=0.2), 0.5) == (0.5, None)
+    with pytest.raises(ValueError, match="at least one sample interval"):
+        fit_start_s(flow, 0.5, window_s=0.01)
+
+
 @pytest.mark.slow
 def test_tube_discharge_wood_12_matches_measurement():
     """tube_discharge.csv D12.3: wood_12, 106 mm orifice, no gas: 1.49 kg/s (issue: 15 %)."""
     res = tube_discharge(tube_case("wood_12", 0.106))
     assert res.mass_flow_kg_s == pytest.approx(1.49, rel=0.15)
     assert res.averaged_over_s > 1.0
+    assert res.averaged_from_s >= 0.5
+    assert res.steady_from_s is None or res.averaged_from_s >= res.steady_from_s

@@ -56,6 +56,7 @@ import dem_core as dc
 from dem_core.observables import DescentProfile, write_snapshot
 from rom.case import Case, CaseError, ShaftGeometry
 from rom.correlations import BEVERLOO_K
+from rom.coupling import CouplingSettings
 from rom.dem_bridge import SETTLED_KE_FRACTION, contact_law, sample_diameters
 from rom.fem_run import profile_grid
 from rom.provenance import provenance
@@ -524,6 +525,13 @@ class DemShaftRun:
         Live particles whose centre ended inside an internal or outside the container (0 for
         walls that hold).
     provenance : dict
+    gas_flow_m3_s : float
+        Gas flow of the coupled run at the case depth (0: no gas).
+    level_pressure_Pa : ndarray, shape (levels,)
+        Gas pressure against the bed surface at each evaluation level (row mean over the
+        width, averaged over all coupling updates) [Pa]; zeros without gas.
+    gas_updates : int
+        Coupling updates of the gas force.
     """
 
     levels: tuple[tuple[str, float], ...]
@@ -560,6 +568,9 @@ class DemShaftRun:
     bed_mass_kg: float
     n_escaped: int
     provenance: dict = field(default_factory=dict)
+    gas_flow_m3_s: float = 0.0
+    level_pressure_Pa: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    gas_updates: int = 0
 
     def summary(self) -> dict:
         """JSON-ready scalars and profiles (NaN as None)."""
@@ -579,6 +590,28 @@ class DemShaftRun:
                 continue
             out[k] = clean(v.tolist() if isinstance(v, np.ndarray) else v)
         return out
+
+
+#: Coupling update interval [s] (well below the particles' drag relaxation time) and the gas
+#: grid's cell size in scaled diameters.
+GAS_UPDATE_S, GAS_CELL_D = 0.01, 2.0
+
+
+def _gas_coupling(case: Case, setup: ShaftSetup, settings, dt_s: float):  # type: ignore[no-untyped-def]
+    """The :class:`rom.coupling.GasCoupling` of a run, or None without gas flow."""
+    from rom.coupling import GasCoupling, GasState, shaft_grid, shaft_inflows
+
+    op, geo = case.operating, case.geometry
+    if op.gas_flow_m3_s <= 0.0:
+        return None
+    if settings is None:
+        settings = CouplingSettings(interval_steps=max(1, round(GAS_UPDATE_S / dt_s)))
+    grid = shaft_grid(geo, GAS_CELL_D * setup.diameter_m, depth_m=setup.slab_depth_m)
+    flow = op.gas_flow_m3_s * setup.slab_depth_m / geo.depth_m  # type: ignore[union-attr]
+    return GasCoupling(
+        grid, GasState(op.gas_density_kg_m3, op.gas_viscosity_Pa_s), shaft_inflows(geo, flow),
+        settings, shape_factor=case.material.sphericity / setup.reduction.coarse,
+    )  # fmt: skip
 
 
 def beverloo_size_factor(opening_m: float, d_m: float, coarse: float) -> float:
@@ -617,6 +650,7 @@ def run_shaft(
     snapshot_path=None,  # type: ignore[no-untyped-def]
     snapshot_every_s: float = 0.5,
     progress: Callable[[float, float], None] | None = None,
+    gas: CouplingSettings | None = None,
 ) -> DemShaftRun:
     """Fill, settle, open the gate and discharge the shaft; profiles, flows, residence times.
 
@@ -640,6 +674,14 @@ def run_shaft(
         Interval of the snapshots [s].
     progress : callable, optional
         ``progress(done_s, total_s)`` after every sample of the discharge (simulated seconds).
+    gas : rom.coupling.CouplingSettings, optional
+        Settings of the gas-solid coupling, used when the operating point has a gas flow
+        (default: Ergun drag, 2 d kernel, an update every :data:`GAS_UPDATE_S`). The gas enters
+        through the case's side inlets with the flow scaled to the slab depth, leaves at the
+        bed surface and acts on the particles from the gate opening on (:mod:`rom.coupling`:
+        kernel porosity on a grid of :data:`GAS_CELL_D` scaled diameters, Darcy-Forchheimer
+        gas pressure, drag on each particle from its slip velocity). The result then carries
+        the gas pressure at the evaluation levels (row means against the bed surface).
     """
     crit = steady or SteadyCriterion()
     if not sim_time_s > 0.0:
@@ -661,6 +703,7 @@ def run_shaft(
     settled = sim.run_until_settled(ke_limit, max(1, round(0.05 / sim.dt)), round(5.0 / sim.dt))
     t_open = sim.time_s
     sim.set_wall_window(setup.gate_index, 0.0, t_open)
+    coupling = _gas_coupling(case, setup, gas, sim.dt)
     x = sim.array("x")
     hw = 0.5 * geo.width_m
     upper = x[:, 2] > geo.hopper_height_m
@@ -706,10 +749,24 @@ def run_shaft(
     step0 = sim.step
     stopped_early = ""
     done = 0
+    p_sum, n_gas = np.zeros(len(level_z)), 0
+
+    def on_gas(st) -> None:  # type: ignore[no-untyped-def]
+        nonlocal p_sum, n_gas
+        if coupling is None:
+            return
+        rows = st.solution.mean_pressure_Pa(coupling.grid)
+        zc = 0.5 * (coupling.grid.z_edges_m[1:] + coupling.grid.z_edges_m[:-1])
+        p_sum = p_sum + np.interp(level_z, zc, rows)
+        n_gas += 1
+
     for w in range(n_windows):
         prof = DescentProfile(level_z, grid, width, 0.0)
         for _ in range(per_window):
-            sim.run(steps)
+            if coupling is None:
+                sim.run(steps)
+            else:
+                coupling.run(sim, steps, on_update=on_gas)
             done += 1
             t_rel = sim.time_s - t_open
             alive = sim.array("alive").astype(bool)
@@ -802,4 +859,7 @@ def run_shaft(
         n_particles=setup.n_inserted, bed_height_m=bed, inserted_mass_kg=setup.inserted_mass_kg,
         discharged_mass_kg=float(np.sum(w_mass[:n_done])),
         bed_mass_kg=float(np.sum(mass[alive][inside])), n_escaped=escaped, provenance=prov,
+        gas_flow_m3_s=case.operating.gas_flow_m3_s if coupling is not None else 0.0,
+        level_pressure_Pa=p_sum / n_gas if n_gas else np.zeros(len(level_z)),
+        gas_updates=n_gas,
     )  # fmt: skip

@@ -269,3 +269,28 @@ def test_cli_shaft_writes_profiles_and_provenance(tmp_path):
     assert d["n_particles"] > 400 and d["mass_flow_kg_s"] > 0.0
     bad = CliRunner().invoke(dem, ["shaft", "--coarse", "5", "--no-progress"])
     assert bad.exit_code == 2 and "scaled diameters" in bad.output
+
+
+def test_gas_through_the_side_inlets_of_the_shaft():
+    """Coupled cold air: pressure falls from the inlets to the surface at about Ergun's rate,
+    and is flat below the inlets, where the gas stands."""
+    from rom.case import GasInlet
+    from rom.correlations import ergun_pressure_gradient
+
+    base = tiny_case(0.30)
+    geo = replace(base.geometry, gas_inlets=(GasInlet("left", 0.20, 0.25),
+                                             GasInlet("right", 0.20, 0.25)))  # fmt: skip
+    case = base.with_(geometry=geo, operating=replace(base.operating, gas_flow_m3_s=0.05))
+    run = run_shaft(case, TINY, sim_time_s=0.3)
+    assert run.gas_updates > 0 and run.gas_flow_m3_s == 0.05
+    p = run.level_pressure_Pa  # levels from the top: 0.53, 0.45 (above the inlets), 0.19, 0.14
+    assert 0.0 < p[0] < p[1] < p[2]
+    assert abs(p[3] - p[2]) < 0.05 * p[2]
+    mat, op = case.material, case.operating
+    u0 = op.gas_flow_m3_s / (geo.width_m * geo.depth_m)
+    ergun = float(ergun_pressure_gradient(u0, mat.effective_diameter_m, mat.bulk_porosity,
+                                          op.gas_density_kg_m3, op.gas_viscosity_Pa_s))  # fmt: skip
+    grad = (p[1] - p[0]) / (run.levels[0][1] - run.levels[1][1])
+    assert 0.3 * ergun < grad < 3.0 * ergun, (grad, ergun)
+    dry = run_shaft(base, TINY, sim_time_s=0.1)
+    assert dry.gas_updates == 0 and not np.any(dry.level_pressure_Pa)

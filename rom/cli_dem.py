@@ -189,6 +189,9 @@ def tube(material: str, orifice_m: float, fill_m: float, density: float | None,
     show_default=True,
     help="Simulated discharge time after the gate opens [s].",
 )
+@click.option("--gas-flow-m3-h", "gas_flow_m3_h", type=click.FloatRange(min=0.0), default=None,
+              help="Cold air through the side inlets [m3/h at the case depth], coupled to the "
+                   "DEM (default: the case's gas flow).")  # fmt: skip
 @click.option("--threads", type=click.IntRange(min=1), default=1, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--snapshots", is_flag=True, help="Also write particle snapshots (HDF5) to --out.")
@@ -203,8 +206,9 @@ def tube(material: str, orifice_m: float, fill_m: float, density: float | None,
 @click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path),
               default=None, help="Summary and provenance as JSON.")  # fmt: skip
 def shaft(case_path: str | None, opening_mm: float | None, depth_d: float, front_back: str,
-          coarse: float, refill: str, sim_time: float, threads: int, seed: int, snapshots: bool,
-          no_progress: bool, out_dir: Path | None, json_path: Path | None) -> None:  # fmt: skip
+          coarse: float, refill: str, sim_time: float, gas_flow_m3_h: float | None, threads: int,
+          seed: int, snapshots: bool, no_progress: bool, out_dir: Path | None,
+          json_path: Path | None) -> None:  # fmt: skip
     """DEM run of the shaft demonstrator on a documented reduction: profiles, discharge, RTD.
 
     Fills the shaft of the case to its fill height, settles, opens the slide gate and
@@ -223,6 +227,9 @@ def shaft(case_path: str | None, opening_mm: float | None, depth_d: float, front
         case = Case.load(case_path) if case_path else default_reduced_case(demonstrator_case())
         if opening_mm is not None:
             op = dataclasses.replace(case.operating, slide_opening_m=1e-3 * opening_mm)
+            case = case.with_(operating=op)
+        if gas_flow_m3_h is not None:
+            op = dataclasses.replace(case.operating, gas_flow_m3_s=gas_flow_m3_h / 3600.0)
             case = case.with_(operating=op)
         red = ShaftReduction(depth_d=depth_d, front_back=front_back, coarse=coarse, refill=refill)
         if out_dir is not None:
@@ -278,3 +285,7 @@ def shaft(case_path: str | None, opening_mm: float | None, depth_d: float, front
         f"case depth), {state_s}{', JAMMED' if run.jammed else ''}, continuity "
         f"{run.continuity_error:.3f}, {run.wall_s_per_simulated_s:.1f} s wall per simulated s"
     )
+    if run.gas_updates:
+        taps = ", ".join(f"{n} {p:.0f} Pa" for (n, _), p in zip(run.levels, run.level_pressure_Pa,
+                                                                 strict=True))  # fmt: skip
+        click.echo(f"gas {run.gas_flow_m3_s * 3600:.0f} m3/h, pressure against the surface: {taps}")

@@ -417,6 +417,27 @@ TRUE_PLATE_LOSS, FILL_HEIGHT_M = 0.35, 2.3
 TRUE_JANSSEN_LENGTH_M = 0.48 / (4.0 * 0.25 * 0.5)
 
 
+#: Columns of descent_profile.csv as the generators write them.
+PROFILE_HEADER = [
+    "case_id", "material", "slide_opening_m", "gas_flow_m3_h", "level", "level_height_m",
+    "x_m", "v_m_s", "v_std_m_s",
+]  # fmt: skip
+
+
+def _profile_rows(
+    case: str, material: str, opening: float, level: float, x: np.ndarray, v_true: np.ndarray,
+    sigma: float, rng: np.random.Generator,
+) -> list[list[str]]:  # fmt: skip
+    """Rows of one profile: ``v_true`` at ``x`` plus normal noise of standard deviation
+    ``sigma`` [m/s] (written as ``v_std_m_s``), no gas."""
+    v = np.asarray(v_true) + sigma * rng.standard_normal(len(x))
+    return [
+        [case, material, f"{opening:.4f}", "0", f"level_{level:g}", f"{level:.4f}",
+         f"{xi:.4f}", f"{vi:.6g}", f"{sigma:.4g}"]
+        for xi, vi in zip(x, v, strict=True)
+    ]  # fmt: skip
+
+
 def kinematic_fd(
     x: np.ndarray, z: float | np.ndarray, half_width: float, outlet_half_width: float, b: float,
     n_nodes: int = 301, dz: float = 1e-3,
@@ -543,19 +564,9 @@ def write_profile_folder(
                     depth = max(FILL_HEIGHT_M - level, 0.0)
                     stress = 1.0 - math.exp(-depth / TRUE_JANSSEN_LENGTH_M)
                     shape = shape * (1.0 - TRUE_PLATE_LOSS * stress)
-                for xi, s in zip(x, shape, strict=True):
-                    v = mean_v * s + noise * mean_v * rng.standard_normal()
-                    rows.append(
-                        [
-                            case, m.name, f"{opening:.4f}", "0", f"level_{level:g}",
-                            f"{level:.4f}", f"{xi:.4f}", f"{v:.6g}", f"{noise * mean_v:.4g}",
-                        ]
-                    )  # fmt: skip
-    header = [
-        "case_id", "material", "slide_opening_m", "gas_flow_m3_h", "level", "level_height_m",
-        "x_m", "v_m_s", "v_std_m_s",
-    ]  # fmt: skip
-    _write(folder / "descent_profile.csv", header, rows)
+                rows += _profile_rows(case, m.name, opening, level, x, mean_v * shape,
+                                      noise * mean_v, rng)  # fmt: skip
+    _write(folder / "descent_profile.csv", PROFILE_HEADER, rows)
     return Truth("descent_profile", tuple(effects), mats, len(rows), noise)
 
 
@@ -638,19 +649,9 @@ def write_fem_profile_folder(
         mean_v = base.operating.discharge_rate_m3_s / (geo.width_m * geo.depth_m)
         for level in levels_m:
             v_fem = descent_profile(field, f"level_{level:g}", float(level), x).v_m_s
-            for xi, v in zip(x, v_fem, strict=True):
-                v_meas = v + noise * mean_v * rng.standard_normal()
-                rows.append(
-                    [
-                        f"F{k:02d}", mat.name, f"{opening:.4f}", "0", f"level_{level:g}",
-                        f"{level:.4f}", f"{xi:.4f}", f"{v_meas:.6g}", f"{noise * mean_v:.4g}",
-                    ]
-                )  # fmt: skip
-    header = [
-        "case_id", "material", "slide_opening_m", "gas_flow_m3_h", "level", "level_height_m",
-        "x_m", "v_m_s", "v_std_m_s",
-    ]  # fmt: skip
-    _write(folder / "descent_profile.csv", header, rows)
+            rows += _profile_rows(f"F{k:02d}", mat.name, opening, level, x, v_fem,
+                                  noise * mean_v, rng)  # fmt: skip
+    _write(folder / "descent_profile.csv", PROFILE_HEADER, rows)
     provenance = {
         "generator": "rom.loop.synthetic.write_fem_profile_folder",
         "solver": "fem_core.solve_solid (Bingham-Papanastasiou, Taylor-Hood, Navier slip)",

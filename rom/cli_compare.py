@@ -14,6 +14,7 @@ from pathlib import Path
 
 import click
 
+from rom.cli_dem import dem_reduction_options, sim_seconds_bar
 from rom.compare import (
     CALIBRATION_PARAMETERS,
     calibrate_fem,
@@ -25,29 +26,6 @@ from rom.compare import (
     with_discharge,
     write_comparison,
 )
-
-
-def _dem_bar(label: str, enabled: bool):  # type: ignore[no-untyped-def]
-    """A tqdm bar over simulated seconds, as a ``progress(done_s, total_s)`` callback."""
-    if not enabled:
-        return None, None
-    from tqdm import tqdm
-
-    bar = tqdm(
-        total=1.0,
-        desc=label,
-        unit="sim s",
-        dynamic_ncols=True,
-        bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} sim s [{elapsed}<{remaining}]",
-    )
-    state = {"last": 0.0}
-
-    def progress(done_s: float, total_s: float) -> None:
-        bar.total = total_s
-        bar.update(done_s - state["last"])
-        state["last"] = done_s
-
-    return progress, bar
 
 
 @click.command("compare")
@@ -63,34 +41,7 @@ def _dem_bar(label: str, enabled: bool):  # type: ignore[no-untyped-def]
     type=click.FloatRange(min=0.0, min_open=True),
     help="Slide opening [mm] (default: the case's, or the hopper gap for the default case).",
 )
-@click.option(
-    "--coarse",
-    type=float,
-    default=2.0,
-    show_default=True,
-    help="DEM coarse-graining factor on the particle diameters.",
-)
-@click.option(
-    "--depth-d",
-    type=float,
-    default=4.0,
-    show_default=True,
-    help="DEM slab depth in scaled particle diameters.",
-)
-@click.option(
-    "--front-back",
-    type=click.Choice(["periodic", "plates"]),
-    default="periodic",
-    show_default=True,
-    help="DEM front/back boundaries of the slab.",
-)
-@click.option(
-    "--sim-time",
-    type=click.FloatRange(min=0.0, min_open=True),
-    default=6.0,
-    show_default=True,
-    help="Simulated DEM discharge time after the gate opens [s].",
-)
+@dem_reduction_options
 @click.option(
     "--mesh-size",
     type=click.FloatRange(min=0.005, max=0.5),
@@ -179,7 +130,7 @@ def compare_cmd(
     band = default_wall_band_m(case)
 
     def run_dem(c: Case, label: str):  # type: ignore[no-untyped-def]
-        prog, bar = _dem_bar(label, not no_progress)
+        prog, bar = sim_seconds_bar(label, not no_progress)
         try:
             return dem_profiles(
                 c, reduction, sim_time_s=sim_time, seed=seed, threads=threads, progress=prog

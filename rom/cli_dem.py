@@ -17,6 +17,68 @@ def _write_json(path: Path, payload: dict) -> None:
     path.write_text(json.dumps(payload, indent=2, allow_nan=False) + "\n", encoding="utf-8")
 
 
+def dem_reduction_options(f):  # type: ignore[no-untyped-def]
+    """The DEM shaft reduction and run-length options shared by ``dem shaft`` and ``compare``:
+    ``--depth-d``, ``--front-back``, ``--coarse``, ``--sim-time``."""
+    for opt in reversed(_REDUCTION_OPTIONS):
+        f = opt(f)
+    return f
+
+
+_REDUCTION_OPTIONS = [
+    click.option(
+        "--depth-d",
+        type=click.FloatRange(min=1.0),
+        default=4.0,
+        show_default=True,
+        help="Slab depth in scaled particle diameters.",
+    ),
+    click.option(
+        "--front-back",
+        type=click.Choice(["periodic", "plates"]),
+        default="periodic",
+        show_default=True,
+        help="Periodic front/back or frictional plates.",
+    ),
+    click.option(
+        "--coarse",
+        type=click.FloatRange(min=1.0),
+        default=2.0,
+        show_default=True,
+        help="Coarse-graining factor on the particle diameters.",
+    ),
+    click.option(
+        "--sim-time",
+        type=click.FloatRange(min=0.0, min_open=True),
+        default=6.0,
+        show_default=True,
+        help="Simulated discharge time after the gate opens [s].",
+    ),
+]
+
+
+def sim_seconds_bar(label: str, enabled: bool):  # type: ignore[no-untyped-def]
+    """A tqdm bar over simulated seconds: ``(progress(done_s, total_s), bar)``, or
+    ``(None, None)`` when disabled; the bar says "settling" until the discharge starts."""
+    if not enabled:
+        return None, None
+    from tqdm import tqdm
+
+    fmt = "{l_bar}{bar}| {n:.2f}/{total:.2f} sim s [{elapsed}<{remaining}]"
+    bar = tqdm(total=1.0, desc=label, unit="sim s", dynamic_ncols=True, bar_format=fmt)
+    bar.set_postfix_str("settling")
+    state = {"last": 0.0}
+
+    def progress(done_s: float, total_s: float) -> None:
+        if state["last"] == 0.0:
+            bar.set_postfix_str("discharging")
+        bar.total = total_s
+        bar.update(done_s - state["last"])
+        state["last"] = done_s
+
+    return progress, bar
+
+
 @click.group("dem")
 def dem() -> None:
     """Discrete element runs with dem_core."""
@@ -154,40 +216,13 @@ def tube(material: str, orifice_m: float, fill_m: float, density: float | None,
     default=None,
     help="Slide opening [mm] (default: the case's; 200 mm for the default case).",
 )
-@click.option(
-    "--depth-d",
-    type=click.FloatRange(min=1.0),
-    default=4.0,
-    show_default=True,
-    help="Slab depth in scaled particle diameters.",
-)
-@click.option(
-    "--front-back",
-    type=click.Choice(["periodic", "plates"]),
-    default="periodic",
-    show_default=True,
-    help="Periodic front/back or frictional plates.",
-)
-@click.option(
-    "--coarse",
-    type=click.FloatRange(min=1.0),
-    default=2.0,
-    show_default=True,
-    help="Coarse-graining factor on the particle diameters.",
-)
+@dem_reduction_options
 @click.option(
     "--refill",
     type=click.Choice(["top", "none"]),
     default="top",
     show_default=True,
     help="Re-insert leaving particles at the top, or remove them.",
-)
-@click.option(
-    "--sim-time",
-    type=click.FloatRange(min=0.0, min_open=True),
-    default=6.0,
-    show_default=True,
-    help="Simulated discharge time after the gate opens [s].",
 )
 @click.option("--gas-flow-m3-h", "gas_flow_m3_h", type=click.FloatRange(min=0.0), default=None,
               help="Cold air through the side inlets [m3/h at the case depth], coupled to the "
@@ -237,23 +272,7 @@ def shaft(case_path: str | None, opening_mm: float | None, depth_d: float, front
         snap = out_dir / "snapshots.h5" if (snapshots and out_dir is not None) else None
         if snapshots and out_dir is None:
             raise click.UsageError("--snapshots needs --out")
-        bar = None
-        prog = None
-        if not no_progress:
-            from tqdm import tqdm
-
-            bar = tqdm(total=sim_time, desc="DEM shaft", unit="sim s", dynamic_ncols=True,
-                       bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} sim s "
-                                  "[{elapsed}<{remaining}]")  # fmt: skip
-            state = {"last": 0.0}
-
-            def prog(done_s: float, total_s: float) -> None:
-                if state["last"] == 0.0:
-                    bar.set_postfix_str("discharging")
-                bar.update(done_s - state["last"])
-                state["last"] = done_s
-
-            bar.set_postfix_str("settling")
+        prog, bar = sim_seconds_bar("DEM shaft", not no_progress)
         try:
             run = run_shaft(case, red, sim_time_s=sim_time, threads=threads, seed=seed,
                             snapshot_path=snap, progress=prog)  # fmt: skip

@@ -1017,11 +1017,13 @@ def tube_discharge_lammps(
 
     The bed of :func:`rom.dem_bridge.tube_simulation` (same seed: same particles) collapses for
     0.3 s, settles until the engine's kinetic-energy criterion holds (checked every 0.05 s, at
-    most 3 s), the gate opens and the mass flow is fitted after ``transient_s``.
-    ``rolling_model`` overrides the case's rolling model in both codes' law description (see
+    most 3 s), the gate opens and the mass flow is fitted from the end of the start-up
+    transient (:func:`rom.dem_bridge.fit_start_s`, at least ``transient_s`` after opening; the
+    deck runs ``transient_s + measure_s`` in one piece, so a late start shortens the fitted
+    span). ``rolling_model`` overrides the case's rolling model in both codes' law description (see
     :func:`with_rolling_model`). Returns a :class:`rom.dem_bridge.TubeDischarge`.
     """
-    from rom.dem_bridge import SETTLED_KE_FRACTION, TubeDischarge, tube_simulation
+    from rom.dem_bridge import SETTLED_KE_FRACTION, TubeDischarge, fit_start_s, tube_simulation
 
     setup = tube_simulation(case, fill_height_m=fill_height_m, density_kg_m3=density_kg_m3,
                             contact_from=contact_from, seed=seed)  # fmt: skip
@@ -1040,12 +1042,20 @@ def tube_discharge_lammps(
     run = run_lammps(sim, directory, n_samples=n_samples, sample_steps=steps, outlet_z_m=0.0,
                      settle=settle, ranks=ranks, progress=progress)  # fmt: skip
     t_open = run.open_time_s
-    t_from = t_open + transient_s
     flow = run.mass_flow
+    # the fit starts where dem_bridge's does (end of the start-up transient, not before
+    # transient_s); the deck ran as one piece, so a late start shortens the fitted span
+    try:
+        t_from, t_steady = fit_start_s(flow, t_open + transient_s)
+    except ValueError:  # a run too short for one detection window
+        t_from, t_steady = t_open + transient_s, None
+    if t_from >= float(flow.time_s[-1]) - steps * sim.dt:
+        t_from = t_open + transient_s
     return TubeDischarge(
         mass_flow_kg_s=flow.rate_kg_s(t_from), averaged_from_s=t_from - t_open,
         averaged_to_s=float(flow.time_s[-1]) - t_open, n_particles=run.n_particles,
         bed_height_m=run.bed_height_m, bed_mass_kg=run.deck.total_mass_kg, settle_time_s=t_open,
+        steady_from_s=None if t_steady is None else t_steady - t_open,
     )  # fmt: skip
 
 

@@ -166,6 +166,16 @@ class KinematicSolver:
                            {"b_over_d": str(b)})  # fmt: skip
 
 
+def shaft_profile_grid(solver: str, case: Case) -> np.ndarray:
+    """The folded profile grid of a shaft case (:func:`rom.fem_run.profile_grid`), shared by the
+    FEM and the DEM solvers so that their profiles compare point by point."""
+    from rom.fem_run import profile_grid
+
+    if not isinstance(case.geometry, ShaftGeometry):
+        raise CaseError(f"the {solver} solver needs a shaft case")
+    return profile_grid(0.5 * case.geometry.width_m)
+
+
 class FemSolver:
     """The scikit-fem continuum solver (:mod:`rom.fem_run`) as a dataset solver.
 
@@ -185,13 +195,8 @@ class FemSolver:
         if isinstance(size, float) and not 0.005 <= size <= 0.5:
             raise ValueError(f"fem: numerics.mesh_size_m = {size} m outside [0.005, 0.5] m")
 
-    @staticmethod
-    def _grid(case: Case) -> np.ndarray:
-        from rom.fem_run import profile_grid
-
-        if not isinstance(case.geometry, ShaftGeometry):
-            raise CaseError("the fem solver needs a shaft case")
-        return profile_grid(0.5 * case.geometry.width_m)
+    def _grid(self, case: Case) -> np.ndarray:
+        return shaft_profile_grid(self.name, case)
 
     def outputs(self, case: Case, numerics: dict[str, object]) -> tuple[OutputSpec, ...]:
         n_levels = len(case.geometry.evaluation_levels)  # type: ignore[union-attr]
@@ -324,13 +329,8 @@ class DemShaftSolver:
             if isinstance(v, int) and v < lo:
                 raise ValueError(f"dem_shaft: numerics.{k} = {v} must be >= {lo}")
 
-    @staticmethod
-    def _grid(case: Case) -> np.ndarray:
-        from rom.fem_run import profile_grid
-
-        if not isinstance(case.geometry, ShaftGeometry):
-            raise CaseError("the dem_shaft solver needs a shaft case")
-        return profile_grid(0.5 * case.geometry.width_m)
+    def _grid(self, case: Case) -> np.ndarray:
+        return shaft_profile_grid(self.name, case)
 
     def outputs(self, case: Case, numerics: dict[str, object]) -> tuple[OutputSpec, ...]:
         nx = len(self._grid(case))

@@ -348,6 +348,10 @@ class DemShaftSolver:
             OutputSpec("steady_time_s", (), "s", "simulated time from opening to steady flow"),
             OutputSpec("n_particles", (), "-", "particles simulated"),
             OutputSpec("wall_s_per_simulated_s", (), "s/s", "cost of one simulated second"),
+            OutputSpec("level_pressure_Pa", (n_levels,), "Pa",
+                       "coupled gas pressure at each level against the bed surface (row mean; "
+                       "zero without gas)"),
+            OutputSpec("dp_total_Pa", (), "Pa", "largest level pressure: gas pressure drop"),
         )  # fmt: skip
 
     def grids(self, case: Case, numerics: dict[str, object]) -> dict[str, np.ndarray]:
@@ -375,6 +379,8 @@ class DemShaftSolver:
             "continuity_error": r.continuity_error, "steady_time_s": r.steady_time_s,
             "n_particles": float(r.n_particles),
             "wall_s_per_simulated_s": r.wall_s_per_simulated_s,
+            "level_pressure_Pa": r.level_pressure_Pa,
+            "dp_total_Pa": float(np.max(r.level_pressure_Pa)) if r.level_pressure_Pa.size else 0.0,
         }  # fmt: skip
         prov = {
             "reduction": repr(red), "steady_criterion": repr(crit),

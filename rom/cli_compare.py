@@ -17,6 +17,7 @@ import click
 from rom.cli_dem import dem_reduction_options, sim_seconds_bar
 from rom.compare import (
     CALIBRATION_PARAMETERS,
+    _json_default,
     calibrate_fem,
     compare,
     default_wall_band_m,
@@ -224,11 +225,4 @@ def compare_cmd(
     click.echo(f"wrote {out_dir / 'compare.csv'}, compare.json, compare.png")
     if json_path:
         json_path.parent.mkdir(parents=True, exist_ok=True)
-        json_path.write_text(json.dumps(summary, indent=2, default=_default) + "\n")
-
-
-def _default(o: object) -> object:
-    try:
-        return float(o)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        return str(o)
+        json_path.write_text(json.dumps(summary, indent=2, default=_json_default) + "\n")

@@ -390,6 +390,7 @@ def calibrate_fem(
     ref = np.asarray(target.profiles_m_s)
     scale = float(np.linalg.norm(ref[np.isfinite(ref)]))
     history: list[tuple[dict[str, float], float]] = []
+    vectors: list[np.ndarray] = []  # the residual of each entry of history
     failed = [0]
     t0 = time.perf_counter()
 
@@ -401,11 +402,13 @@ def calibrate_fem(
         except ConvergenceError:
             failed[0] += 1
             history.append((vals, math.inf))
-            return np.full(ref.size, 1.0 / math.sqrt(ref.size))
+            vectors.append(np.full(ref.size, 1.0 / math.sqrt(ref.size)))
+            return vectors[-1]
         d = np.asarray(run.profiles_m_s) - ref
         d = np.where(np.isfinite(d), d, 0.0).ravel() / scale
         err = float(np.linalg.norm(d))
         history.append((vals, err))
+        vectors.append(d)
         if progress is not None:
             progress(len(history), err)
         return d
@@ -448,11 +451,10 @@ def calibrate_fem(
                           method="trf", diff_step=0.02)  # fmt: skip
         except _BudgetSpent:
             pass
-    finite = [(v, e) for v, e in history if math.isfinite(e)]
-    best_vals, best_err = min(finite, key=lambda ve: ve[1])
+    i_best = int(np.argmin([e for _, e in history]))
     # local sensitivity at the best point: misfit change over a tenth of each range, linearised
-    u_best = to_u(list(best_vals.values()))
-    r_best = residual(u_best)
+    u_best = to_u(list(history[i_best][0].values()))
+    r_best = vectors[i_best]
     sens = {}
     for i, name in enumerate(parameters):
         h = LOCAL_STEP if u_best[i] + LOCAL_STEP <= 1.0 else -LOCAL_STEP

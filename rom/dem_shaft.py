@@ -750,14 +750,12 @@ def run_shaft(
     stopped_early = ""
     done = 0
     p_sum, n_gas = np.zeros(len(level_z)), 0
+    if coupling is not None:
+        z_rows = 0.5 * (coupling.grid.z_edges_m[1:] + coupling.grid.z_edges_m[:-1])
 
     def on_gas(st) -> None:  # type: ignore[no-untyped-def]
         nonlocal p_sum, n_gas
-        if coupling is None:
-            return
-        rows = st.solution.mean_pressure_Pa(coupling.grid)
-        zc = 0.5 * (coupling.grid.z_edges_m[1:] + coupling.grid.z_edges_m[:-1])
-        p_sum = p_sum + np.interp(level_z, zc, rows)
+        p_sum = p_sum + np.interp(level_z, z_rows, st.solution.mean_pressure_Pa(coupling.grid))
         n_gas += 1
 
     for w in range(n_windows):

@@ -176,6 +176,20 @@ def shaft_profile_grid(solver: str, case: Case) -> np.ndarray:
     return profile_grid(0.5 * case.geometry.width_m)
 
 
+def shaft_grids(solver: str, case: Case) -> dict[str, np.ndarray]:
+    """``x_m`` (the folded profile grid) and ``level_z_m`` of a shaft case."""
+    levels = case.geometry.evaluation_levels  # type: ignore[union-attr]
+    return {"x_m": shaft_profile_grid(solver, case),
+            "level_z_m": np.array([lv.z_m for lv in levels])}  # fmt: skip
+
+
+def _profiles_spec(n_levels: int, nx: int) -> OutputSpec:
+    """The descent-profile output that the FEM and the DEM solvers share."""
+    return OutputSpec("profiles_m_s", (n_levels, nx), "m/s",
+                      "downward velocity per evaluation level on grid x_m (folded); NaN inside "
+                      "internals")  # fmt: skip
+
+
 class FemSolver:
     """The scikit-fem continuum solver (:mod:`rom.fem_run`) as a dataset solver.
 
@@ -202,9 +216,7 @@ class FemSolver:
         n_levels = len(case.geometry.evaluation_levels)  # type: ignore[union-attr]
         nx = len(self._grid(case))
         return (
-            OutputSpec("profiles_m_s", (n_levels, nx), "m/s",
-                       "downward velocity per evaluation level on grid x_m (folded); NaN inside "
-                       "internals"),
+            _profiles_spec(n_levels, nx),
             OutputSpec("discharge_m3_s", (), "m3/s", "bulk volume discharge (imposed)"),
             OutputSpec("rtd_mean_s", (), "s", "mean residence time, surface to outlet"),
             OutputSpec("rtd_cv", (), "-", "coefficient of variation of the residence time"),
@@ -216,9 +228,7 @@ class FemSolver:
         )  # fmt: skip
 
     def grids(self, case: Case, numerics: dict[str, object]) -> dict[str, np.ndarray]:
-        g = case.geometry
-        return {"x_m": self._grid(case),
-                "level_z_m": np.array([lv.z_m for lv in g.evaluation_levels])}  # type: ignore[union-attr]  # fmt: skip
+        return shaft_grids(self.name, case)
 
     def solve(self, case: Case, numerics: dict[str, object], seed: int) -> SolveOutput:
         from rom.fem_run import run_fem
@@ -336,9 +346,7 @@ class DemShaftSolver:
         nx = len(self._grid(case))
         n_levels = len(case.geometry.evaluation_levels)  # type: ignore[union-attr]
         return (
-            OutputSpec("profiles_m_s", (n_levels, nx), "m/s",
-                       "downward velocity per evaluation level on grid x_m (folded); NaN inside "
-                       "internals"),
+            _profiles_spec(n_levels, nx),
             OutputSpec("discharge_m3_s", (), "m3/s", "bulk volume discharge at the case depth"),
             OutputSpec("discharge_kg_s", (), "kg/s", "mass discharge at the case depth"),
             OutputSpec("rtd_mean_s", (), "s", "mean residence time, surface layer to outlet"),
@@ -355,9 +363,7 @@ class DemShaftSolver:
         )  # fmt: skip
 
     def grids(self, case: Case, numerics: dict[str, object]) -> dict[str, np.ndarray]:
-        g = case.geometry
-        return {"x_m": self._grid(case),
-                "level_z_m": np.array([lv.z_m for lv in g.evaluation_levels])}  # type: ignore[union-attr]  # fmt: skip
+        return shaft_grids(self.name, case)
 
     def solve(self, case: Case, numerics: dict[str, object], seed: int) -> SolveOutput:
         import dem_core as dc

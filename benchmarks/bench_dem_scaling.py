@@ -99,7 +99,7 @@ def child(n: int, steps: int, warmup: int, threads: int) -> dict:
     t0 = time.perf_counter()
     sim.run(steps)
     wall = time.perf_counter() - t0
-    state = sum(a.nbytes for a in sim._s.values()) + sim._fbuf.nbytes + sim._tbuf.nbytes
+    state = sum(a.nbytes for a in sim._s.values()) + sim._buf.nbytes
     nbr = sim._s["nbr"].nbytes + sim._s["hist"].nbytes
     return {
         "n": n, "steps": steps, "threads": threads, "wall_s": wall,

@@ -199,15 +199,14 @@ class Simulation:
     # ---- internal -------------------------------------------------------------------------
     def _alloc_buffers(self) -> None:
         n = self._s["x"].shape[0]
-        self._fbuf = np.zeros((self.threads, n, 3))
-        self._tbuf = np.zeros((self.threads, n, 3))
+        self._buf = k_step.chunk_buffer(self.threads, n)
 
     def _rebuild(self) -> None:
         s = self._s
-        s["row"], s["nbr"], s["hist"], s["wmask"], removed = k_step.rebuild(
+        s["row"], s["nbr"], s["hist"], s["wmask"], removed = k_step.rebuild_serial(
             s["x"], s["v"], s["w"], s["force"], s["torque"], s["radius"], s["alive"], s["xref"],
             self.skin, s["row"], s["nbr"], s["hist"], s["whist"], s["wall_kind"], s["wall_f"],
-            s["box_lo"], s["box_hi"], s["pbox"],
+            s["box_lo"], s["box_hi"], s["pbox"], 1,
         )  # fmt: skip
         s["counters"][2] += removed
 
@@ -218,7 +217,7 @@ class Simulation:
             s["inv_mass"], s["inertia"], s["inv_inertia"], s["alive"], s["xref"], s["row"],
             s["nbr"], s["hist"], s["wmask"], s["whist"], s["wall_kind"], s["wall_f"],
             s["wall_law"], s["wall_active"], s["pp_law"], s["pbox"], s["gravity"],
-            s["fext"], self.damp_rate, self._fbuf, self._tbuf,
+            s["fext"], self.damp_rate, self._buf,
         )  # fmt: skip
 
     # ---- public ---------------------------------------------------------------------------
@@ -363,7 +362,7 @@ class Simulation:
             s["alive"], s["xref"], s["row"], s["nbr"], s["hist"], s["wmask"], s["whist"],
             s["wall_kind"], s["wall_f"], s["wall_law"], s["wall_on"], s["wall_off"],
             s["wall_active"], s["pp_law"], s["pbox"], s["gravity"], s["fext"], self.damp_rate,
-            s["box_lo"], s["box_hi"], self._fbuf, self._tbuf,
+            s["box_lo"], s["box_hi"], self._buf,
         )  # fmt: skip
 
     def contacts(self) -> ContactCount:

@@ -11,8 +11,9 @@ because particles are never reordered, so no history changes sign.
 from __future__ import annotations
 
 import numpy as np
+from numba import prange
 
-from ._jit import jit
+from ._jit import jit, jit_parallel
 from .contact import wall_geometry
 
 _MAX_CELLS_PER_PARTICLE = 8
@@ -140,6 +141,130 @@ def _scan_row(i, tmp, tmpd, x, radius, alive, skin, cell, count, order, nc, peri
     return k
 
 
+def _make_list_builder(parallel):
+    """Build the serial or the chunk-parallel list builder from one source."""
+    loop = prange if parallel else range
+    deco = jit_parallel if parallel else jit
+
+    def build(x, radius, alive, skin, old_row, old_nbr, old_hist, period, origin, n_chunks):
+        n = x.shape[0]
+        rmax = 0.0
+        for i in range(n):
+            if alive[i]:
+                rmax = max(rmax, radius[i])
+        lo, cs, nc = _cell_grid(x, alive, 2.0 * rmax + skin, period, origin)
+        n0 = nc[0]
+        n1 = nc[1]
+        n2 = nc[2]
+        ncell = n0 * n1 * n2
+        cell = np.empty(n, dtype=np.int64)
+        count = np.zeros(ncell + 1, dtype=np.int64)
+        for i in range(n):
+            if alive[i]:
+                c0 = min(max(int((x[i, 0] - lo[0]) / cs[0]), 0), n0 - 1)
+                c1 = min(max(int((x[i, 1] - lo[1]) / cs[1]), 0), n1 - 1)
+                c2 = min(max(int((x[i, 2] - lo[2]) / cs[2]), 0), n2 - 1)
+                c = (c2 * n1 + c1) * n0 + c0
+                cell[i] = c
+                count[c + 1] += 1
+            else:
+                cell[i] = -1
+        max_occ = 0
+        for c in range(ncell):
+            max_occ = max(max_occ, count[c + 1])
+            count[c + 1] += count[c]
+        start = count.copy()
+        order = np.empty(n, dtype=np.int64)
+        for i in range(n):
+            c = cell[i]
+            if c >= 0:
+                order[start[c]] = i
+                start[c] += 1
+        # rows split into chunks of about equal work (by the old list); each chunk scans its
+        # rows into its own segment of ``flat``; a segment that fills up is retried bigger
+        bounds = np.empty(n_chunks + 1, dtype=np.int64)
+        for c in range(n_chunks + 1):
+            bounds[c] = (n * c) // n_chunks
+        if old_row[n] > 0:
+            total = old_row[n] + n
+            c = 1
+            acc = 0
+            for i in range(n):
+                acc += old_row[i + 1] - old_row[i] + 1
+                while c < n_chunks and acc * n_chunks >= c * total:
+                    bounds[c] = i + 1
+                    c += 1
+        rowcnt = np.zeros(n, dtype=np.int64)
+        used = np.zeros(n_chunks, dtype=np.int64)
+        seg = np.empty(n_chunks + 1, dtype=np.int64)
+        grow = 1
+        while True:
+            seg[0] = 0
+            for c in range(n_chunks):
+                est = old_row[bounds[c + 1]] - old_row[bounds[c]]
+                seg[c + 1] = seg[c] + grow * (est + est // 4 + 4 * (bounds[c + 1] - bounds[c]) + 16)
+            flat = np.empty(seg[n_chunks], dtype=np.int32)
+            for c in loop(n_chunks):
+                # one row has at most 27 * max_occ candidates
+                tmp = np.empty(27 * max_occ + 1, dtype=np.int32)
+                tmpd = np.empty(27 * max_occ + 1)
+                mc = seg[c]
+                for i in range(bounds[c], bounds[c + 1]):
+                    k = _scan_row(
+                        i, tmp, tmpd, x, radius, alive, skin, cell, count, order, nc, period
+                    )
+                    if mc + k > seg[c + 1]:
+                        mc = -1
+                        break
+                    for q in range(k):
+                        flat[mc + q] = tmp[q]
+                    mc += k
+                    rowcnt[i] = k
+                used[c] = mc - seg[c] if mc >= 0 else -1
+            ok = True
+            for c in range(n_chunks):
+                if used[c] < 0:
+                    ok = False
+            if ok:
+                break
+            grow *= 2
+        row = np.empty(n + 1, dtype=np.int64)
+        row[0] = 0
+        for i in range(n):
+            row[i + 1] = row[i] + rowcnt[i]
+        m = row[n]
+        nbr = np.empty(m, dtype=np.int32)
+        hw = old_hist.shape[1]
+        hist = np.zeros((m, hw))
+        for c in loop(n_chunks):
+            src = seg[c]
+            dst = row[bounds[c]]
+            for q in range(used[c]):
+                nbr[dst + q] = flat[src + q]
+            # carry histories: same owner (the lower index), same partner
+            for i in range(bounds[c], bounds[c + 1]):
+                o0 = old_row[i]
+                o1 = old_row[i + 1]
+                if o0 == o1:
+                    continue
+                for p in range(row[i], row[i + 1]):
+                    j = nbr[p]
+                    for q in range(o0, o1):
+                        if old_nbr[q] == j:
+                            for a in range(hw):
+                                hist[p, a] = old_hist[q, a]
+                            break
+        return row, nbr, hist
+
+    build.__name__ = "build_list_parallel" if parallel else "build_list_serial"
+    build.__qualname__ = build.__name__
+    return deco(build)
+
+
+build_list_serial = _make_list_builder(False)
+build_list_parallel = _make_list_builder(True)
+
+
 @jit
 def build_half_list(x, radius, alive, skin, old_row, old_nbr, old_hist, period, origin):
     """Build the half neighbour list (CSR layout) and carry the pair histories over.
@@ -159,136 +284,83 @@ def build_half_list(x, radius, alive, skin, old_row, old_nbr, old_hist, period, 
         Previous row offsets: row i is ``old_nbr[old_row[i]:old_row[i + 1]]``.
     old_nbr : ndarray of int32, shape (M_old,)
         Previous partner indices.
-    period, origin : ndarray, shape (3,)
-        Period [m] of each axis (0: not periodic) and the periodic domain's lower bound [m];
-        positions must already be wrapped into ``[origin, origin + period)``.
     old_hist : ndarray, shape (M_old, H)
         Previous contact histories (H = 3: tangential elongation [m]; H = 6: plus the EPSD
         rolling torque [N m]).
+    period, origin : ndarray, shape (3,)
+        Period [m] of each axis (0: not periodic) and the periodic domain's lower bound [m];
+        positions must already be wrapped into ``[origin, origin + period)``.
 
     Returns
     -------
     row : ndarray of int64, shape (N + 1,)
     nbr : ndarray of int32, shape (M,)
     hist : ndarray, shape (M, H)
-        New offsets, partners (each row sorted by distance) and histories.
+        New offsets, partners (each row sorted by distance) and histories. The result does not
+        depend on how the rows are split: :func:`build_list_parallel` with ``n_chunks`` chunks
+        (one thread each) builds the same list.
     """
-    n = x.shape[0]
-    rmax = 0.0
-    for i in range(n):
-        if alive[i]:
-            rmax = max(rmax, radius[i])
-    lo, cs, nc = _cell_grid(x, alive, 2.0 * rmax + skin, period, origin)
-    n0 = nc[0]
-    n1 = nc[1]
-    n2 = nc[2]
-    ncell = n0 * n1 * n2
-    cell = np.empty(n, dtype=np.int64)
-    count = np.zeros(ncell + 1, dtype=np.int64)
-    for i in range(n):
-        if alive[i]:
-            c0 = min(max(int((x[i, 0] - lo[0]) / cs[0]), 0), n0 - 1)
-            c1 = min(max(int((x[i, 1] - lo[1]) / cs[1]), 0), n1 - 1)
-            c2 = min(max(int((x[i, 2] - lo[2]) / cs[2]), 0), n2 - 1)
-            c = (c2 * n1 + c1) * n0 + c0
-            cell[i] = c
-            count[c + 1] += 1
-        else:
-            cell[i] = -1
-    max_occ = 0
-    for c in range(ncell):
-        max_occ = max(max_occ, count[c + 1])
-        count[c + 1] += count[c]
-    start = count.copy()
-    order = np.empty(n, dtype=np.int64)
-    for i in range(n):
-        c = cell[i]
-        if c >= 0:
-            order[start[c]] = i
-            start[c] += 1
-    # one pass; a row has at most 27 * max_occ candidates, the flat list grows when full
-    tmp = np.empty(27 * max_occ + 1, dtype=np.int32)
-    tmpd = np.empty(27 * max_occ + 1)
-    row = np.zeros(n + 1, dtype=np.int64)
-    cap = max(old_nbr.shape[0] + old_nbr.shape[0] // 8, 4 * n) + 16
-    nbr = np.empty(cap, dtype=np.int32)
-    m = 0
-    for i in range(n):
-        k = _scan_row(i, tmp, tmpd, x, radius, alive, skin, cell, count, order, nc, period)
-        if m + k > nbr.shape[0]:
-            bigger = np.empty(2 * (m + k), dtype=np.int32)
-            bigger[:m] = nbr[:m]
-            nbr = bigger
-        for q in range(k):
-            nbr[m + q] = tmp[q]
-        m += k
-        row[i + 1] = m
-    nbr = nbr[:m].copy()
-    hw = old_hist.shape[1]
-    hist = np.zeros((m, hw))
-    # carry histories: same owner (the lower index), same partner
-    for i in range(n):
-        o0 = old_row[i]
-        o1 = old_row[i + 1]
-        if o0 == o1:
-            continue
-        for p in range(row[i], row[i + 1]):
-            j = nbr[p]
-            for q in range(o0, o1):
-                if old_nbr[q] == j:
-                    for a in range(hw):
-                        hist[p, a] = old_hist[q, a]
-                    break
-    return row, nbr, hist
+    return build_list_serial(x, radius, alive, skin, old_row, old_nbr, old_hist, period, origin, 1)
 
 
-@jit
-def wall_candidates(x, radius, alive, margin, wall_kind, wall_f, wall_hist):
-    """Bit mask of the walls each particle may touch before the next rebuild.
+def _make_wall_candidates(parallel):
+    """Build the serial or the parallel wall-candidate pass from one source."""
+    loop = prange if parallel else range
+    deco = jit_parallel if parallel else jit
 
-    A particle moves at most ``margin`` (half the skin) between rebuilds, so walls farther than
-    ``r + margin`` need not be tested until then; their histories are cleared here.
+    def _wall_candidates(x, radius, alive, margin, wall_kind, wall_f, wall_hist):
+        """Bit mask of the walls each particle may touch before the next rebuild.
 
-    Parameters
-    ----------
-    x : ndarray, shape (N, 3)
-        Positions [m].
-    radius : ndarray, shape (N,)
-        Radii [m].
-    alive : ndarray of uint8, shape (N,)
-        State flags (only mobile particles, 1, get candidates).
-    margin : float
-        Search margin [m].
-    wall_kind : ndarray of int64, shape (n_walls,)
-        Wall kinds (at most 63 walls).
-    wall_f : ndarray, shape (n_walls, WALL_FLOATS)
-        Wall parameters.
-    wall_hist : ndarray, shape (N, n_walls, 3)
-        Per-particle wall tangential histories [m], cleared in place for non-candidates.
+        A particle moves at most ``margin`` (half the skin) between rebuilds, so walls farther than
+        ``r + margin`` need not be tested until then; their histories are cleared here.
 
-    Returns
-    -------
-    ndarray of int64, shape (N,)
-        Bit ``w`` set where wall ``w`` is a candidate.
-    """
-    n = x.shape[0]
-    nw = wall_kind.shape[0]
-    mask = np.zeros(n, dtype=np.int64)
-    for i in range(n):
-        if alive[i] != MOBILE:  # removed and fixed particles touch no wall
+        Parameters
+        ----------
+        x : ndarray, shape (N, 3)
+            Positions [m].
+        radius : ndarray, shape (N,)
+            Radii [m].
+        alive : ndarray of uint8, shape (N,)
+            State flags (only mobile particles, 1, get candidates).
+        margin : float
+            Search margin [m].
+        wall_kind : ndarray of int64, shape (n_walls,)
+            Wall kinds (at most 63 walls).
+        wall_f : ndarray, shape (n_walls, WALL_FLOATS)
+            Wall parameters.
+        wall_hist : ndarray, shape (N, n_walls, 3)
+            Per-particle wall tangential histories [m], cleared in place for non-candidates.
+
+        Returns
+        -------
+        ndarray of int64, shape (N,)
+            Bit ``w`` set where wall ``w`` is a candidate.
+        """
+        n = x.shape[0]
+        nw = wall_kind.shape[0]
+        mask = np.zeros(n, dtype=np.int64)
+        for i in loop(n):
+            mobile = alive[i] == MOBILE  # removed and fixed particles touch no wall
+            bits = 0
             for w in range(nw):
-                for a in range(wall_hist.shape[2]):
-                    wall_hist[i, w, a] = 0.0
-            continue
-        m = 0
-        for w in range(nw):
-            d = wall_geometry(
-                wall_kind[w], wall_f, w, x[i, 0], x[i, 1], x[i, 2], radius[i] + margin
-            )
-            if d[0] > 0.0:
-                m |= 1 << w
-            else:
-                for a in range(wall_hist.shape[2]):
-                    wall_hist[i, w, a] = 0.0
-        mask[i] = m
-    return mask
+                near = False
+                if mobile:
+                    d = wall_geometry(
+                        wall_kind[w], wall_f, w, x[i, 0], x[i, 1], x[i, 2], radius[i] + margin
+                    )
+                    near = d[0] > 0.0
+                if near:
+                    bits |= 1 << w
+                else:
+                    for a in range(wall_hist.shape[2]):
+                        wall_hist[i, w, a] = 0.0
+            mask[i] = bits
+        return mask
+
+    _wall_candidates.__name__ = "wall_candidates_parallel" if parallel else "wall_candidates"
+    _wall_candidates.__qualname__ = _wall_candidates.__name__
+    return deco(_wall_candidates)
+
+
+wall_candidates = _make_wall_candidates(False)
+wall_candidates_parallel = _make_wall_candidates(True)

@@ -6,8 +6,10 @@ and the half-step velocities; ``v += dt/2 F/m; w += dt/2 T/I``. The second half 
 and the first of the next are done in one pass over the particles.
 
 Race-free parallelism (DEM_NOTES 3): the half list is split into ``n_chunks`` row ranges of
-equal work; chunk ``c`` accumulates its forces and torques into its own buffer ``fbuf[c]``,
-``tbuf[c]``; the kick pass sums the buffers of each particle in a fixed order and zeroes them.
+equal work; chunk ``c`` accumulates its forces and torques into its own buffer ``buf[c]``
+(force in columns 0-2, torque in 3-5, padded to 8 so that one particle's entry is one 64-byte
+cache line: a pair's scatter to its partner then touches one line, not two); the kick pass
+sums the buffers of each particle in a fixed order and zeroes them.
 The result depends on the number of chunks but not on thread scheduling. The serial driver is
 the same code with one chunk and no ``prange``.
 
@@ -24,7 +26,8 @@ candidate walls; ``whist`` (N, n_walls, 3) [m];
 ``pp_law`` (LAW_SIZE,); ``pbox`` (2, 3): period of each axis [m] (0: not periodic) and the
 periodic domain's lower corner [m]; ``gravity`` (3,) [m/s^2]; ``fext`` (N, 3) [N]: external
 force per particle (gas drag; zero by default); ``box_lo``, ``box_hi`` (3,) [m]:
-particles leaving this box are removed at the next rebuild; ``fbuf, tbuf`` (n_chunks, N, 3).
+particles leaving this box are removed at the next rebuild; ``buf`` (n_chunks, N, 8)
+[N, N m], see :func:`chunk_buffer`.
 """
 
 from __future__ import annotations
@@ -34,7 +37,15 @@ from numba import prange
 
 from ._jit import jit, jit_parallel
 from .contact import ROLL_EPSD, ROLL_MODEL, contact_force, wall_geometry
-from .neighbors import FIXED, REMOVED, build_half_list, min_image, wall_candidates
+from .neighbors import (
+    FIXED,
+    REMOVED,
+    build_list_parallel,
+    build_list_serial,
+    min_image,
+    wall_candidates,
+    wall_candidates_parallel,
+)
 
 
 @jit
@@ -62,8 +73,7 @@ def force_rows(
     wall_active,
     pp_law,
     pbox,
-    fbuf,
-    tbuf,
+    buf,
 ):
     """Contact forces of rows ``r0 <= i < r1`` into buffer ``c``.
 
@@ -111,7 +121,14 @@ def force_rows(
             rj = radius[j]
             rs = ri + rj
             if d2 >= rs * rs:
-                if update:
+                # a pair that separated restarts from zero; only write where needed (writing
+                # every untouching slot each step cost ~10 % of the pair loop)
+                if update and (
+                    hist[k, 0] != 0.0
+                    or hist[k, 1] != 0.0
+                    or hist[k, 2] != 0.0
+                    or (epsd and (hist[k, 3] != 0.0 or hist[k, 4] != 0.0 or hist[k, 5] != 0.0))
+                ):
                     for a in range(hw):
                         hist[k, a] = 0.0
                 continue
@@ -183,12 +200,12 @@ def force_rows(
             tx += ri * res[3] + res[6]
             ty += ri * res[4] + res[7]
             tz += ri * res[5] + res[8]
-            fbuf[c, j, 0] -= res[0]
-            fbuf[c, j, 1] -= res[1]
-            fbuf[c, j, 2] -= res[2]
-            tbuf[c, j, 0] += rj * res[3] - res[6]
-            tbuf[c, j, 1] += rj * res[4] - res[7]
-            tbuf[c, j, 2] += rj * res[5] - res[8]
+            buf[c, j, 0] -= res[0]
+            buf[c, j, 1] -= res[1]
+            buf[c, j, 2] -= res[2]
+            buf[c, j, 3] += rj * res[3] - res[6]
+            buf[c, j, 4] += rj * res[4] - res[7]
+            buf[c, j, 5] += rj * res[5] - res[8]
         m = wmask[i]
         if m != 0:
             for wl in range(nw):
@@ -248,12 +265,12 @@ def force_rows(
                 tx += ri * res[3] + res[6]
                 ty += ri * res[4] + res[7]
                 tz += ri * res[5] + res[8]
-        fbuf[c, i, 0] += fx
-        fbuf[c, i, 1] += fy
-        fbuf[c, i, 2] += fz
-        tbuf[c, i, 0] += tx
-        tbuf[c, i, 1] += ty
-        tbuf[c, i, 2] += tz
+        buf[c, i, 0] += fx
+        buf[c, i, 1] += fy
+        buf[c, i, 2] += fz
+        buf[c, i, 3] += tx
+        buf[c, i, 4] += ty
+        buf[c, i, 5] += tz
 
 
 @jit
@@ -279,8 +296,7 @@ def kick_rows(
     gravity,
     fext,
     damp_rate,
-    fbuf,
-    tbuf,
+    buf,
 ):
     """Particle pass over ``i0 <= i < i1``.
 
@@ -292,7 +308,7 @@ def kick_rows(
     Returns 1 if a particle moved farther than half the skin since the last rebuild
     (``half_skin2`` is its square), else 0.
     """
-    nc = fbuf.shape[0]
+    nc = buf.shape[0]
     h = 0.5 * dt
     moved = 0
     for i in range(i0, i1):
@@ -307,18 +323,18 @@ def kick_rows(
             ty = 0.0
             tz = 0.0
             for cc in range(nc):
-                fx += fbuf[cc, i, 0]
-                fy += fbuf[cc, i, 1]
-                fz += fbuf[cc, i, 2]
-                tx += tbuf[cc, i, 0]
-                ty += tbuf[cc, i, 1]
-                tz += tbuf[cc, i, 2]
-                fbuf[cc, i, 0] = 0.0
-                fbuf[cc, i, 1] = 0.0
-                fbuf[cc, i, 2] = 0.0
-                tbuf[cc, i, 0] = 0.0
-                tbuf[cc, i, 1] = 0.0
-                tbuf[cc, i, 2] = 0.0
+                fx += buf[cc, i, 0]
+                fy += buf[cc, i, 1]
+                fz += buf[cc, i, 2]
+                tx += buf[cc, i, 3]
+                ty += buf[cc, i, 4]
+                tz += buf[cc, i, 5]
+                buf[cc, i, 0] = 0.0
+                buf[cc, i, 1] = 0.0
+                buf[cc, i, 2] = 0.0
+                buf[cc, i, 3] = 0.0
+                buf[cc, i, 4] = 0.0
+                buf[cc, i, 5] = 0.0
             if st == FIXED:
                 # a fixed particle never moves; its contact force is kept (wall stress)
                 force[i, 0] = fx
@@ -380,6 +396,13 @@ def kick_rows(
     return moved
 
 
+def chunk_buffer(n_chunks: int, n: int) -> np.ndarray:
+    """Zeroed force/torque accumulation buffer, shape (n_chunks, n, 8), rows 64-byte aligned."""
+    raw = np.zeros(n_chunks * n * 8 + 8)
+    off = (-raw.ctypes.data % 64) // 8
+    return raw[off : off + n_chunks * n * 8].reshape(n_chunks, n, 8)
+
+
 @jit
 def split_rows(row, n_chunks):
     """Row boundaries, shape (n_chunks + 1,), that give each chunk about equal pair work."""
@@ -401,64 +424,79 @@ def split_rows(row, n_chunks):
     return bounds
 
 
-@jit
-def rebuild(
-    x,
-    v,
-    w,
-    force,
-    torque,
-    radius,
-    alive,
-    xref,
-    skin,
-    row,
-    nbr,
-    hist,
-    whist,
-    wall_kind,
-    wall_f,
-    box_lo,
-    box_hi,
-    pbox,
-):
-    """Remove particles outside the box, wrap periodic axes, rebuild the lists, reset the
-    reference positions.
+def _make_rebuild(parallel):
+    """Build the serial or the parallel rebuild (list and wall candidates) from one source."""
+    build = build_list_parallel if parallel else build_list_serial
+    candidates = wall_candidates_parallel if parallel else wall_candidates
+    deco = jit  # the parallel loops are in the callees
 
-    Returns ``(row, nbr, hist, wmask, n_removed)``.
-    """
-    n = x.shape[0]
-    removed = 0
-    has_period = pbox[0, 0] > 0.0 or pbox[0, 1] > 0.0 or pbox[0, 2] > 0.0
-    for i in range(n):
-        if not alive[i]:
-            continue
-        out = False
-        if alive[i] == FIXED:
-            pass  # fixed particles are never removed
-        else:
+    def rebuild(
+        x,
+        v,
+        w,
+        force,
+        torque,
+        radius,
+        alive,
+        xref,
+        skin,
+        row,
+        nbr,
+        hist,
+        whist,
+        wall_kind,
+        wall_f,
+        box_lo,
+        box_hi,
+        pbox,
+        n_chunks,
+    ):
+        """Remove particles outside the box, wrap periodic axes, rebuild the lists, reset the
+        reference positions.
+
+        ``n_chunks`` threads share the list build (the list does not depend on it).
+        Returns ``(row, nbr, hist, wmask, n_removed)``.
+        """
+        n = x.shape[0]
+        removed = 0
+        has_period = pbox[0, 0] > 0.0 or pbox[0, 1] > 0.0 or pbox[0, 2] > 0.0
+        for i in range(n):
+            if not alive[i]:
+                continue
+            out = False
+            if alive[i] == FIXED:
+                pass  # fixed particles are never removed
+            else:
+                for a in range(3):
+                    if x[i, a] < box_lo[a] or x[i, a] > box_hi[a]:
+                        out = True
+            if out:
+                alive[i] = 0
+                removed += 1
+                for a in range(3):
+                    v[i, a] = 0.0
+                    w[i, a] = 0.0
+                    force[i, a] = 0.0
+                    torque[i, a] = 0.0
+            elif has_period:
+                # wrap into [origin, origin + period): the list and min-image assume it
+                for a in range(3):
+                    if pbox[0, a] > 0.0:
+                        x[i, a] = pbox[1, a] + (x[i, a] - pbox[1, a]) % pbox[0, a]
+        row, nbr, hist = build(x, radius, alive, skin, row, nbr, hist, pbox[0], pbox[1], n_chunks)
+        wmask = candidates(x, radius, alive, 0.5 * skin, wall_kind, wall_f, whist)
+        for i in range(n):
             for a in range(3):
-                if x[i, a] < box_lo[a] or x[i, a] > box_hi[a]:
-                    out = True
-        if out:
-            alive[i] = 0
-            removed += 1
-            for a in range(3):
-                v[i, a] = 0.0
-                w[i, a] = 0.0
-                force[i, a] = 0.0
-                torque[i, a] = 0.0
-        elif has_period:
-            # wrap into [origin, origin + period): the list and min-image assume it
-            for a in range(3):
-                if pbox[0, a] > 0.0:
-                    x[i, a] = pbox[1, a] + (x[i, a] - pbox[1, a]) % pbox[0, a]
-    row, nbr, hist = build_half_list(x, radius, alive, skin, row, nbr, hist, pbox[0], pbox[1])
-    wmask = wall_candidates(x, radius, alive, 0.5 * skin, wall_kind, wall_f, whist)
-    for i in range(n):
-        for a in range(3):
-            xref[i, a] = x[i, a]
-    return row, nbr, hist, wmask, removed
+                xref[i, a] = x[i, a]
+        return row, nbr, hist, wmask, removed
+
+    rebuild.__name__ = "rebuild_parallel" if parallel else "rebuild_serial"
+    rebuild.__qualname__ = rebuild.__name__
+    return deco(rebuild)
+
+
+rebuild_serial = _make_rebuild(False)
+rebuild_parallel = _make_rebuild(True)
 
 
 @jit
@@ -477,6 +515,7 @@ def _make_driver(parallel):
     """Build the serial or the parallel time loop from one source."""
     loop = prange if parallel else range
     deco = jit_parallel if parallel else jit
+    rebuild = rebuild_parallel if parallel else rebuild_serial
 
     def run(
         n_steps,
@@ -513,15 +552,14 @@ def _make_driver(parallel):
         damp_rate,
         box_lo,
         box_hi,
-        fbuf,
-        tbuf,
+        buf,
     ):
         """Advance ``n_steps``; ``counters`` (int64, 3): step, rebuilds, removed (updated).
 
         Returns the (possibly reallocated) ``row, nbr, hist`` and ``wmask``.
         """
         n = x.shape[0]
-        nc = fbuf.shape[0]
+        nc = buf.shape[0]
         half_skin2 = 0.25 * skin * skin
         pbounds = np.empty(nc + 1, dtype=np.int64)
         for c in range(nc + 1):
@@ -551,8 +589,7 @@ def _make_driver(parallel):
                 gravity,
                 fext,
                 damp_rate,
-                fbuf,
-                tbuf,
+                buf,
             )
         for s in range(n_steps):
             counters[0] += 1
@@ -577,6 +614,7 @@ def _make_driver(parallel):
                     box_lo,
                     box_hi,
                     pbox,
+                    nc,
                 )
                 counters[1] += 1
                 counters[2] += removed
@@ -607,8 +645,7 @@ def _make_driver(parallel):
                     wall_active,
                     pp_law,
                     pbox,
-                    fbuf,
-                    tbuf,
+                    buf,
                 )
             more = s < n_steps - 1
             for c in loop(nc):
@@ -634,8 +671,7 @@ def _make_driver(parallel):
                     gravity,
                     fext,
                     damp_rate,
-                    fbuf,
-                    tbuf,
+                    buf,
                 )
         return row, nbr, hist, wmask
 
@@ -677,8 +713,7 @@ def setup_forces(
     gravity,
     fext,
     damp_rate,
-    fbuf,
-    tbuf,
+    buf,
 ):
     """Fill ``force`` and ``torque`` for the current state without touching the histories."""
     n = x.shape[0]
@@ -706,8 +741,7 @@ def setup_forces(
         wall_active,
         pp_law,
         pbox,
-        fbuf,
-        tbuf,
+        buf,
     )
     kick_rows(
         0,
@@ -731,8 +765,7 @@ def setup_forces(
         gravity,
         fext,
         damp_rate,
-        fbuf,
-        tbuf,
+        buf,
     )
 
 

@@ -114,6 +114,35 @@ def test_neighbour_list_and_history_carry_over():
     assert kept > 20
 
 
+@pytest.mark.parametrize("n_chunks", [2, 3])
+def test_chunked_list_build_equals_serial(n_chunks):
+    """The chunk-parallel builder gives the serial list, histories included, also when its
+    per-chunk segments overflow (first build: no old list to size them) and are retried."""
+    rng = np.random.default_rng(11)
+    radius, x, _, _ = _random_system(rng, n=150)
+    alive = np.ones(len(x), dtype=np.uint8)
+    alive[7] = 0
+    skin = 0.003
+    row, nbr, hist = kn.build_half_list(x, radius, alive, skin, *_empty_list(len(x)), *NO_PERIOD)
+    row_p, nbr_p, hist_p = kn.build_list_parallel(
+        x, radius, alive, skin, *_empty_list(len(x)), *NO_PERIOD, n_chunks
+    )
+    assert np.array_equal(row, row_p) and np.array_equal(nbr, nbr_p)
+    hist[:] = rng.normal(size=hist.shape)
+    x2 = x + rng.normal(0.0, 0.003, x.shape)
+    ref = kn.build_half_list(x2, radius, alive, skin, row, nbr, hist, *NO_PERIOD)
+    got = kn.build_list_parallel(x2, radius, alive, skin, row, nbr, hist, *NO_PERIOD, n_chunks)
+    for a, b in zip(ref, got, strict=True):
+        assert np.array_equal(a, b)
+    assert np.count_nonzero(ref[2]) > 30  # histories were really carried
+    nw_table = dc.walls.wall_table(_walls(), PW)
+    wh = rng.normal(size=(len(x), len(_walls()), 3))
+    wh2 = wh.copy()
+    m1 = kn.wall_candidates(x2, radius, alive, 0.001, nw_table.kind, nw_table.floats, wh)
+    m2 = kn.wall_candidates_parallel(x2, radius, alive, 0.001, nw_table.kind, nw_table.floats, wh2)
+    assert np.array_equal(m1, m2) and np.array_equal(wh, wh2) and np.count_nonzero(m1) > 10
+
+
 def _kernel_forces(x, v, w, radius, mass, hist_dict, whist_dict, table, dt, n_chunks, law, hw):
     n = len(x)
     alive = np.ones(n, dtype=np.uint8)
@@ -130,17 +159,17 @@ def _kernel_forces(x, v, w, radius, mass, hist_dict, whist_dict, table, dt, n_ch
     for (i, k), h in whist_dict.items():
         whist[i, k] = h
     wmask = kn.wall_candidates(x, radius, alive, 0.5 * skin, table.kind, table.floats, whist)
-    fbuf = np.zeros((n_chunks, n, 3))
-    tbuf = np.zeros((n_chunks, n, 3))
+    buf = ks.chunk_buffer(n_chunks, n)
     bounds = ks.split_rows(row, n_chunks)
     active = np.ones(nw, dtype=np.uint8)
     for c in range(n_chunks):
         ks.force_rows(bounds[c], bounds[c + 1], c, True, dt, x, v, w, radius, mass,
                       0.4 * mass * radius**2, alive, row, nbr,
                       hist, wmask, whist, table.kind, table.floats, table.law, active,
-                      law.as_array(), np.zeros((2, 3)), fbuf, tbuf)  # fmt: skip
+                      law.as_array(), np.zeros((2, 3)), buf)  # fmt: skip
     hist_out = {key: hist[p].copy() for key, p in slots.items()}
-    return fbuf.sum(axis=0), tbuf.sum(axis=0), hist_out, whist
+    total = buf.sum(axis=0)
+    return total[:, :3], total[:, 3:6], hist_out, whist
 
 
 PP_EPSD = dc.ContactParameters(

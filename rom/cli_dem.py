@@ -228,6 +228,12 @@ def tube(material: str, orifice_m: float, fill_m: float, density: float | None,
               help="Cold air through the side inlets [m3/h at the case depth], coupled to the "
                    "DEM (default: the case's gas flow).")  # fmt: skip
 @click.option("--threads", type=click.IntRange(min=1), default=1, show_default=True)
+@click.option("--backend", type=click.Choice(["dem_core", "lammps"]), default="dem_core",
+              show_default=True,
+              help="Engine: dem_core, or LAMMPS (needs the 'lammps' package; deck and dump in "
+                   "--out/lammps or a temporary folder; no gas, no --snapshots).")  # fmt: skip
+@click.option("--mpi-ranks", type=click.IntRange(min=1), default=1, show_default=True,
+              help="MPI ranks of the LAMMPS run (mpirun -np N).")  # fmt: skip
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--snapshots", is_flag=True, help="Also write particle snapshots (HDF5) to --out.")
 @click.option("--no-progress", is_flag=True, help="No progress bar.")
@@ -242,20 +248,22 @@ def tube(material: str, orifice_m: float, fill_m: float, density: float | None,
               default=None, help="Summary and provenance as JSON.")  # fmt: skip
 def shaft(case_path: str | None, opening_mm: float | None, depth_d: float, front_back: str,
           coarse: float, refill: str, sim_time: float, gas_flow_m3_h: float | None, threads: int,
-          seed: int, snapshots: bool, no_progress: bool, out_dir: Path | None,
-          json_path: Path | None) -> None:  # fmt: skip
+          backend: str, mpi_ranks: int, seed: int, snapshots: bool, no_progress: bool,
+          out_dir: Path | None, json_path: Path | None) -> None:  # fmt: skip
     """DEM run of the shaft demonstrator on a documented reduction: profiles, discharge, RTD.
 
     Fills the shaft of the case to its fill height, settles, opens the slide gate and
     discharges for --sim-time simulated seconds; reports the descent profiles on the evaluation
     levels (the FEM's folded x grid), the discharge scaled to the case depth, the residence
-    times of the surface layer and the simulated time to a steady state.
+    times of the surface layer and the simulated time to a steady state. With --backend lammps
+    the same bed runs in LAMMPS and is read back into the same outputs.
     """
     import csv
     import dataclasses
 
     from rom.case import Case, CaseError
     from rom.defaults import demonstrator_case
+    from rom.dem_lammps import LammpsUnavailableError
     from rom.dem_shaft import ShaftReduction, default_reduced_case, run_shaft
 
     try:
@@ -272,13 +280,22 @@ def shaft(case_path: str | None, opening_mm: float | None, depth_d: float, front
         snap = out_dir / "snapshots.h5" if (snapshots and out_dir is not None) else None
         if snapshots and out_dir is None:
             raise click.UsageError("--snapshots needs --out")
-        prog, bar = sim_seconds_bar("DEM shaft", not no_progress)
+        if backend == "lammps":
+            extra = {"backend": "lammps", "ranks": mpi_ranks,
+                     "lammps_dir": out_dir / "lammps" if out_dir is not None else None}  # fmt: skip
+        elif mpi_ranks != 1:
+            raise click.UsageError("--mpi-ranks is for --backend lammps (dem_core: --threads)")
+        else:
+            extra = {}
+        prog, bar = sim_seconds_bar(f"DEM shaft ({backend})", not no_progress)
         try:
             run = run_shaft(case, red, sim_time_s=sim_time, threads=threads, seed=seed,
-                            snapshot_path=snap, progress=prog)  # fmt: skip
+                            snapshot_path=snap, progress=prog, **extra)  # fmt: skip
         finally:
             if bar is not None:
                 bar.close()
+    except LammpsUnavailableError as exc:
+        raise click.ClickException(str(exc)) from exc
     except (CaseError, ValueError) as exc:
         raise click.UsageError(str(exc)) from exc
     summary = run.summary()
@@ -304,6 +321,9 @@ def shaft(case_path: str | None, opening_mm: float | None, depth_d: float, front
         f"case depth), {state_s}{', JAMMED' if run.jammed else ''}, continuity "
         f"{run.continuity_error:.3f}, {run.wall_s_per_simulated_s:.1f} s wall per simulated s"
     )
+    if backend == "lammps":
+        lmp = run.provenance["inputs"]["lammps"]
+        click.echo(f"LAMMPS {lmp['lammps']}, {lmp['ranks']} rank(s), deck {lmp['deck']}")
     if run.gas_updates:
         taps = ", ".join(f"{n} {p:.0f} Pa" for (n, _), p in zip(run.levels, run.level_pressure_Pa,
                                                                  strict=True))  # fmt: skip

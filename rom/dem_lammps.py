@@ -20,7 +20,13 @@ not need it)::
     res.mass_flow.rate_kg_s(t_from), res.exit_time_s                       # MassFlow, residence
 
 :func:`tube_discharge_lammps` does all of it for the tube rig and returns the dem_core run's
-:class:`rom.dem_bridge.TubeDischarge`.
+:class:`rom.dem_bridge.TubeDischarge`; :func:`shaft_discharge_lammps` (or
+``rom.dem_shaft.run_shaft(case, backend="lammps", ranks=N)``, ``shaftrom dem shaft --backend
+lammps --mpi-ranks N``) does it for the shaft and returns the dem_core run's
+:class:`rom.dem_shaft.DemShaftRun`: the dump is read back snapshot by snapshot
+(:class:`LammpsShaftEngine`) through the same post-processing
+(:func:`rom.dem_shaft.discharge_result`), with the backend, LAMMPS version, deck and ranks in
+its provenance.
 
 Mapping (LAMMPS 22 Jul 2025, GRANULAR package; Thornton 2015 mass-related parameters as in
 :mod:`dem_core.params`):
@@ -78,6 +84,7 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -98,6 +105,9 @@ from dem_core._kernels.neighbors import FIXED, REMOVED
 from dem_core.observables import DescentProfile, MassFlow
 from rom.case import Case, CaseError
 from rom.provenance import provenance
+
+if TYPE_CHECKING:
+    from rom.dem_shaft import ShaftSample
 
 #: How the backend is installed (named in the error when the ``lammps`` package is missing).
 INSTALL_COMMAND = 'python -m pip install "lammps[mpi]"'
@@ -703,7 +713,7 @@ def _settle_lines(s: Settle) -> list[str]:
         "next kcheck",
         "jump SELF settle_loop",
         "label settled",
-        'print "OPEN step=$(step) time=$(time:%.10g)"',
+        'print "OPEN step=$(step) time=$(time:%.10g) kepp=$(v_kepp:%.10g)"',
         "variable kopen equal $(step+1)",  # the gate leaves the forces of the next step on
     ]
 
@@ -1115,72 +1125,190 @@ def _law_from_array(law: np.ndarray) -> dc.ContactParameters:
 
 
 # ---- the demonstrator shaft ----------------------------------------------------------------
-@dataclass(frozen=True)
-class ShaftLammps:
-    """A shaft discharge run with LAMMPS (:func:`shaft_discharge_lammps`).
+#: ``OPEN`` line of a settled deck's log and ``Loop time`` line of each LAMMPS ``run``.
+_OPEN_RE = re.compile(r"^OPEN step=(\d+) time=(\S+) kepp=(\S+)", re.MULTILINE)
+_LOOP_RE = re.compile(r"^Loop time of (\S+) on (\d+) procs for (\d+) steps", re.MULTILINE)
 
-    Attributes
-    ----------
-    run : LammpsRun
-        Mass flow through ``z_exit`` (exits and refill wraps, as ``rom.dem_shaft``), the
-        per-particle exit times (residence times) and provenance.
-    levels : tuple of (name, z_m)
-        The case's evaluation levels.
-    x_m : ndarray
-        Folded profile grid (``rom.fem_run.profile_grid``) [m].
-    profiles_m_s : ndarray, shape (levels, x)
-        Time-averaged downward velocity [m/s] (coarse-grained with ``rom.dem_shaft``'s width).
-    mass_flow_kg_s : float
-        Slab mass flow fitted over the discharge after ``transient_s`` [kg/s].
+
+def lammps_version() -> dict:
+    """Version of the installed LAMMPS (``lammps.__version__``, e.g. 20250722) and its package."""
+    from importlib import metadata
+
+    lammps = import_lammps()
+    try:
+        pkg = metadata.version("lammps")
+    except metadata.PackageNotFoundError:
+        pkg = "unknown"
+    return {"lammps": int(getattr(lammps, "__version__", 0)), "package": pkg}
+
+
+class LammpsShaftEngine:
+    """A shaft setup exported to LAMMPS, settled and discharged there, its snapshots read back:
+    a :class:`rom.dem_shaft.ShaftEngine` for :func:`rom.dem_shaft.discharge_result`.
+
+    :meth:`open` exports the deck (the setup's particles, walls, law, step and skin; the
+    settling protocol :func:`rom.dem_shaft.settle_protocol`; one snapshot at the opening and
+    one per sample), runs it to the end and returns the opening snapshot; :meth:`samples`
+    reads the rest. Particle ``id`` ``k + 1`` is the setup's particle ``k``; a particle LAMMPS
+    has lost keeps its last position and counts as not alive. The cost is LAMMPS's own
+    ``Loop time`` of the discharge runs (CPU: loop time x ranks, busy MPI ranks).
     """
 
-    run: LammpsRun
-    levels: tuple
-    x_m: np.ndarray
-    profiles_m_s: np.ndarray
-    mass_flow_kg_s: float
+    name = "lammps"
+
+    def __init__(self, setup, plan, directory, *, ranks: int = 1,  # type: ignore[no-untyped-def]
+                 progress: Callable[[float, float], None] | None = None) -> None:  # fmt: skip
+        from rom.dem_shaft import settle_protocol
+
+        sim = setup.simulation
+        sp = settle_protocol(setup)
+        self.settle = Settle(
+            setup.gate_index, sp.kinetic_energy_per_particle_J, sp.collapse_steps,
+            sp.check_steps, math.ceil(sp.max_steps / sp.check_steps),
+        )  # fmt: skip
+        self.setup, self.plan, self.ranks, self.progress = setup, plan, ranks, progress
+        self.deck = export_simulation(sim, directory, n_samples=plan.n_samples,
+                                      sample_steps=plan.steps, settle=self.settle)  # fmt: skip
+        if self.deck.n_mobile_types is None or len(sim.array("mass")) != setup.n_inserted:
+            raise LammpsError("the shaft setup must hold only its inserted, mobile particles")
+        self.wall_s = math.nan
+        self._x = np.array(sim.array("x"))
+        self._v = np.zeros_like(self._x)
+        self._snaps: Iterator[Snapshot] | None = None
+        self._loops: list[tuple[float, int, int]] = []
+
+    def _progress(self, done: int, total: int) -> None:
+        if self.progress is not None and done > 1:  # snapshots written; the first: the opening
+            t = self.plan.steps * self.plan.dt_s
+            self.progress(min((done - 1) * t, self.plan.sim_time_s), self.plan.sim_time_s)
+
+    def _sample(self, snap: Snapshot) -> ShaftSample:
+        from rom.dem_shaft import ShaftSample
+
+        c = snap.columns
+        keep = c["type"] <= self.deck.n_mobile_types
+        idx = c["id"][keep].astype(np.int64) - 1
+        if np.any((idx < 0) | (idx >= len(self._x))):
+            raise LammpsError(f"{self.deck.dump_path}: atom ids outside 1..{len(self._x)}")
+        self._x = self._x.copy()
+        self._x[idx] = np.column_stack([c["x"][keep], c["y"][keep], c["z"][keep]])
+        v = np.zeros_like(self._x)
+        v[idx] = np.column_stack([c["vx"][keep], c["vy"][keep], c["vz"][keep]])
+        alive = np.zeros(len(self._x), dtype=bool)
+        alive[idx] = True
+        return ShaftSample(snap.time_s, snap.step, self._x, v, alive)
+
+    def open(self):  # type: ignore[no-untyped-def]
+        self.wall_s = run_deck(self.deck, ranks=self.ranks, progress=self._progress)
+        log = (self.deck.directory / LOG_NAME).read_text(errors="replace")
+        m = _OPEN_RE.search(log)
+        if m is None:
+            raise LammpsError(f"{self.deck.directory / LOG_NAME} has no OPEN line: not settled")
+        kepp = float(m.group(3))
+        self._loops = [(float(a), int(p), int(n)) for a, p, n in _LOOP_RE.findall(log[m.end() :])]
+        self._snaps = read_snapshots(self.deck)
+        first = next(self._snaps, None)
+        if first is None or first.step != int(m.group(1)):
+            raise LammpsError(f"{self.deck.dump_path}: no snapshot at the opening")
+        return self._sample(first), kepp < self.settle.kinetic_energy_per_particle_J
+
+    def samples(self):  # type: ignore[no-untyped-def]
+        if self._snaps is None:
+            raise LammpsError("LammpsShaftEngine.samples before open")
+        n = 0
+        for snap in self._snaps:
+            n += 1
+            yield self._sample(snap)
+        if n < self.plan.n_samples:
+            raise LammpsError(f"{self.deck.dump_path}: {n} of {self.plan.n_samples} samples")
+
+    def cost(self) -> tuple[float, float, int]:
+        wall = sum(a for a, _, _ in self._loops)
+        return wall, sum(a * p for a, p, _ in self._loops), sum(n for _, _, n in self._loops)
+
+    def gas_outputs(self) -> tuple[float, np.ndarray | None, int]:
+        return 0.0, None, 0
 
 
 def shaft_discharge_lammps(
     case: Case,
-    directory,
+    directory=None,  # type: ignore[no-untyped-def]
     reduction=None,  # type: ignore[no-untyped-def]
     *,
-    sim_time_s: float = 2.0,
+    sim_time_s: float = 6.0,
+    steady=None,  # type: ignore[no-untyped-def]
+    numerics: dc.Numerics | None = None,
     sample_s: float = 0.02,
-    transient_s: float = 0.5,
-    profile_from_s: float = 0.0,
     seed: int = 0,
     ranks: int = 1,
-    progress: Callable[[int, int], None] | None = None,
-) -> ShaftLammps:
-    """``rom.dem_shaft.run_shaft``'s bed and protocol (0.3 s collapse, settle to the same
-    kinetic-energy criterion, at most 5 s, open the gate), then ``sim_time_s`` of discharge in
-    LAMMPS, sampled every ``sample_s``: profiles on the evaluation levels (snapshots from
-    ``profile_from_s`` after the opening), mass flow (fitted from ``transient_s``), exit times.
-    """
-    from rom import dem_shaft as ds
-    from rom.dem_bridge import SETTLED_KE_FRACTION
-    from rom.fem_run import profile_grid
+    progress: Callable[[float, float], None] | None = None,
+    rolling_model: str | None = None,
+):  # type: ignore[no-untyped-def]
+    """``rom.dem_shaft.run_shaft`` with LAMMPS: the same bed, protocol and :class:`DemShaftRun`.
 
-    if not 0.0 < sample_s <= sim_time_s:
-        raise LammpsError(f"sample_s = {sample_s} must lie in (0, sim_time_s = {sim_time_s}]")
-    setup = ds.shaft_simulation(case, reduction, seed=seed)
-    sim = setup.simulation
-    geo = case.geometry
-    ke = SETTLED_KE_FRACTION * float(np.mean(sim.array("mass"))) * 9.81 * setup.diameter_m
-    check = max(1, round(0.05 / sim.dt))
-    settle = Settle(setup.gate_index, ke, round(0.3 / sim.dt), check,
-                    math.ceil(round(5.0 / sim.dt) / check))  # fmt: skip
-    steps = max(1, round(sample_s / sim.dt))
-    n = max(1, round(sim_time_s / sample_s))
-    levels = tuple((lv.name, lv.z_m) for lv in geo.evaluation_levels)
-    grid = profile_grid(0.5 * geo.width_m)
-    prof = DescentProfile([z for _, z in levels], grid, ds.PROFILE_WIDTH_D50 * case.material.d50_m,
-                          0.0)  # fmt: skip
-    deck = export_simulation(sim, directory, n_samples=n, sample_steps=steps, settle=settle)
-    wall = run_deck(deck, ranks=ranks, progress=progress)
-    run = read_run(deck, setup.z_exit_m, profile=prof, profile_from_s=profile_from_s,
-                   wall_time_s=wall)  # fmt: skip
-    rate = run.mass_flow.rate_kg_s(run.open_time_s + min(transient_s, 0.5 * sim_time_s))
-    return ShaftLammps(run, levels, grid, prof.velocity_m_s(), rate)
+    The bed of :func:`rom.dem_shaft.shaft_simulation` (same seed: the same particles) is
+    exported with its walls, law, time step and skin (:func:`export_simulation`), collapses for
+    0.3 s and settles to the same kinetic-energy criterion (at most 5 s) in LAMMPS, the gate
+    opens, and ``sim_time_s`` of discharge are sampled every ``sample_s``; the snapshots go
+    through :func:`rom.dem_shaft.discharge_result`, the post-processing of the dem_core run
+    (profiles, flows, continuity, steady state, residence times). The provenance names the
+    backend: LAMMPS version, deck folder, ranks and the export's notes (law differences: the
+    rolling resistance runs as LAMMPS ``rolling sds``, dem_core's ``epsd``; pass
+    ``rolling_model="epsd"`` to :func:`rom.dem_shaft.run_shaft` for the same law in dem_core).
+
+    Parameters
+    ----------
+    directory : path, optional
+        Folder of ``in.case``, ``data.case``, ``dump.case``, ``log.case`` (created; default a
+        new temporary folder, kept: its path is in the provenance).
+    reduction, sim_time_s, steady, numerics, sample_s, seed :
+        As :func:`rom.dem_shaft.run_shaft`.
+    ranks : int
+        MPI ranks (1: in this process through the ``lammps`` module; more: ``mpirun``).
+    progress : callable, optional
+        ``progress(done_s, total_s)`` in simulated seconds of the discharge, as snapshots are
+        written.
+    rolling_model : {"constant", "epsd"}, optional
+        The material's rolling model is overridden in the law description (LAMMPS runs
+        ``rolling sds`` for both; recorded in the provenance).
+
+    Raises
+    ------
+    LammpsUnavailableError
+        Without the ``lammps`` package (before anything is exported).
+    LammpsError
+        For a case the export refuses (gas flow: no coupling in LAMMPS) or bad sampling.
+    """
+    import tempfile
+
+    from rom import dem_shaft as ds
+
+    version = lammps_version()
+    if ranks < 1:
+        raise LammpsError(f"ranks must be >= 1, got {ranks}")
+    if case.operating.gas_flow_m3_s > 0.0:
+        raise LammpsError(
+            f"gas flow {case.operating.gas_flow_m3_s:g} m3/s: the LAMMPS backend has no gas-solid "
+            "coupling; run the dem_core backend, or set the case's gas flow to 0"
+        )
+    t_wall0 = time.perf_counter()
+    setup = ds.shaft_simulation(case, reduction, numerics=numerics, seed=seed,
+                                rolling_model=rolling_model)  # fmt: skip
+    try:
+        plan = ds.discharge_plan(sim_time_s, steady, sample_s, setup.simulation.dt)
+    except ValueError as exc:
+        raise LammpsError(str(exc)) from exc
+    if directory is None:
+        directory = tempfile.mkdtemp(prefix="shaftrom_lammps_")
+    engine = LammpsShaftEngine(setup, plan, directory, ranks=ranks, progress=progress)
+    lmp = {
+        **version, "deck": str(Path(engine.deck.input_path).resolve()), "ranks": ranks,
+        "atom_types": engine.deck.provenance["inputs"]["atom_types"],
+        "exact_types": engine.deck.provenance["inputs"]["exact_types"],
+        "notes": list(engine.deck.notes),
+    }  # fmt: skip
+    prov = ds.run_provenance(case, setup, plan, seed=seed, threads=1, numerics=numerics,
+                             backend="lammps", rolling_model=rolling_model, lammps=lmp)  # fmt: skip
+    run = ds.discharge_result(case, setup, engine, plan, prov, t_wall0=t_wall0)
+    prov["inputs"]["lammps"]["wall_s"] = engine.wall_s  # whole deck: settling included
+    return run

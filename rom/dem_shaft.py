@@ -40,6 +40,13 @@ FEM's folded x grid (:func:`rom.fem_run.profile_grid`), NaN inside internals; ou
 and bulk volume flow scaled to the rig depth; mass flux through each level (continuity); the
 residence-time distribution of tracer particles tagged in the settled surface layer (exit time
 after the gate opens); the simulated time to a steady state; cost figures and provenance.
+
+Engines: :func:`discharge_result` reduces a stream of :class:`ShaftSample` (positions,
+velocities, live mask) from a :class:`ShaftEngine` to the result: :class:`DemCoreEngine` steps
+dem_core in this process (optionally with the gas coupling), and
+:class:`rom.dem_lammps.LammpsShaftEngine` reads back the snapshots of the same bed run in LAMMPS
+(``run_shaft(..., backend="lammps")``, for MPI clusters). Both results carry the engine in
+``provenance["inputs"]["backend"]``.
 """
 
 from __future__ import annotations
@@ -47,8 +54,9 @@ from __future__ import annotations
 import math
 import time
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field, replace
+from typing import Protocol
 
 import numpy as np
 
@@ -78,6 +86,10 @@ PROFILE_WIDTH_D50 = 2.5
 TRACER_LAYER_D = 2.0
 #: Smallest arrived fraction of the tracers for which a mean and CV are reported (else NaN).
 RTD_MIN_ARRIVED = 0.9
+#: Rolling-resistance models a run may override the material's with (dem_core's names).
+ROLLING_MODELS = ("constant", "epsd")
+#: Engines that run the shaft (:func:`run_shaft`'s ``backend``).
+BACKENDS = ("dem_core", "lammps")
 
 
 def default_reduced_case(case: Case) -> Case:
@@ -339,6 +351,7 @@ def shaft_simulation(
     numerics: dc.Numerics | None = None,
     seed: int = 0,
     threads: int = 1,
+    rolling_model: str | None = None,
 ) -> ShaftSetup:
     """Spheres filling the shaft of ``case`` above its closed slide gate, on a reduction.
 
@@ -356,6 +369,9 @@ def shaft_simulation(
         Random seed for sizes, jitter and initial velocities.
     threads : int
         Threads of the run.
+    rolling_model : {"constant", "epsd"}, optional
+        Overrides the rolling-resistance model of both contact laws (default: the material's).
+        ``"epsd"`` is the law the LAMMPS backend runs (``rolling sds``, :mod:`rom.dem_lammps`).
 
     Raises
     ------
@@ -428,6 +444,14 @@ def shaft_simulation(
     pw = contact_law(mat.contact_pw)
     pp = replace(pp, collision_time_s=pp.collision_time_s * c)
     pw = replace(pw, collision_time_s=pw.collision_time_s * c)
+    if rolling_model is not None:
+        if rolling_model not in ROLLING_MODELS:
+            raise CaseError(
+                f"rolling_model = {rolling_model!r} is not one of {ROLLING_MODELS} (or None: the "
+                "material's)"
+            )
+        pp = replace(pp, rolling_model=rolling_model)
+        pw = replace(pw, rolling_model=rolling_model)
     sim = dc.Simulation(
         radius_m=0.5 * diam, density_kg_m3=rho, positions_m=x,
         velocities_m_s=rng.uniform(-0.1, 0.1, x.shape), contact_pp=pp, contact_pw=pw,
@@ -637,6 +661,360 @@ def _first_steady(rates: np.ndarray, l1: np.ndarray, crit: SteadyCriterion) -> i
     return None
 
 
+@dataclass(frozen=True)
+class ShaftSample:
+    """The particles at one sample of a shaft run, in the setup's particle order.
+
+    What an engine (:class:`ShaftEngine`) gives the shared post-processing
+    (:func:`discharge_result`): dem_core's arrays after stepping, or a LAMMPS snapshot read
+    back (:mod:`rom.dem_lammps`).
+
+    Attributes
+    ----------
+    time_s : float
+        Simulated time [s].
+    step : int
+        Time step count.
+    x, v : ndarray, shape (n, 3)
+        Positions [m] (the last known one for a particle that has left) and velocities [m/s].
+    alive : ndarray of bool, shape (n,)
+        Mobile particles still in the simulation.
+    """
+
+    time_s: float
+    step: int
+    x: np.ndarray = field(repr=False)
+    v: np.ndarray = field(repr=False)
+    alive: np.ndarray = field(repr=False)
+
+
+@dataclass(frozen=True)
+class DischargePlan:
+    """Sampling of a discharge: ``n_windows`` windows of ``per_window`` samples, each sample
+    ``steps`` time steps of ``dt_s`` after the last (:func:`discharge_plan`)."""
+
+    sim_time_s: float
+    sample_s: float
+    window_s: float
+    n_windows: int
+    per_window: int
+    steps: int
+    dt_s: float
+    steady: SteadyCriterion
+
+    @property
+    def n_samples(self) -> int:
+        """Samples of the whole discharge."""
+        return self.n_windows * self.per_window
+
+
+def discharge_plan(sim_time_s: float, steady: SteadyCriterion | None, sample_s: float,
+                   dt_s: float) -> DischargePlan:  # fmt: skip
+    """The windows and samples of a ``sim_time_s`` discharge (a run shorter than one window is
+    one window of the run's length); ``ValueError`` for a bad time or sample interval."""
+    crit = steady or SteadyCriterion()
+    if not sim_time_s > 0.0:
+        raise ValueError(f"sim_time_s = {sim_time_s} must be > 0")
+    window_s = min(crit.window_s, sim_time_s)
+    if not 0.0 < sample_s <= window_s:
+        raise ValueError(f"sample_s = {sample_s} must lie in (0, window = {window_s}] s")
+    return DischargePlan(
+        sim_time_s=sim_time_s, sample_s=sample_s, window_s=window_s,
+        n_windows=max(1, int(math.floor(sim_time_s / window_s + 1e-9))),
+        per_window=max(1, round(window_s / sample_s)), steps=max(1, round(sample_s / dt_s)),
+        dt_s=dt_s, steady=crit,
+    )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class SettleProtocol:
+    """Before the gate opens: ``collapse_steps`` (the lattice collapses), then checks every
+    ``check_steps`` until the kinetic energy per particle is below
+    ``kinetic_energy_per_particle_J`` [J], for at most ``max_steps`` (:func:`settle_protocol`)."""
+
+    kinetic_energy_per_particle_J: float
+    collapse_steps: int
+    check_steps: int
+    max_steps: int
+
+
+def settle_protocol(setup: ShaftSetup) -> SettleProtocol:
+    """The shaft's settling: 0.3 s of collapse, then the engine's kinetic-energy criterion
+    (:data:`rom.dem_bridge.SETTLED_KE_FRACTION` of ``m g d``) checked every 0.05 s, at most 5 s."""
+    sim = setup.simulation
+    mass = sim.array("mass")
+    return SettleProtocol(
+        kinetic_energy_per_particle_J=SETTLED_KE_FRACTION * float(np.mean(mass)) * 9.81
+        * setup.diameter_m,
+        collapse_steps=round(0.3 / sim.dt), check_steps=max(1, round(0.05 / sim.dt)),
+        max_steps=round(5.0 / sim.dt),
+    )  # fmt: skip
+
+
+class ShaftEngine(Protocol):
+    """What runs a shaft setup: settles and opens the gate, then gives the discharge samples.
+
+    :func:`discharge_result` calls :meth:`open` once, iterates :meth:`samples` (it may stop
+    early), then reads :meth:`cost` and :meth:`gas_outputs`.
+    """
+
+    name: str
+
+    def open(self) -> tuple[ShaftSample, bool]:
+        """Settle, open the gate; the state at the opening and whether the bed settled."""
+        ...
+
+    def samples(self) -> Iterator[ShaftSample]:
+        """The plan's samples of the discharge, in order."""
+        ...
+
+    def cost(self) -> tuple[float, float, int]:
+        """Wall [s], CPU [s] and time steps of the discharge run so far."""
+        ...
+
+    def gas_outputs(self) -> tuple[float, np.ndarray | None, int]:
+        """Gas flow at the case depth [m3/s], level pressures summed over the updates [Pa]
+        (None without gas), number of coupling updates."""
+        ...
+
+
+class DemCoreEngine:
+    """dem_core's in-process stepping of a :class:`ShaftSetup` (with optional gas coupling and
+    HDF5 snapshots) as a :class:`ShaftEngine`."""
+
+    name = "dem_core"
+
+    def __init__(self, case: Case, setup: ShaftSetup, plan: DischargePlan, *,
+                 gas: CouplingSettings | None = None, snapshot_path=None,  # type: ignore[no-untyped-def]
+                 snapshot_every_s: float = 0.5, provenance: dict | None = None,
+                 progress: Callable[[float, float], None] | None = None) -> None:  # fmt: skip
+        self.case, self.setup, self.plan = case, setup, plan
+        self.sim = setup.simulation
+        self.gas = gas
+        self.snapshot_path = snapshot_path
+        self.snap_every = max(1, round(snapshot_every_s / plan.sample_s))
+        self.provenance = provenance or {}
+        self.progress = progress
+        self.coupling = None
+        self.t_open = math.nan
+        self._t0 = self._c0 = math.nan
+        self._step0 = 0
+        levels = case.geometry.evaluation_levels  # type: ignore[union-attr]
+        self._level_z = np.array([lv.z_m for lv in levels])
+        self._p_sum, self._n_gas = np.zeros(len(self._level_z)), 0
+
+    def _sample(self) -> ShaftSample:
+        sim = self.sim
+        return ShaftSample(sim.time_s, sim.step, sim.array("x"), sim.array("v"),
+                           sim.mobile_mask())  # fmt: skip
+
+    def open(self) -> tuple[ShaftSample, bool]:
+        sim, sp = self.sim, settle_protocol(self.setup)
+        sim.run(sp.collapse_steps)  # let the lattice collapse before testing for rest
+        settled = sim.run_until_settled(sp.kinetic_energy_per_particle_J, sp.check_steps,
+                                        sp.max_steps)  # fmt: skip
+        self.t_open = sim.time_s
+        sim.set_wall_window(self.setup.gate_index, 0.0, self.t_open)
+        self.coupling = _gas_coupling(self.case, self.setup, self.gas, sim.dt)
+        return self._sample(), settled
+
+    def _on_gas(self, st) -> None:  # type: ignore[no-untyped-def]
+        grid = self.coupling.grid  # type: ignore[attr-defined]
+        z_rows = 0.5 * (grid.z_edges_m[1:] + grid.z_edges_m[:-1])
+        self._p_sum = self._p_sum + np.interp(self._level_z, z_rows,
+                                              st.solution.mean_pressure_Pa(grid))  # fmt: skip
+        self._n_gas += 1
+
+    def samples(self) -> Iterator[ShaftSample]:
+        sim, plan = self.sim, self.plan
+        self._t0, self._c0, self._step0 = time.perf_counter(), time.process_time(), sim.step
+        for done in range(1, plan.n_samples + 1):
+            if self.coupling is None:
+                sim.run(plan.steps)
+            else:
+                self.coupling.run(sim, plan.steps, on_update=self._on_gas)
+            if self.snapshot_path is not None and done % self.snap_every == 0:
+                write_snapshot(self.snapshot_path, sim, self.provenance)
+            if self.progress is not None:
+                self.progress(min(sim.time_s - self.t_open, plan.sim_time_s), plan.sim_time_s)
+            yield self._sample()
+
+    def cost(self) -> tuple[float, float, int]:
+        return (time.perf_counter() - self._t0, time.process_time() - self._c0,
+                self.sim.step - self._step0)  # fmt: skip
+
+    def gas_outputs(self) -> tuple[float, np.ndarray | None, int]:
+        if self.coupling is None:
+            return 0.0, None, 0
+        return self.case.operating.gas_flow_m3_s, self._p_sum, self._n_gas
+
+
+def run_provenance(case: Case, setup: ShaftSetup, plan: DischargePlan, *, seed: int,
+                   threads: int, numerics: dc.Numerics | None, backend: str,
+                   rolling_model: str | None = None, **extra: object) -> dict:  # fmt: skip
+    """The provenance of a shaft run (case, reduction, seed, step, sampling, law, walls, engine)."""
+    width = PROFILE_WIDTH_D50 * case.material.d50_m
+    return provenance(case=case.name, case_hash=case.hash, reduction=asdict(setup.reduction),
+                      seed=seed, dt_s=plan.dt_s, threads=threads, sim_time_s=plan.sim_time_s,
+                      steady_criterion=asdict(plan.steady), sample_s=plan.sample_s,
+                      numerics=asdict(numerics or dc.Numerics(steps_per_collision=20)),
+                      profile_width_m=width, walls=list(setup.wall_names), backend=backend,
+                      rolling_model=rolling_model or "material", **extra)  # fmt: skip
+
+
+def discharge_result(case: Case, setup: ShaftSetup, engine: ShaftEngine, plan: DischargePlan,
+                     prov: dict, *, t_wall0: float | None = None) -> DemShaftRun:  # fmt: skip
+    """Open the gate with ``engine`` and reduce its discharge samples to a :class:`DemShaftRun`.
+
+    The one post-processing of every engine: tracers in the settled surface layer, bulk
+    density, per-window outlet mass flow (exits below ``setup.z_exit_m`` and wraps of the
+    periodic height), kernel-weighted level fluxes, coarse-grained profiles per window, steady
+    state (:class:`SteadyCriterion`), continuity, residence times, escaped particles, cost.
+    ``t_wall0`` is the ``time.perf_counter()`` at which the run started (default: now).
+    """
+    t_wall0 = time.perf_counter() if t_wall0 is None else t_wall0
+    crit = plan.steady
+    red = setup.reduction
+    geo: ShaftGeometry = case.geometry  # type: ignore[assignment]
+    mat = case.material
+    d = setup.diameter_m
+    mass = setup.simulation.array("mass")
+    first, settled = engine.open()
+    t_open = first.time_s
+    x = first.x
+    hw = 0.5 * geo.width_m
+    upper = x[:, 2] > geo.hopper_height_m
+    bed = float(np.percentile(x[upper, 2], 99.0))
+    # tracers: the settled surface layer, by columns of two diameters across the width
+    cols = np.floor((x[:, 0] + hw) / (2.0 * d)).astype(int)
+    top = np.full(cols.max() + 1, -np.inf)
+    np.maximum.at(top, cols, x[:, 2])
+    tracer = x[:, 2] > top[cols] - TRACER_LAYER_D * d
+    levels = tuple((lv.name, lv.z_m) for lv in geo.evaluation_levels)
+    level_z = np.array([z for _, z in levels])
+    grid = profile_grid(hw)
+    width = PROFILE_WIDTH_D50 * mat.d50_m
+    # bulk density between level 1 and the surface, away from the side walls
+    z_a = level_z.max() + 2.0 * width if len(level_z) else geo.hopper_height_m
+    z_b = bed - 3.0 * d
+    if z_b - z_a < 2.0 * d:
+        z_a, z_b = geo.hopper_height_m, bed - 3.0 * d
+    x_c = hw - 2.0 * d
+    box = (np.abs(x[:, 0]) < x_c) & (x[:, 2] > z_a) & (x[:, 2] < z_b)
+    bulk = float(np.sum(mass[box])) / (2.0 * x_c * setup.slab_depth_m * max(z_b - z_a, 1e-9))
+
+    n_windows, per_window, steps = plan.n_windows, plan.per_window, plan.steps
+    first_exit = np.full(len(mass), np.nan)
+    z_prev = first.x[:, 2].copy()
+    out_prev = ~first.alive | (z_prev < setup.z_exit_m)
+    last = first
+    half_period = 0.5 * (setup.z_period_m[1] - setup.z_period_m[0]) if setup.z_period_m else np.inf
+    norm = 1.0 / (math.sqrt(2.0 * math.pi) * width)
+    profiles: list[DescentProfile] = []
+    flux = np.zeros((n_windows, len(level_z)))
+    w_mass = np.zeros(n_windows)
+    stopped_early = ""
+    stream = iter(engine.samples())
+    for w in range(n_windows):
+        prof = DescentProfile(level_z, grid, width, 0.0)
+        for _ in range(per_window):
+            s = next(stream)
+            last = s
+            t_rel = s.time_s - t_open
+            alive = s.alive
+            z = s.x[:, 2]
+            out_now = ~alive | (z < setup.z_exit_m)
+            event = ~out_prev & (out_now | (z - z_prev > half_period))
+            w_mass[w] += float(np.sum(mass[event]))
+            new = event & np.isnan(first_exit)
+            first_exit[new] = t_rel
+            out_prev, z_prev = out_now, z.copy()
+            vz = -s.v[alive, 2]
+            za, ma = z[alive], mass[alive]
+            prof.add_particles(s.x[alive], vz, ma)
+            for li, zl in enumerate(level_z):
+                near = np.abs(za - zl) < 4.0 * width
+                wz = np.exp(-0.5 * ((za[near] - zl) / width) ** 2) * norm
+                flux[w, li] += float(np.sum(ma[near] * vz[near] * wz))
+        profiles.append(prof)
+        flux[w] /= per_window
+        if red.refill == "none" and len(level_z):
+            live_z = last.x[last.alive, 2]
+            surf = float(np.percentile(live_z, 99.0)) if len(live_z) else 0.0
+            if surf < level_z.max() + 3.0 * width:
+                stopped_early = (
+                    f"bed surface {surf:.3f} m reached the highest level after window {w}"
+                )
+                break
+    close = getattr(stream, "close", None)
+    if close is not None:
+        close()
+    wall_run, cpu_run, n_steps = engine.cost()
+    n_done = len(profiles)
+    sim_run = n_steps * plan.dt_s
+    rates = w_mass[:n_done] / (per_window * steps * plan.dt_s)
+    vel = np.array([p.velocity_m_s() for p in profiles])  # (windows, levels, x)
+    with warnings.catch_warnings():  # all-NaN slices (no particle near a point) stay NaN
+        warnings.simplefilter("ignore", RuntimeWarning)
+        l1 = np.array([np.nanmean(v[0]) if len(level_z) else np.nan for v in vel])
+        k0 = _first_steady(rates, l1, crit)
+        is_steady = k0 is not None
+        use = slice(k0, n_done) if is_steady else slice(n_done // 2, n_done)
+        prof_mean = np.nanmean(vel[use], axis=0)
+        prof_std = np.nanstd(vel[use], axis=0)
+    gx = np.broadcast_to(grid, prof_mean.shape)
+    gz = np.broadcast_to(level_z[:, None], prof_mean.shape)
+    blocked = (internals_clearance(geo, gx, gz) < 0.0) | (gx > np.vectorize(geo.half_width_at)(gz))
+    prof_mean = np.where(blocked, np.nan, prof_mean)
+    prof_std = np.where(blocked, np.nan, prof_std)
+    q_slab = float(np.mean(rates[use]))
+    lflux = np.mean(flux[:n_done][use], axis=0)
+    cont = float(np.max(np.abs(lflux / q_slab - 1.0))) if q_slab > 0 and len(lflux) else math.nan
+    depth_scale = geo.depth_m / setup.slab_depth_m
+    arrived = first_exit[tracer]
+    frac = float(np.mean(np.isfinite(arrived))) if tracer.any() else 0.0
+    times = np.sort(arrived[np.isfinite(arrived)])
+    rtd_mean = float(np.mean(times)) if frac >= RTD_MIN_ARRIVED else math.nan
+    rtd_cv = float(np.std(times) / np.mean(times)) if frac >= RTD_MIN_ARRIVED else math.nan
+    wall = time.perf_counter() - t_wall0
+    alive = last.alive
+    xa = last.x[alive]
+    inside = xa[:, 2] >= setup.z_exit_m
+    xe = xa[inside & (xa[:, 2] > 0.0) & (xa[:, 2] < geo.height_m)]
+    hwz = np.vectorize(geo.half_width_at)(xe[:, 2])
+    bad = (internals_clearance(geo, xe[:, 0], xe[:, 2]) < 0.0) | (np.abs(xe[:, 0]) > hwz)
+    if red.front_back == "plates":
+        bad |= (xe[:, 1] < 0.0) | (xe[:, 1] > setup.slab_depth_m)
+    escaped = int(np.sum(bad))
+    prov["inputs"].update(settled=settled, stopped_early=stopped_early,
+                          n_tracers=int(tracer.sum()), slab_depth_m=setup.slab_depth_m,
+                          window_s_used=plan.window_s,
+                          diameter_m=d, depth_scale=depth_scale,
+                          discharge_scaling="slab flow x case depth / slab depth")  # fmt: skip
+    gas_flow, p_sum, n_gas = engine.gas_outputs()
+    return DemShaftRun(
+        levels=levels, x_m=grid, profiles_m_s=prof_mean, profiles_std_m_s=prof_std,
+        mass_flow_kg_s=q_slab, discharge_kg_s=q_slab * depth_scale,
+        discharge_m3_s=q_slab * depth_scale / bulk, level_flux_kg_s=lflux,
+        continuity_error=cont, bulk_density_kg_m3=bulk,
+        beverloo_size_factor=beverloo_size_factor(case.operating.slide_opening_m, mat.d50_m,
+                                                  red.coarse),
+        rtd_mean_s=rtd_mean, rtd_cv=rtd_cv, rtd_arrived_fraction=frac, rtd_times_s=times,
+        steady=is_steady, jammed=bool(rates[-1] == 0.0),
+        steady_time_s=k0 * plan.window_s if is_steady else math.nan,
+        window_time_s=np.arange(n_done) * plan.window_s, window_mass_flow_kg_s=rates,
+        window_level1_m_s=l1, settle_time_s=t_open, simulated_s=sim_run, wall_s=wall,
+        wall_s_per_simulated_s=wall_run / sim_run, cpu_s_per_simulated_s=cpu_run / sim_run,
+        steps_per_s=n_steps / wall_run,
+        n_particles=setup.n_inserted, bed_height_m=bed, inserted_mass_kg=setup.inserted_mass_kg,
+        discharged_mass_kg=float(np.sum(w_mass[:n_done])),
+        bed_mass_kg=float(np.sum(mass[alive][inside])), n_escaped=escaped, provenance=prov,
+        gas_flow_m3_s=gas_flow,
+        level_pressure_Pa=p_sum / n_gas if n_gas else np.zeros(len(level_z)),
+        gas_updates=n_gas,
+    )  # fmt: skip
+
+
 def run_shaft(
     case: Case,
     reduction: ShaftReduction | None = None,
@@ -651,6 +1029,10 @@ def run_shaft(
     snapshot_every_s: float = 0.5,
     progress: Callable[[float, float], None] | None = None,
     gas: CouplingSettings | None = None,
+    rolling_model: str | None = None,
+    backend: str = "dem_core",
+    lammps_dir=None,  # type: ignore[no-untyped-def]
+    ranks: int = 1,
 ) -> DemShaftRun:
     """Fill, settle, open the gate and discharge the shaft; profiles, flows, residence times.
 
@@ -682,182 +1064,48 @@ def run_shaft(
         kernel porosity on a grid of :data:`GAS_CELL_D` scaled diameters, Darcy-Forchheimer
         gas pressure, drag on each particle from its slip velocity). The result then carries
         the gas pressure at the evaluation levels (row means against the bed surface).
+    rolling_model : {"constant", "epsd"}, optional
+        Overrides the material's rolling-resistance model (:func:`shaft_simulation`).
+    backend : {"dem_core", "lammps"}
+        The engine: dem_core in this process, or LAMMPS (:func:`rom.dem_lammps.
+        shaft_discharge_lammps`: the same bed exported, settled and discharged in LAMMPS, its
+        snapshots read back through the same post-processing; needs the ``lammps`` package, no
+        gas coupling, no HDF5 snapshots, ``threads`` 1).
+    lammps_dir : path, optional
+        Folder of the LAMMPS deck and its output (default: a new temporary folder, kept).
+    ranks : int
+        MPI ranks of the LAMMPS run (``mpirun -np ranks``); 1 with dem_core.
     """
-    crit = steady or SteadyCriterion()
-    if not sim_time_s > 0.0:
-        raise ValueError(f"sim_time_s = {sim_time_s} must be > 0")
-    # a run shorter than one window is one window of the run's length
-    window_s = min(crit.window_s, sim_time_s)
-    if not 0.0 < sample_s <= window_s:
-        raise ValueError(f"sample_s = {sample_s} must lie in (0, window = {window_s}] s")
+    if backend not in BACKENDS:
+        raise ValueError(f"backend = {backend!r} is not one of {BACKENDS}")
+    if backend == "lammps":
+        if threads != 1:
+            raise ValueError(
+                f"threads = {threads}: the LAMMPS backend runs MPI ranks (ranks=...), not threads"
+            )
+        if snapshot_path is not None:
+            raise ValueError(
+                "snapshot_path: the LAMMPS backend writes its snapshots to dump.case in its deck "
+                "folder (lammps_dir), not to HDF5"
+            )
+        if gas is not None:
+            raise ValueError("gas: the LAMMPS backend has no gas-solid coupling")
+        from rom.dem_lammps import shaft_discharge_lammps
+
+        return shaft_discharge_lammps(
+            case, lammps_dir, reduction, sim_time_s=sim_time_s, steady=steady, numerics=numerics,
+            sample_s=sample_s, seed=seed, ranks=ranks, progress=progress,
+            rolling_model=rolling_model,
+        )  # fmt: skip
+    if ranks != 1:
+        raise ValueError(f"ranks = {ranks}: MPI ranks are for backend='lammps' (dem_core: threads)")
     t_wall0 = time.perf_counter()
-    setup = shaft_simulation(case, reduction, numerics=numerics, seed=seed, threads=threads)
-    red = setup.reduction
-    sim = setup.simulation
-    geo: ShaftGeometry = case.geometry  # type: ignore[assignment]
-    mat = case.material
-    d = setup.diameter_m
-    mass = sim.array("mass")
-    ke_limit = SETTLED_KE_FRACTION * float(np.mean(mass)) * 9.81 * d
-    sim.run(round(0.3 / sim.dt))  # let the lattice collapse before testing for rest
-    settled = sim.run_until_settled(ke_limit, max(1, round(0.05 / sim.dt)), round(5.0 / sim.dt))
-    t_open = sim.time_s
-    sim.set_wall_window(setup.gate_index, 0.0, t_open)
-    coupling = _gas_coupling(case, setup, gas, sim.dt)
-    x = sim.array("x")
-    hw = 0.5 * geo.width_m
-    upper = x[:, 2] > geo.hopper_height_m
-    bed = float(np.percentile(x[upper, 2], 99.0))
-    # tracers: the settled surface layer, by columns of two diameters across the width
-    cols = np.floor((x[:, 0] + hw) / (2.0 * d)).astype(int)
-    top = np.full(cols.max() + 1, -np.inf)
-    np.maximum.at(top, cols, x[:, 2])
-    tracer = x[:, 2] > top[cols] - TRACER_LAYER_D * d
-    levels = tuple((lv.name, lv.z_m) for lv in geo.evaluation_levels)
-    level_z = np.array([z for _, z in levels])
-    grid = profile_grid(hw)
-    width = PROFILE_WIDTH_D50 * mat.d50_m
-    # bulk density between level 1 and the surface, away from the side walls
-    z_a = level_z.max() + 2.0 * width if len(level_z) else geo.hopper_height_m
-    z_b = bed - 3.0 * d
-    if z_b - z_a < 2.0 * d:
-        z_a, z_b = geo.hopper_height_m, bed - 3.0 * d
-    x_c = hw - 2.0 * d
-    box = (np.abs(x[:, 0]) < x_c) & (x[:, 2] > z_a) & (x[:, 2] < z_b)
-    bulk = float(np.sum(mass[box])) / (2.0 * x_c * setup.slab_depth_m * max(z_b - z_a, 1e-9))
-
-    n_windows = max(1, int(math.floor(sim_time_s / window_s + 1e-9)))
-    per_window = max(1, round(window_s / sample_s))
-    steps = max(1, round(sample_s / sim.dt))
-    snap_every = max(1, round(snapshot_every_s / sample_s))
-    first_exit = np.full(len(mass), np.nan)
-    alive = sim.array("alive").astype(bool)
-    z_prev = sim.array("x")[:, 2].copy()
-    out_prev = ~alive | (z_prev < setup.z_exit_m)
-    half_period = 0.5 * (setup.z_period_m[1] - setup.z_period_m[0]) if setup.z_period_m else np.inf
-    norm = 1.0 / (math.sqrt(2.0 * math.pi) * width)
-    profiles: list[DescentProfile] = []
-    flux = np.zeros((n_windows, len(level_z)))
-    w_mass = np.zeros(n_windows)
-    prov = provenance(case=case.name, case_hash=case.hash, reduction=asdict(red), seed=seed,
-                      dt_s=sim.dt, threads=threads, sim_time_s=sim_time_s,
-                      steady_criterion=asdict(crit), sample_s=sample_s,
-                      numerics=asdict(numerics or dc.Numerics(steps_per_collision=20)),
-                      profile_width_m=width, walls=list(setup.wall_names))  # fmt: skip
-    t_run0 = time.perf_counter()
-    cpu0 = time.process_time()
-    step0 = sim.step
-    stopped_early = ""
-    done = 0
-    p_sum, n_gas = np.zeros(len(level_z)), 0
-    if coupling is not None:
-        z_rows = 0.5 * (coupling.grid.z_edges_m[1:] + coupling.grid.z_edges_m[:-1])
-
-    def on_gas(st) -> None:  # type: ignore[no-untyped-def]
-        nonlocal p_sum, n_gas
-        p_sum = p_sum + np.interp(level_z, z_rows, st.solution.mean_pressure_Pa(coupling.grid))
-        n_gas += 1
-
-    for w in range(n_windows):
-        prof = DescentProfile(level_z, grid, width, 0.0)
-        for _ in range(per_window):
-            if coupling is None:
-                sim.run(steps)
-            else:
-                coupling.run(sim, steps, on_update=on_gas)
-            done += 1
-            t_rel = sim.time_s - t_open
-            alive = sim.array("alive").astype(bool)
-            xs = sim.array("x")
-            z = xs[:, 2]
-            out_now = ~alive | (z < setup.z_exit_m)
-            event = ~out_prev & (out_now | (z - z_prev > half_period))
-            w_mass[w] += float(np.sum(mass[event]))
-            new = event & np.isnan(first_exit)
-            first_exit[new] = t_rel
-            out_prev, z_prev = out_now, z.copy()
-            prof.add(sim)
-            vz = -sim.array("v")[alive, 2]
-            za, ma = z[alive], mass[alive]
-            for li, zl in enumerate(level_z):
-                near = np.abs(za - zl) < 4.0 * width
-                wz = np.exp(-0.5 * ((za[near] - zl) / width) ** 2) * norm
-                flux[w, li] += float(np.sum(ma[near] * vz[near] * wz))
-            if snapshot_path is not None and done % snap_every == 0:
-                write_snapshot(snapshot_path, sim, prov)
-            if progress is not None:
-                progress(min(t_rel, sim_time_s), sim_time_s)
-        profiles.append(prof)
-        flux[w] /= per_window
-        if red.refill == "none" and len(level_z):
-            live_z = sim.array("x")[sim.array("alive").astype(bool), 2]
-            surf = float(np.percentile(live_z, 99.0)) if len(live_z) else 0.0
-            if surf < level_z.max() + 3.0 * width:
-                stopped_early = (
-                    f"bed surface {surf:.3f} m reached the highest level after window {w}"
-                )
-                break
-    n_done = len(profiles)
-    wall_run = time.perf_counter() - t_run0
-    cpu_run = time.process_time() - cpu0
-    sim_run = (sim.step - step0) * sim.dt
-    rates = w_mass[:n_done] / (per_window * steps * sim.dt)
-    vel = np.array([p.velocity_m_s() for p in profiles])  # (windows, levels, x)
-    with warnings.catch_warnings():  # all-NaN slices (no particle near a point) stay NaN
-        warnings.simplefilter("ignore", RuntimeWarning)
-        l1 = np.array([np.nanmean(v[0]) if len(level_z) else np.nan for v in vel])
-        k0 = _first_steady(rates, l1, crit)
-        is_steady = k0 is not None
-        use = slice(k0, n_done) if is_steady else slice(n_done // 2, n_done)
-        prof_mean = np.nanmean(vel[use], axis=0)
-        prof_std = np.nanstd(vel[use], axis=0)
-    gx = np.broadcast_to(grid, prof_mean.shape)
-    gz = np.broadcast_to(level_z[:, None], prof_mean.shape)
-    blocked = (internals_clearance(geo, gx, gz) < 0.0) | (gx > np.vectorize(geo.half_width_at)(gz))
-    prof_mean = np.where(blocked, np.nan, prof_mean)
-    prof_std = np.where(blocked, np.nan, prof_std)
-    q_slab = float(np.mean(rates[use]))
-    lflux = np.mean(flux[:n_done][use], axis=0)
-    cont = float(np.max(np.abs(lflux / q_slab - 1.0))) if q_slab > 0 and len(lflux) else math.nan
-    depth_scale = geo.depth_m / setup.slab_depth_m
-    arrived = first_exit[tracer]
-    frac = float(np.mean(np.isfinite(arrived))) if tracer.any() else 0.0
-    times = np.sort(arrived[np.isfinite(arrived)])
-    rtd_mean = float(np.mean(times)) if frac >= RTD_MIN_ARRIVED else math.nan
-    rtd_cv = float(np.std(times) / np.mean(times)) if frac >= RTD_MIN_ARRIVED else math.nan
-    wall = time.perf_counter() - t_wall0
-    alive = sim.array("alive").astype(bool)
-    xa = sim.array("x")[alive]
-    inside = xa[:, 2] >= setup.z_exit_m
-    xe = xa[inside & (xa[:, 2] > 0.0) & (xa[:, 2] < geo.height_m)]
-    hwz = np.vectorize(geo.half_width_at)(xe[:, 2])
-    bad = (internals_clearance(geo, xe[:, 0], xe[:, 2]) < 0.0) | (np.abs(xe[:, 0]) > hwz)
-    if red.front_back == "plates":
-        bad |= (xe[:, 1] < 0.0) | (xe[:, 1] > setup.slab_depth_m)
-    escaped = int(np.sum(bad))
-    prov["inputs"].update(settled=settled, stopped_early=stopped_early,  # type: ignore[union-attr]
-                          n_tracers=int(tracer.sum()), slab_depth_m=setup.slab_depth_m,
-                          window_s_used=window_s,
-                          diameter_m=d, depth_scale=depth_scale,
-                          discharge_scaling="slab flow x case depth / slab depth")  # fmt: skip
-    return DemShaftRun(
-        levels=levels, x_m=grid, profiles_m_s=prof_mean, profiles_std_m_s=prof_std,
-        mass_flow_kg_s=q_slab, discharge_kg_s=q_slab * depth_scale,
-        discharge_m3_s=q_slab * depth_scale / bulk, level_flux_kg_s=lflux,
-        continuity_error=cont, bulk_density_kg_m3=bulk,
-        beverloo_size_factor=beverloo_size_factor(case.operating.slide_opening_m, mat.d50_m,
-                                                  red.coarse),
-        rtd_mean_s=rtd_mean, rtd_cv=rtd_cv, rtd_arrived_fraction=frac, rtd_times_s=times,
-        steady=is_steady, jammed=bool(rates[-1] == 0.0),
-        steady_time_s=k0 * window_s if is_steady else math.nan,
-        window_time_s=np.arange(n_done) * window_s, window_mass_flow_kg_s=rates,
-        window_level1_m_s=l1, settle_time_s=t_open, simulated_s=sim_run, wall_s=wall,
-        wall_s_per_simulated_s=wall_run / sim_run, cpu_s_per_simulated_s=cpu_run / sim_run,
-        steps_per_s=(sim.step - step0) / wall_run,
-        n_particles=setup.n_inserted, bed_height_m=bed, inserted_mass_kg=setup.inserted_mass_kg,
-        discharged_mass_kg=float(np.sum(w_mass[:n_done])),
-        bed_mass_kg=float(np.sum(mass[alive][inside])), n_escaped=escaped, provenance=prov,
-        gas_flow_m3_s=case.operating.gas_flow_m3_s if coupling is not None else 0.0,
-        level_pressure_Pa=p_sum / n_gas if n_gas else np.zeros(len(level_z)),
-        gas_updates=n_gas,
-    )  # fmt: skip
+    setup = shaft_simulation(case, reduction, numerics=numerics, seed=seed, threads=threads,
+                             rolling_model=rolling_model)  # fmt: skip
+    plan = discharge_plan(sim_time_s, steady, sample_s, setup.simulation.dt)
+    prov = run_provenance(case, setup, plan, seed=seed, threads=threads, numerics=numerics,
+                          backend="dem_core", rolling_model=rolling_model)  # fmt: skip
+    engine = DemCoreEngine(case, setup, plan, gas=gas, snapshot_path=snapshot_path,
+                           snapshot_every_s=snapshot_every_s, provenance=prov,
+                           progress=progress)  # fmt: skip
+    return discharge_result(case, setup, engine, plan, prov, t_wall0=t_wall0)

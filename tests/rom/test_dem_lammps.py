@@ -223,6 +223,111 @@ def test_missing_lammps_names_the_install_command(monkeypatch):
     assert not dl.lammps_available()
 
 
+# ---- the shaft read back into the same DemShaftRun (no LAMMPS needed) ------------------------
+def _fake_lammps(case, red, seed: int):  # type: ignore[no-untyped-def]
+    """A ``run_deck`` stand-in that plays the deck with dem_core on the same bed and writes
+    what LAMMPS writes: the dump (full precision, shuffled atom order, ids ``k + 1``) and the
+    log lines the reader parses (OPEN with the kinetic energy, Loop time of each run, DONE)."""
+    from rom import dem_shaft as ds
+
+    def run_deck(deck, *, ranks=1, progress=None, poll_s=0.5):  # type: ignore[no-untyped-def]
+        setup = ds.shaft_simulation(case, red, seed=seed)
+        plan = ds.discharge_plan(deck.n_samples * deck.sample_steps * deck.dt_s + 1e-12,
+                                 ds.SteadyCriterion(window_s=1e9), deck.sample_steps * deck.dt_s,
+                                 deck.dt_s)  # fmt: skip
+        plan = replace(plan, n_windows=1, per_window=deck.n_samples, steps=deck.sample_steps)
+        eng = ds.DemCoreEngine(case, setup, plan)
+        sim = setup.simulation
+        mass, r = sim.array("mass"), sim.array("radius")
+        order = np.random.default_rng(0).permutation(len(mass))
+        log = ["LAMMPS (fake)", "Loop time of 9.0 on 1 procs for 2958 steps with 776 atoms"]
+        with open(deck.dump_path, "w") as f:
+
+            def dump(s) -> None:  # type: ignore[no-untyped-def]
+                k = order[s.alive[order]]
+                f.write(f"ITEM: TIMESTEP\n{s.step}\nITEM: NUMBER OF ATOMS\n{len(k)}\n")
+                f.write("ITEM: BOX BOUNDS ff pp pp\n-1 1\n-1 1\n-1 1\n")
+                f.write("ITEM: ATOMS id type radius mass x y z vx vy vz\n")
+                cols = np.column_stack([k + 1, np.ones(len(k)), r[k], mass[k], s.x[k], s.v[k]])
+                np.savetxt(f, cols, fmt=["%d", "%d"] + ["%.17g"] * 8)
+
+            first, _ = eng.open()
+            et, er = sim.kinetic_energy()
+            log.append(f"OPEN step={first.step} time={first.time_s} kepp={(et + er) / len(mass)!r}")
+            dump(first)
+            for s in eng.samples():
+                dump(s)
+                log.append(
+                    f"Loop time of 0.5 on 2 procs for {deck.sample_steps} steps with 7 atoms"
+                )
+        (deck.directory / dl.LOG_NAME).write_text("\n".join([*log, "DONE"]) + "\n")
+        return 1.0
+
+    return run_deck
+
+
+def test_shaft_read_back_gives_the_dem_core_run(tmp_path, monkeypatch):
+    """The LAMMPS path (export, settle protocol, dump read back by atom id, log parsed) fed with
+    dem_core's own trajectory gives the identical DemShaftRun; its provenance names the
+    backend, version, deck and ranks; the cost is LAMMPS's loop time of the discharge."""
+    from test_dem_shaft import TINY, assert_same_results, tiny_case
+
+    from rom import dem_shaft as ds
+
+    case = tiny_case()
+    crit = ds.SteadyCriterion(window_s=0.1, windows=2, tolerance=0.5)
+    ref = ds.run_shaft(case, TINY, sim_time_s=0.2, steady=crit, seed=2)
+    monkeypatch.setattr(dl, "run_deck", _fake_lammps(case, TINY, 2))
+    monkeypatch.setattr(dl, "lammps_version", lambda: {"lammps": 20250722, "package": "fake"})
+    got = ds.run_shaft(case, TINY, sim_time_s=0.2, steady=crit, seed=2, backend="lammps",
+                       lammps_dir=tmp_path, ranks=2)  # fmt: skip
+    assert isinstance(got, ds.DemShaftRun)
+    assert_same_results(got, ref)
+    assert got.discharged_mass_kg > 0.0 and got.provenance["inputs"]["settled"]
+    inp = got.provenance["inputs"]
+    assert inp["backend"] == "lammps" and inp["reduction"] == ref.provenance["inputs"]["reduction"]
+    assert inp["lammps"]["deck"] == str((tmp_path / dl.INPUT_NAME).resolve())
+    assert inp["lammps"]["ranks"] == 2 and inp["lammps"]["lammps"] == 20250722
+    assert any("rolling sds" in n for n in inp["lammps"]["notes"])
+    n = ref.simulated_s / ref.provenance["inputs"]["dt_s"]
+    assert got.wall_s_per_simulated_s == pytest.approx(0.5 * 10 / ref.simulated_s)
+    assert got.cpu_s_per_simulated_s == pytest.approx(2.0 * got.wall_s_per_simulated_s)
+    assert got.steps_per_s == pytest.approx(n / 5.0)
+    deck = (tmp_path / dl.INPUT_NAME).read_text()
+    assert "kepp=$(v_kepp:%.10g)" in deck and deck.count("write_dump") == 11
+    with pytest.raises(dl.LammpsError, match="no gas-solid coupling"):
+        dl.shaft_discharge_lammps(case.with_(operating=replace(case.operating,
+                                                               gas_flow_m3_s=0.01)), tmp_path)  # fmt: skip
+
+
+def test_shaft_backend_without_lammps_names_the_install_command(monkeypatch, tmp_path):
+    import builtins
+
+    from click.testing import CliRunner
+    from test_dem_shaft import TINY, tiny_case
+
+    from rom import dem_shaft as ds
+    from rom.cli_dem import dem
+
+    real = builtins.__import__
+
+    def no_lammps(name, *a, **k):  # type: ignore[no-untyped-def]
+        if name == "lammps":
+            raise ImportError("No module named 'lammps'")
+        return real(name, *a, **k)
+
+    monkeypatch.setattr(builtins, "__import__", no_lammps)
+    with pytest.raises(dl.LammpsUnavailableError, match=re.escape('pip install "lammps[mpi]"')):
+        ds.run_shaft(tiny_case(), TINY, backend="lammps", lammps_dir=tmp_path)
+    assert not (tmp_path / dl.INPUT_NAME).exists()  # refused before anything is exported
+    path = tiny_case().save(tmp_path / "tiny.toml")
+    res = CliRunner().invoke(dem, ["shaft", "--case", str(path), "--coarse", "3", "--backend",
+                                   "lammps", "--sim-time", "0.1", "--no-progress"])  # fmt: skip
+    assert res.exit_code == 1 and 'pip install "lammps[mpi]"' in res.output
+    res = CliRunner().invoke(dem, ["shaft", "--mpi-ranks", "2", "--no-progress"])
+    assert res.exit_code == 2 and "--mpi-ranks is for --backend lammps" in res.output
+
+
 # ---- with LAMMPS ---------------------------------------------------------------------------
 def _frictionless(law: dc.ContactParameters) -> dc.ContactParameters:
     return replace(law, friction=0.0, rolling_friction=0.0)
@@ -366,21 +471,26 @@ def test_rough_wall_particles_are_frozen_with_infinite_mass(tmp_path):
 
 @pytest.mark.slow
 @needs_lammps
-def test_shaft_discharge_lammps_gives_profiles_flow_and_exits(tmp_path):
-    """The reduced demonstrator settled and opened in LAMMPS: the slot discharges, exits are
-    timed after the opening, and the four levels carry a downward profile."""
-    ds = pytest.importorskip("rom.dem_shaft")
-    from rom.defaults import demonstrator_case
+def test_shaft_in_lammps_gives_the_same_result_type(tmp_path):
+    """The tiny shaft without refill settled, opened and drained in LAMMPS: a DemShaftRun whose
+    mass balance closes exactly (every passage counted once, lost atoms included), with exits
+    timed after the opening, downward profiles on the four levels and the backend recorded."""
+    from test_dem_shaft import TINY, tiny_case
 
-    case = ds.default_reduced_case(demonstrator_case())
-    res = dl.shaft_discharge_lammps(case, tmp_path, ds.ShaftReduction(coarse=3.0),
-                                    sim_time_s=0.2, sample_s=0.02, transient_s=0.1)  # fmt: skip
-    run = res.run
-    assert len(res.levels) == 4 and res.profiles_m_s.shape == (4, len(res.x_m))
-    assert np.nanmean(res.profiles_m_s) > 0.0
-    assert res.mass_flow_kg_s > 0.0 and run.mass_flow.mass_kg[-1] > 0.0
-    left = run.exit_time_s[np.isfinite(run.exit_time_s)]
-    assert len(left) > 0 and np.all((left > 0.0) & (left <= 0.2 + 1e-9))
-    assert run.deck.z_period_m is not None  # refill at the top
+    from rom import dem_shaft as ds
+
+    case = tiny_case()
+    crit = ds.SteadyCriterion(window_s=0.25, windows=2, tolerance=0.5)
+    run = ds.run_shaft(case, replace(TINY, refill="none"), sim_time_s=0.5, steady=crit,
+                       backend="lammps", lammps_dir=tmp_path)  # fmt: skip
+    assert isinstance(run, ds.DemShaftRun) and run.profiles_m_s.shape == (4, len(run.x_m))
+    assert run.discharged_mass_kg > 0.1 * run.inserted_mass_kg
+    assert run.discharged_mass_kg + run.bed_mass_kg == pytest.approx(run.inserted_mass_kg,
+                                                                     rel=1e-12)  # fmt: skip
+    assert run.n_escaped == 0 and run.mass_flow_kg_s > 0.0 and np.nanmean(run.profiles_m_s) > 0.0
+    inp = run.provenance["inputs"]
+    assert inp["backend"] == "lammps" and inp["settled"] and inp["lammps"]["ranks"] == 1
+    assert inp["lammps"]["lammps"] >= 20230208 and (tmp_path / dl.DUMP_NAME).exists()
+    assert 0.0 < run.simulated_s <= 0.5 and run.wall_s_per_simulated_s > 0.0
     with pytest.raises(dl.LammpsError, match="sample_s"):
         dl.shaft_discharge_lammps(case, tmp_path, sim_time_s=0.1, sample_s=0.2)

@@ -294,3 +294,118 @@ def test_gas_through_the_side_inlets_of_the_shaft():
     assert 0.3 * ergun < grad < 3.0 * ergun, (grad, ergun)
     dry = run_shaft(base, TINY, sim_time_s=0.1)
     assert dry.gas_updates == 0 and not np.any(dry.level_pressure_Pa)
+
+
+# ---- engines: the one post-processing of dem_core's stepping and of read-back samples --------
+def _copy(s):  # type: ignore[no-untyped-def]
+    from rom.dem_shaft import ShaftSample
+
+    return ShaftSample(s.time_s, s.step, s.x.copy(), s.v.copy(), s.alive.copy())
+
+
+class _Recorder:
+    """Wraps an engine and keeps copies of everything it gives the post-processing."""
+
+    def __init__(self, inner) -> None:  # type: ignore[no-untyped-def]
+        self.inner, self.name, self.seen = inner, inner.name, []
+
+    def open(self):  # type: ignore[no-untyped-def]
+        s, ok = self.inner.open()
+        self.opened = (_copy(s), ok)
+        return s, ok
+
+    def samples(self):  # type: ignore[no-untyped-def]
+        for s in self.inner.samples():
+            self.seen.append(_copy(s))
+            yield s
+
+    def cost(self):  # type: ignore[no-untyped-def]
+        self.steps = self.inner.cost()[2]
+        return self.inner.cost()
+
+    def gas_outputs(self):  # type: ignore[no-untyped-def]
+        return self.inner.gas_outputs()
+
+
+class _Replay:
+    """An engine that replays recorded samples (as the LAMMPS backend replays its dump)."""
+
+    name = "replay"
+
+    def __init__(self, rec: _Recorder) -> None:
+        self.rec = rec
+
+    def open(self):  # type: ignore[no-untyped-def]
+        return self.rec.opened
+
+    def samples(self):  # type: ignore[no-untyped-def]
+        yield from self.rec.seen
+
+    def cost(self):  # type: ignore[no-untyped-def]
+        return 1.0, 1.0, self.rec.steps
+
+    def gas_outputs(self):  # type: ignore[no-untyped-def]
+        return 0.0, None, 0
+
+
+#: DemShaftRun fields that are costs or provenance (not results of the particles' motion)
+COST_FIELDS = {"wall_s", "wall_s_per_simulated_s", "cpu_s_per_simulated_s", "steps_per_s",
+               "provenance"}  # fmt: skip
+
+
+def assert_same_results(a, b) -> None:  # type: ignore[no-untyped-def]
+    """Every result field of two DemShaftRuns is identical (NaN equal to NaN)."""
+    from dataclasses import fields
+
+    for f in fields(a):
+        if f.name in COST_FIELDS:
+            continue
+        va, vb = getattr(a, f.name), getattr(b, f.name)
+        if isinstance(va, np.ndarray) or isinstance(va, float):
+            np.testing.assert_array_equal(va, vb, err_msg=f.name)
+        else:
+            assert va == vb, f.name
+
+
+def test_post_processing_consumes_any_engine_stream_identically(refilled):
+    """run_shaft is DemCoreEngine + discharge_result (the ``refilled`` run again); a replay of
+    its recorded samples through the same post-processing gives the identical result."""
+    from rom.dem_shaft import DemCoreEngine, discharge_plan, discharge_result, run_provenance
+
+    case, ref = tiny_case(), refilled
+    crit = SteadyCriterion(window_s=0.5, windows=2, tolerance=0.3)
+    setup = shaft_simulation(case, TINY, seed=3)
+    plan = discharge_plan(1.0, crit, 0.02, setup.simulation.dt)
+    prov = run_provenance(case, setup, plan, seed=3, threads=1, numerics=None, backend="dem_core")
+    rec = _Recorder(DemCoreEngine(case, setup, plan))
+    assert_same_results(discharge_result(case, setup, rec, plan, prov), ref)
+    again = discharge_result(case, shaft_simulation(case, TINY, seed=3), _Replay(rec), plan,
+                             run_provenance(case, setup, plan, seed=3, threads=1, numerics=None,
+                                            backend="replay"))  # fmt: skip
+    assert_same_results(again, ref)
+    assert again.simulated_s == ref.simulated_s == len(rec.seen) * plan.steps * plan.dt_s
+    assert ref.provenance["inputs"]["backend"] == "dem_core"
+    assert again.provenance["inputs"]["backend"] == "replay"
+    assert ref.discharged_mass_kg > 0.0
+
+
+def test_rolling_model_override_and_backend_arguments():
+    s = shaft_simulation(tiny_case(), TINY, rolling_model="epsd")
+    assert s.simulation.array("pp_law")[5] == 1.0 and np.all(
+        s.simulation.array("wall_law")[:, 5] == 1.0
+    )
+    assert shaft_simulation(tiny_case(), TINY).simulation.array("pp_law")[5] == 0.0
+    with pytest.raises(
+        CaseError, match=r"rolling_model = 'sds' is not one of \('constant', 'epsd'\)"
+    ):
+        shaft_simulation(tiny_case(), TINY, rolling_model="sds")
+    with pytest.raises(ValueError, match="backend = 'gpu' is not one of"):
+        run_shaft(tiny_case(), TINY, backend="gpu")
+    with pytest.raises(ValueError, match="ranks = 2: MPI ranks are for backend='lammps'"):
+        run_shaft(tiny_case(), TINY, ranks=2)
+    with pytest.raises(ValueError, match="not threads"):
+        run_shaft(tiny_case(), TINY, backend="lammps", threads=2)
+    with pytest.raises(ValueError, match="dump.case"):
+        run_shaft(tiny_case(), TINY, backend="lammps", snapshot_path="x.h5")
+    with pytest.raises(ValueError, match="sample_s"):
+        run_shaft(tiny_case(), TINY, sim_time_s=0.1, sample_s=0.2)

@@ -154,13 +154,15 @@ def _cdf(t: np.ndarray, w: np.ndarray | None = None) -> dict:
 
 
 def snapshot_rtd(path: Path, d_m: float, half_width_m: float, z_exit_m: float, z_from_m: float,
-                 t_open_s: float) -> dict:  # fmt: skip
+                 t_open_s: float, bed_height_m: float) -> dict:  # fmt: skip
     """Surface-tracer residence times read back from a run's particle snapshots.
 
     The record of a run stopped early, and the weights that :func:`rom.dem_shaft.run_shaft`
     does not return. Tracers are chosen as the run does (top ``TRACER_LAYER_D`` diameters of
     columns two diameters wide), but on the first snapshot (0.5 s after opening, not at the
-    opening; particles re-inserted at the top by then count too) and timed from that snapshot.
+    opening), among the bed's particles (below the settled surface ``bed_height_m`` + 2 d and
+    descending slower than 1 m/s: re-inserted particles still falling onto the bed are left
+    out), and timed from that snapshot.
     A tracer has left at the first snapshot where it is removed, below ``z_exit_m``,
     or re-inserted at the top (its height jumped up by more than 1 m); its exit time is the
     middle of that snapshot interval. It passes ``z_from_m`` at the time linearly interpolated
@@ -175,10 +177,13 @@ def snapshot_rtd(path: Path, d_m: float, half_width_m: float, z_exit_m: float, z
         names = sorted(k for k in f if k.startswith("step_"))
         ts = np.array([f[k].attrs["time_s"] for k in names]) - t_open_s
         x0 = f[names[0]]["x"][...]
+        v0 = f[names[0]]["v"][...]
+        # the bed: below the settled surface + 2 d and slow (re-inserted particles fall above)
+        bed = (x0[:, 2] < bed_height_m + 2.0 * d_m) & (np.abs(v0[:, 2]) < 1.0)
         cols = np.floor((x0[:, 0] + half_width_m) / (2.0 * d_m)).astype(int)
         top = np.full(cols.max() + 1, -np.inf)
-        np.maximum.at(top, cols, x0[:, 2])
-        tracer = np.flatnonzero(x0[:, 2] > top[cols] - TRACER_LAYER_D * d_m)
+        np.maximum.at(top, cols[bed], x0[bed, 2])
+        tracer = np.flatnonzero(bed & (x0[:, 2] > top[cols] - TRACER_LAYER_D * d_m))
         n = len(tracer)
         exit_t, cross_t = np.full(n, np.nan), np.full(n, np.nan)
         z_prev = x0[tracer, 2]
@@ -272,6 +277,7 @@ def rtd_fem(json_path: Path, snapshots: Path | None) -> dict:
             -inp["diameter_m"],
             inputs.fill_height_m,
             s["settle_time_s"],
+            s["bed_height_m"],
         )
     return res
 

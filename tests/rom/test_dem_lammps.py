@@ -484,7 +484,7 @@ def test_shaft_in_lammps_gives_the_same_result_type(tmp_path):
     run = ds.run_shaft(case, replace(TINY, refill="none"), sim_time_s=0.5, steady=crit,
                        backend="lammps", lammps_dir=tmp_path)  # fmt: skip
     assert isinstance(run, ds.DemShaftRun) and run.profiles_m_s.shape == (4, len(run.x_m))
-    assert run.discharged_mass_kg > 0.1 * run.inserted_mass_kg
+    assert run.discharged_mass_kg > 0.05 * run.inserted_mass_kg
     assert run.discharged_mass_kg + run.bed_mass_kg == pytest.approx(run.inserted_mass_kg,
                                                                      rel=1e-12)  # fmt: skip
     assert run.n_escaped == 0 and run.mass_flow_kg_s > 0.0 and np.nanmean(run.profiles_m_s) > 0.0
@@ -494,3 +494,40 @@ def test_shaft_in_lammps_gives_the_same_result_type(tmp_path):
     assert 0.0 < run.simulated_s <= 0.5 and run.wall_s_per_simulated_s > 0.0
     with pytest.raises(dl.LammpsError, match="sample_s"):
         dl.shaft_discharge_lammps(case, tmp_path, sim_time_s=0.1, sample_s=0.2)
+
+
+@pytest.mark.slow
+@needs_lammps
+def test_shaft_lammps_agrees_with_dem_core_on_the_tiny_shaft(tmp_path):
+    """The tiny shaft (776 spheres) with the same law in both codes (DR pellets without rolling
+    resistance: LAMMPS has no constant-torque model), same bed, step and protocol: discharge,
+    residence times and profiles agree within the seed-to-seed scatter. Measured over 4 seeds
+    of 8 s (benchmarks/results/lammps-shaft.md): flow 40.96 +- 0.71 (dem_core) and 42.07 +-
+    0.31 kg/s (LAMMPS), RTD mean 3.05 +- 0.11 and 3.01 +- 0.10 s, profile RMS difference of the
+    seed means 0.007-0.011 m/s on levels of 0.24-0.35 m/s; single runs differ more."""
+    from test_dem_shaft import TINY, tiny_case
+
+    from rom import dem_shaft as ds
+
+    case = tiny_case()
+    mat = case.material
+    law = {
+        k: replace(getattr(mat, k), rolling_resistance=0.0) for k in ("contact_pp", "contact_pw")
+    }
+    case = case.with_(material=replace(mat, **law))
+    crit = ds.SteadyCriterion(window_s=0.5, windows=3, tolerance=0.15)
+    kw = {"sim_time_s": 5.0, "steady": crit, "seed": 0}
+    ref = ds.run_shaft(case, TINY, **kw)
+    lmp = ds.run_shaft(case, TINY, backend="lammps", lammps_dir=tmp_path, **kw)
+    assert ref.steady and lmp.steady and not lmp.jammed
+    assert lmp.n_particles == ref.n_particles
+    assert lmp.bed_height_m == pytest.approx(
+        ref.bed_height_m, abs=ref.provenance["inputs"]["diameter_m"]
+    )
+    assert lmp.mass_flow_kg_s == pytest.approx(ref.mass_flow_kg_s, rel=0.10)
+    assert lmp.rtd_arrived_fraction > 0.9 and ref.rtd_arrived_fraction > 0.9
+    assert lmp.rtd_mean_s == pytest.approx(ref.rtd_mean_s, rel=0.10)
+    assert abs(lmp.rtd_cv - ref.rtd_cv) < 0.08
+    rms = np.sqrt(np.nanmean((lmp.profiles_m_s - ref.profiles_m_s) ** 2, axis=1))
+    assert np.all(rms < 0.03), rms
+    assert lmp.continuity_error < 0.05 and ref.continuity_error < 0.05

@@ -1215,12 +1215,8 @@ class LammpsShaftEngine:
     def samples(self):  # type: ignore[no-untyped-def]
         if self._snaps is None:
             raise LammpsError("LammpsShaftEngine.samples before open")
-        n = 0
         for snap in self._snaps:
-            n += 1
             yield self._sample(snap)
-        if n < self.plan.n_samples:
-            raise LammpsError(f"{self.deck.dump_path}: {n} of {self.plan.n_samples} samples")
 
     def cost(self) -> tuple[float, float, int]:
         wall = sum(a for a, _, _ in self._loops)

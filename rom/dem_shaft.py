@@ -549,6 +549,9 @@ class DemShaftRun:
         Live particles whose centre ended inside an internal or outside the container (0 for
         walls that hold).
     provenance : dict
+        Inputs include the reduction, seed, step, sampling and the engine: ``backend``
+        (``"dem_core"`` or ``"lammps"``; LAMMPS runs add ``lammps``: version, deck, ranks,
+        export notes).
     gas_flow_m3_s : float
         Gas flow of the coupled run at the case depth (0: no gas).
     level_pressure_Pa : ndarray, shape (levels,)
@@ -915,10 +918,16 @@ def discharge_result(case: Case, setup: ShaftSetup, engine: ShaftEngine, plan: D
     w_mass = np.zeros(n_windows)
     stopped_early = ""
     stream = iter(engine.samples())
+    n_seen = 0
     for w in range(n_windows):
         prof = DescentProfile(level_z, grid, width, 0.0)
         for _ in range(per_window):
-            s = next(stream)
+            s = next(stream, None)
+            if s is None:
+                raise RuntimeError(
+                    f"the {engine.name} engine gave {n_seen} of {plan.n_samples} samples"
+                )
+            n_seen += 1
             last = s
             t_rel = s.time_s - t_open
             alive = s.alive

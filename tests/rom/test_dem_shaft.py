@@ -387,6 +387,9 @@ def test_post_processing_consumes_any_engine_stream_identically(refilled):
     assert ref.provenance["inputs"]["backend"] == "dem_core"
     assert again.provenance["inputs"]["backend"] == "replay"
     assert ref.discharged_mass_kg > 0.0
+    rec.seen = rec.seen[:3]  # a stream that ends early (a truncated dump) is an error
+    with pytest.raises(RuntimeError, match="the replay engine gave 3 of 50 samples"):
+        discharge_result(case, shaft_simulation(case, TINY, seed=3), _Replay(rec), plan, prov)
 
 
 def test_rolling_model_override_and_backend_arguments():

@@ -1169,8 +1169,13 @@ class LammpsShaftEngine:
         self.setup, self.plan, self.ranks, self.progress = setup, plan, ranks, progress
         self.deck = export_simulation(sim, directory, n_samples=plan.n_samples,
                                       sample_steps=plan.steps, settle=self.settle)  # fmt: skip
-        if self.deck.n_mobile_types is None or len(sim.array("mass")) != setup.n_inserted:
-            raise LammpsError("the shaft setup must hold only its inserted, mobile particles")
+        inp = self.deck.provenance["inputs"]
+        if inp["n_particles"] != setup.n_inserted or inp["n_fixed"]:
+            raise LammpsError(
+                f"{inp['n_particles']} particles exported ({inp['n_fixed']} fixed) from a setup "
+                f"of {setup.n_inserted}: atom ids map to the setup's particles only when all "
+                "are exported, mobile, before any step"
+            )
         self.wall_s = math.nan
         self._x = np.array(sim.array("x"))
         self._v = np.zeros_like(self._x)

@@ -3,8 +3,10 @@
 The mesher is gmsh (Geuzaine & Remacle 2009, doi:10.1002/nme.2579) through its Python API. The
 result is a :class:`skfem.MeshTri` whose named boundaries (``mesh.boundaries[tag]``, arrays of
 facet indices) follow the domain's segment tags. Meshes are cached as ``.npz`` files named by a
-hash of the domain, the mesh options and the gmsh version. A structured channel mesh
-(:func:`channel_mesh`) serves the verification tests without gmsh.
+hash of the domain, the mesh options and the gmsh version. A :class:`SizeField` (element sizes
+given at the vertices of an earlier mesh, e.g. from an error indicator, see
+:mod:`fem_core.adapt`) replaces the refinement near tagged boundaries by a gmsh background mesh.
+A structured channel mesh (:func:`channel_mesh`) serves the verification tests without gmsh.
 """
 
 from __future__ import annotations
@@ -52,17 +54,70 @@ class MeshOptions:
             raise ValueError(f"refine_distance_m must be positive, got {self.refine_distance_m}")
 
 
+@dataclass(frozen=True, eq=False)
+class SizeField:
+    """Target element sizes given on a background triangulation (linear between vertices).
+
+    gmsh meshes the domain with edge lengths following the field (its ``PostView`` background
+    mesh); where the background does not cover a point the largest size applies.
+
+    Parameters
+    ----------
+    points : ndarray, shape (2, n)
+        Background vertices (m).
+    triangles : ndarray, shape (3, m)
+        Background triangles (vertex indices).
+    sizes_m : ndarray, shape (n,)
+        Target edge length at each vertex (m), positive.
+    min_size_m, max_size_m : float
+        Bounds on the size anywhere (m), ``0 < min <= max``.
+    """
+
+    points: np.ndarray
+    triangles: np.ndarray
+    sizes_m: np.ndarray
+    min_size_m: float
+    max_size_m: float
+
+    def __post_init__(self) -> None:
+        p, t, s = np.asarray(self.points), np.asarray(self.triangles), np.asarray(self.sizes_m)
+        if p.ndim != 2 or p.shape[0] != 2 or t.ndim != 2 or t.shape[0] != 3:
+            raise ValueError("SizeField needs points of shape (2, n) and triangles of shape (3, m)")
+        if s.shape != (p.shape[1],):
+            raise ValueError(f"SizeField needs one size per point, got {s.shape} for {p.shape[1]}")
+        if t.size and (t.min() < 0 or t.max() >= p.shape[1]):
+            raise ValueError("SizeField triangles refer to points that do not exist")
+        if not np.all(np.isfinite(s)) or not np.all(s > 0.0):
+            raise ValueError("SizeField sizes must be finite and positive")
+        if not 0.0 < self.min_size_m <= self.max_size_m:
+            raise ValueError(
+                f"need 0 < min_size_m <= max_size_m, got {self.min_size_m}, {self.max_size_m}"
+            )
+
+    def digest(self) -> str:
+        """SHA-256 hex digest of the field (for the mesh cache)."""
+        h = hashlib.sha256()
+        for a in (self.points, self.triangles, self.sizes_m):
+            arr = np.ascontiguousarray(a, dtype=np.float64)
+            h.update(str(arr.shape).encode())
+            h.update(arr.tobytes())
+        h.update(f"{self.min_size_m!r}|{self.max_size_m!r}".encode())
+        return h.hexdigest()
+
+
 def default_cache_dir() -> Path:
     """The mesh cache folder: ``$SHAFTROM_MESH_CACHE`` or ``~/.cache/shaftrom/meshes``."""
     env = os.environ.get("SHAFTROM_MESH_CACHE")
     return Path(env).expanduser() if env else _DEFAULT_CACHE.expanduser()
 
 
-def mesh_key(domain: Domain2D, options: MeshOptions) -> str:
-    """The cache key of a (domain, options) pair: a SHA-256 hex digest."""
+def mesh_key(domain: Domain2D, options: MeshOptions, size_field: SizeField | None = None) -> str:
+    """The cache key of a (domain, options[, size field]) set: a SHA-256 hex digest."""
     import gmsh
 
     text = f"{_CACHE_FORMAT}|{gmsh.__version__}|{domain.digest()}|{sorted(asdict(options).items())}"
+    if size_field is not None:
+        text += f"|size_field={size_field.digest()}"
     return hashlib.sha256(text.encode()).hexdigest()
 
 
@@ -71,6 +126,7 @@ def build_mesh(
     options: MeshOptions | None = None,
     cache_dir: Path | str | None = None,
     use_cache: bool = True,
+    size_field: SizeField | None = None,
 ) -> MeshTri:
     """Triangulate a domain with gmsh, or load the cached triangulation.
 
@@ -84,6 +140,9 @@ def build_mesh(
         Cache folder; defaults to :func:`default_cache_dir`.
     use_cache : bool
         Read and write the cache (default ``True``).
+    size_field : SizeField, optional
+        Element sizes from a background mesh (solution-adaptive meshing); when given it
+        replaces ``options`` (which then only enter the cache key).
 
     Returns
     -------
@@ -92,10 +151,10 @@ def build_mesh(
     """
     options = options or MeshOptions()
     folder = Path(cache_dir).expanduser() if cache_dir is not None else default_cache_dir()
-    path = folder / f"{mesh_key(domain, options)}.npz"
+    path = folder / f"{mesh_key(domain, options, size_field)}.npz"
     if use_cache and path.exists():
         return _load(path)
-    points, triangles, edges = _gmsh_triangulate(domain, options)
+    points, triangles, edges = _gmsh_triangulate(domain, options, size_field)
     mesh = _to_skfem(points, triangles, edges)
     if use_cache:
         folder.mkdir(parents=True, exist_ok=True)
@@ -129,7 +188,7 @@ def _to_skfem(points: np.ndarray, triangles: np.ndarray, edges: dict[str, np.nda
 
 
 def _gmsh_triangulate(
-    domain: Domain2D, options: MeshOptions
+    domain: Domain2D, options: MeshOptions, size_field: SizeField | None = None
 ) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
     """Run gmsh; return points (n, 2), triangles (m, 3) and per-tag edges (2, k)."""
     import gmsh
@@ -176,7 +235,9 @@ def _gmsh_triangulate(
         gmsh.model.addPhysicalGroup(2, [surface], name="domain")
 
         refine = [c for t in domain.refine_tags for c in curves_by_tag.get(t, [])]
-        if refine and options.refine_factor > 1.0:
+        if size_field is not None:
+            _background_view(size_field)
+        elif refine and options.refine_factor > 1.0:
             field = gmsh.model.mesh.field
             dist = field.add("Distance")
             field.setNumbers(dist, "CurvesList", refine)
@@ -209,6 +270,12 @@ def _gmsh_triangulate(
             edges[tag] = index[nodes].reshape(-1, 2).T.copy()
     finally:
         if gmsh.isInitialized():
+            if size_field is not None:
+                # options outlive the model in a shared gmsh session: restore the defaults
+                for view in gmsh.view.getTags():
+                    gmsh.view.remove(view)
+                gmsh.option.setNumber("Mesh.MeshSizeMin", 0.0)
+                gmsh.option.setNumber("Mesh.MeshSizeMax", 1e22)
             gmsh.model.remove()
         if owns:
             gmsh.finalize()
@@ -218,6 +285,27 @@ def _gmsh_triangulate(
     remap = np.full(points.shape[0], -1, dtype=np.int64)
     remap[used] = np.arange(used.size)
     return points[used], remap[triangles], {k: remap[v] for k, v in edges.items()}
+
+
+def _background_view(size_field: SizeField) -> None:
+    """Make ``size_field`` gmsh's background mesh (a list-based scalar-triangle view)."""
+    import gmsh
+
+    p = np.asarray(size_field.points, dtype=float)
+    t = np.asarray(size_field.triangles, dtype=np.int64)
+    s = np.asarray(size_field.sizes_m, dtype=float)
+    # "ST" list data per triangle: x1 x2 x3, y1 y2 y3, z1 z2 z3, then the three values.
+    data = np.concatenate([p[0][t].T, p[1][t].T, np.zeros((t.shape[1], 3)), s[t].T], axis=1)
+    view = gmsh.view.add("size_field")
+    gmsh.view.addListData(view, "ST", t.shape[1], data.ravel().tolist())
+    field = gmsh.model.mesh.field
+    post = field.add("PostView")
+    field.setNumber(post, "ViewTag", view)
+    field.setAsBackgroundMesh(post)
+    gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 0)
+    gmsh.option.setNumber("Mesh.MeshSizeFromPoints", 0)
+    gmsh.option.setNumber("Mesh.MeshSizeMin", size_field.min_size_m)
+    gmsh.option.setNumber("Mesh.MeshSizeMax", size_field.max_size_m)
 
 
 def channel_mesh(length_m: float, width_m: float, nx: int, ny: int) -> MeshTri:

@@ -264,6 +264,7 @@ def solve_viscoplastic(
     plate_friction: PlateFriction | None = None,
     velocity_scale_m_s: float = 1.0,
     pin_pressure: bool = False,
+    initial_velocity: np.ndarray | None = None,
 ) -> SolidResult:
     """Solve steady Bingham-Papanastasiou flow by continued, damped Picard iteration.
 
@@ -289,11 +290,18 @@ def solve_viscoplastic(
         Typical velocity (m/s), scales the plate-friction regularisation.
     pin_pressure : bool
         Constrain the mean pressure to zero (when no boundary is traction free).
+    initial_velocity : ndarray, shape (n_velocity_dofs,), optional
+        P2 velocity (m/s) on this mesh to start from (e.g. a solution on another mesh
+        interpolated, :func:`fem_core.adapt.transfer_velocity`): the iteration then runs the
+        material's m_p only, from the viscosity of this field, without continuation. Not with
+        pressure feedback.
 
     Raises
     ------
     ConvergenceError
         If ``max_iterations`` pass before the tolerance is met; carries the history.
+    ValueError
+        If ``initial_velocity`` has the wrong shape or comes with pressure feedback.
     """
     num = numerics or SolidNumerics()
     t0 = time.perf_counter()
@@ -362,6 +370,19 @@ def solve_viscoplastic(
     x = np.zeros(system.ndofs)
     have_x = False
     m_list = _continuation(num, m_final, feedback_on)
+    if initial_velocity is not None:
+        u0 = np.asarray(initial_velocity, dtype=float)
+        if feedback_on:
+            raise ValueError("initial_velocity cannot be combined with pressure feedback")
+        if u0.shape != (system.nu,) or not np.all(np.isfinite(u0)):
+            raise ValueError(
+                f"initial_velocity needs {system.nu} finite values (P2 velocity dofs of this "
+                f"mesh), got shape {u0.shape}"
+            )
+        m_list = [(float(m_final), False)]
+        x[: system.nu] = u0
+        x[system.fixed] = system.fixed_values
+        have_x = True
     p_nodes = None  # nodal yield pressure of the feedback stages
 
     # Start from the zero-shear-rate viscosity everywhere.
@@ -603,7 +624,12 @@ def outlet_profile(x_left_m: float, x_right_m: float, flux_m2_s: float) -> Calla
 
 
 def solve_solid(
-    domain: Domain2D, params: SolidParams, numerics: SolidNumerics | None = None
+    domain: Domain2D,
+    params: SolidParams,
+    numerics: SolidNumerics | None = None,
+    *,
+    mesh: MeshTri | None = None,
+    initial_velocity: np.ndarray | None = None,
 ) -> SolidResult:
     """Solve the steady descent of the burden in a tagged 2D domain.
 
@@ -619,6 +645,11 @@ def solve_solid(
         Physics.
     numerics : SolidNumerics, optional
         Mesh and iteration settings.
+    mesh : skfem.MeshTri, optional
+        A triangulation of ``domain`` with its boundary tags (e.g. a solution-adapted one,
+        :mod:`fem_core.adapt`); default: ``build_mesh(domain, numerics.mesh)``.
+    initial_velocity : ndarray, optional
+        Start velocity on that mesh (see :func:`solve_viscoplastic`).
 
     Returns
     -------
@@ -638,7 +669,8 @@ def solve_solid(
     (xa, za), (xb, zb) = outlets[0]
     if abs(za - zb) > 1e-12 * max(1.0, abs(xb - xa)):
         raise ValueError("the outlet segment must be horizontal")
-    mesh = build_mesh(domain, num.mesh, cache_dir=num.cache_dir)
+    if mesh is None:
+        mesh = build_mesh(domain, num.mesh, cache_dir=num.cache_dir)
 
     conditions: dict[str, BoundaryCondition] = {
         OUTLET: VelocityBC(outlet_profile(min(xa, xb), max(xa, xb), params.outlet_flux_m2_s))
@@ -666,4 +698,5 @@ def solve_solid(
         num,
         plate_friction=params.plate_friction,
         velocity_scale_m_s=descent,
+        initial_velocity=initial_velocity,
     )

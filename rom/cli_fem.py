@@ -61,6 +61,14 @@ def fem() -> None:
     show_default=True,
     help="Pressure in the yield stress: lithostatic, or the solved pressure (slower).",
 )
+@click.option(
+    "--adapt",
+    "adapt_cycles",
+    type=int,
+    default=0,
+    show_default=True,
+    help="Solution-adaptive remeshings of the solid solve (0: the fixed mesh; slower).",
+)
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="Output folder.")
 def solve(
     case_file: str | None,
@@ -69,6 +77,7 @@ def solve(
     gas_m3_h: float | None,
     mesh_size: float | None,
     yield_pressure: str,
+    adapt_cycles: int,
     out: str,
 ) -> None:
     """Solve the steady descent (and the gas flow) of a shaft case."""
@@ -78,9 +87,16 @@ def solve(
 
     if mesh_size is not None and not mesh_size > 0.0:
         raise click.BadParameter("must be positive", param_hint="--mesh-size")
+    if adapt_cycles < 0:
+        raise click.BadParameter("must be >= 0 (0: no adaptation)", param_hint="--adapt")
+    adapt = None
+    if adapt_cycles:
+        from fem_core.adapt import AdaptSettings
+
+        adapt = AdaptSettings(cycles=adapt_cycles)
     case = _case(case_file, material, opening, gas_m3_h)
     try:
-        run = run_fem(case, mesh_size_m=mesh_size, yield_pressure=yield_pressure)
+        run = run_fem(case, mesh_size_m=mesh_size, yield_pressure=yield_pressure, adapt=adapt)
     except ValueError as err:
         raise click.UsageError(str(err)) from err
     except ConvergenceError as err:
@@ -107,6 +123,8 @@ def solve(
         "dofs": int(solid.dofs),
         "solid_wall_s": solid.wall_s,
     }
+    if run.adaptation is not None:
+        summary["adaptation"] = run.adaptation
     if gas is not None:
         # Taps on the axis at the evaluation levels; the bed surface is the 0 Pa reference.
         summary["dp_Pa"] = run.tap_pressure_Pa
@@ -119,7 +137,7 @@ def solve(
     (folder / "summary.json").write_text(
         json.dumps(summary, indent=2, allow_nan=False) + "\n", encoding="utf-8"
     )
-    _write_h5(folder / "result.h5", case, solid, gas, profiles)
+    _write_h5(folder / "result.h5", case, solid, gas, profiles, run.adaptation)
     export_vtu(solid, folder / "solid.vtu")
     click.echo(
         f"{case.name}: {solid.dofs} dofs, {solid.iterations} iterations, "
@@ -132,7 +150,7 @@ def _nan_none(values: np.ndarray) -> list[float | None]:
     return [None if np.isnan(v) else float(v) for v in values]
 
 
-def _write_h5(path: Path, case: Case, solid, gas, profiles) -> None:
+def _write_h5(path: Path, case: Case, solid, gas, profiles, adaptation=None) -> None:
     import h5py
 
     nodal = solid.system.ub.nodal_dofs
@@ -140,6 +158,8 @@ def _write_h5(path: Path, case: Case, solid, gas, profiles) -> None:
         h5.attrs["case_toml"] = case.to_toml()
         h5.attrs["case_hash"] = case.hash
         h5.attrs["solid_numerics"] = repr(solid.numerics)
+        if adaptation is not None:
+            h5.attrs["adaptation"] = json.dumps(adaptation)
         g = h5.create_group("solid")
         g["points_m"] = solid.mesh.p.T
         g["triangles"] = solid.mesh.t.T

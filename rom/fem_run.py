@@ -9,10 +9,14 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from rom.case import Case
+
+if TYPE_CHECKING:
+    from fem_core.adapt import AdaptSettings
 
 #: Spacing of the fixed x grid of the descent profiles [m], from the axis towards the wall.
 PROFILE_SPACING_M = 0.025
@@ -52,6 +56,9 @@ class FemRun:
         Gas pressure on the axis at each level against the bed surface (empty without gas).
     solid, gas
         The engine results (``fem_core.SolidResult``, ``fem_core.GasResult`` or None).
+    adaptation : dict or None
+        With ``adapt``: the settings and the per-cycle elements, DOFs, iterations and seconds
+        (``fem_core.adapt.AdaptiveSolid.summary``); None on the fixed mesh.
     """
 
     levels: tuple[tuple[str, float], ...]
@@ -71,6 +78,7 @@ class FemRun:
     solid: object = None
     gas: object = None
     wall_s: float = 0.0
+    adaptation: dict[str, object] | None = None
 
 
 #: Yield-pressure models of :func:`run_fem`: the lithostatic estimate or the solved pressure.
@@ -82,6 +90,7 @@ def run_fem(
     mesh_size_m: float | None = None,
     cache_dir: str | None = None,
     yield_pressure: str = "lithostatic",
+    adapt: AdaptSettings | None = None,
 ) -> FemRun:
     """Solve a shaft case with ``fem_core`` and post-process it.
 
@@ -97,6 +106,10 @@ def run_fem(
         Pressure in the yield stress ``tau_y = p sin(phi)``: the lithostatic ``rho_b g`` depth
         (default, about 2.7x cheaper) or the solved mean pressure, clipped at zero and
         filtered (``fem_core.SolidNumerics.pressure_feedback``).
+    adapt : fem_core.adapt.AdaptSettings, optional
+        Solution-adaptive meshing of the solid solve (:func:`fem_core.adapt.solve_solid_adaptive`,
+        starting from the ``mesh_size_m`` mesh); the outputs come from the last mesh. The gas
+        solve keeps the fixed mesh. Default None: the fixed mesh.
 
     Raises
     ------
@@ -123,7 +136,14 @@ def run_fem(
     numerics = SolidNumerics(cache_dir=cache_dir, pressure_feedback=yield_pressure == "solved")
     if mesh_size_m is not None:
         numerics = replace(numerics, mesh=MeshOptions(mesh_size_m))
-    solid = solve_solid(inputs.domain, inputs.solid, numerics)
+    adaptation = None
+    if adapt is None:
+        solid = solve_solid(inputs.domain, inputs.solid, numerics)
+    else:
+        from fem_core.adapt import solve_solid_adaptive
+
+        adaptive = solve_solid_adaptive(inputs.domain, inputs.solid, numerics, adapt)
+        solid, adaptation = adaptive.result, adaptive.summary()
     ev = VelocityEvaluator(solid)
     hw, q2d = inputs.half_width_m, inputs.solid.outlet_flux_m2_s
     x_grid = profile_grid(hw)
@@ -143,7 +163,7 @@ def run_fem(
         rtd_cv=rtd.cv, rtd_arrived_fraction=rtd.arrived_fraction,
         rtd_times_s=np.asarray(rtd.times_s), rtd_weights=np.asarray(rtd.weights),
         stagnant_fraction=stagnant_fraction(solid, STAGNANT_FRACTION_OF_DESCENT * descent),
-        solid=solid,
+        solid=solid, adaptation=adaptation,
     )  # fmt: skip
     if case.operating.gas_flow_m3_s > 0.0:
         if inputs.bed is None:

@@ -43,6 +43,8 @@ def test_solve_writes_summary_and_h5(tmp_path) -> None:
         ["--gas-flow", "-5"],
         ["--mesh-size", "0"],
         ["--yield-pressure", "janssen"],
+        ["--adapt", "-1"],
+        ["--adapt", "two"],
     ],
 )
 def test_bad_options_exit_2(tmp_path, args) -> None:

@@ -43,12 +43,21 @@ def settled(n: int, threads: int) -> Path:
     return path
 
 
-def phase_b(path: Path, threads: int, steps: int) -> dict:
-    """One timed phase B from the settled state."""
+def phase_b_here(path: Path, threads: int, steps: int) -> dict:
+    """One timed phase B from the settled state, in this process."""
     # compile (or load from cache) and start the thread pool outside the timed region
     dc.Simulation.load(path, threads=threads).run(2)
     sim = dc.Simulation.load(path, threads=threads)
     return slab_silo.phase_b(sim, steps).as_dict()
+
+
+def phase_b(path: Path, threads: int, steps: int) -> dict:
+    """One timed phase B in a fresh process, as LAMMPS runs: no thread pool (numba's OpenMP
+    team, OpenBLAS's spinning workers) of an earlier run is left to compete for the cores."""
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
+    cmd = [sys.executable, __file__, "--worker", str(path), str(threads), str(steps)]
+    out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True).stdout
+    return json.loads(out.strip().splitlines()[-1])
 
 
 LAMMPS_PY = WORK / "lammps-venv" / "bin" / "python"
@@ -76,6 +85,11 @@ def lammps_phase_b(n: int, ranks: int, steps: int) -> dict:
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["--worker"]:  # one phase B for phase_b(): path, threads, steps
+        res = phase_b_here(Path(argv[1]), int(argv[2]), int(argv[3]))
+        print(json.dumps(res, default=float))
+        return 0
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=20000)
     ap.add_argument("--steps", type=int, default=5000)

@@ -41,10 +41,14 @@ def save_state(path, arrays: dict, scalars: dict, provenance: dict) -> None:
             g.attrs[k] = v
 
 
-def load_state(path, array_names, scalar_names, optional=()) -> tuple[dict, dict]:
+def load_state(
+    path, array_names, scalar_names, optional=(), scalar_defaults=None
+) -> tuple[dict, dict]:
     """Read a file written by :func:`save_state`; returns ``(arrays, scalars)``.
 
-    Names in ``optional`` may be missing (files written before they existed)."""
+    Array names in ``optional`` and scalar names in ``scalar_defaults`` (name -> value) may be
+    missing (files written before they existed)."""
+    scalar_defaults = scalar_defaults or {}
     with h5py.File(path, "r") as f:
         if f.attrs.get("format") != FORMAT:
             raise ValueError(f"{path}: not a {FORMAT} file")
@@ -52,5 +56,8 @@ def load_state(path, array_names, scalar_names, optional=()) -> tuple[dict, dict
         arrays = {
             k: np.ascontiguousarray(g[k][()]) for k in array_names if k in g or k not in optional
         }
-        scalars = {k: g.attrs[k].item() for k in scalar_names}
+        scalars = {
+            k: g.attrs[k].item() if k in g.attrs or k not in scalar_defaults else scalar_defaults[k]
+            for k in scalar_names
+        }
     return arrays, scalars

@@ -135,12 +135,18 @@ class Numerics:
     time_step_s : float or None
         Optional explicit step [s], only accepted if not larger than the derived limit
         (for matching another code's step, e.g. a benchmark).
+    sort_every_steps : int
+        Reorder the particle arrays by list cell every this many steps (0: never), so that
+        neighbours stay close in memory as the bed flows (as LAMMPS ``atom_modify sort``,
+        whose default is also 1000). Invisible to users: :meth:`Simulation.array` and every
+        index-taking method keep the original particle numbering.
     """
 
     steps_per_collision: int = 50
     skin_fraction: float = 0.3
     threads: int = 1
     time_step_s: float | None = None
+    sort_every_steps: int = 1000
 
     def __post_init__(self) -> None:
         if self.steps_per_collision < MIN_STEPS_PER_COLLISION:
@@ -152,6 +158,10 @@ class Numerics:
             raise ValueError("skin_fraction must be positive")
         if self.threads < 1:
             raise ValueError("threads must be >= 1")
+        if self.sort_every_steps < 0:
+            raise ValueError(
+                f"sort_every_steps must be >= 0 (0: never), got {self.sort_every_steps}"
+            )
 
 
 def time_step(laws: list[ContactParameters], numerics: Numerics) -> float:

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from ._kernels import neighbors as k_nbr
 from ._kernels import step as k_step
 from ._kernels.neighbors import FIXED, MOBILE, REMOVED
 from .params import ContactParameters, Numerics, time_step
@@ -25,9 +26,15 @@ _STATE = (
     "x", "v", "w", "force", "torque", "radius", "mass", "inv_mass", "inertia", "inv_inertia",
     "alive", "xref", "row", "nbr", "hist", "wmask", "whist", "wall_kind", "wall_f", "wall_law",
     "wall_on", "wall_off", "wall_active", "pp_law", "gravity", "box_lo", "box_hi", "counters",
-    "pbox", "fext", "pending",
+    "pbox", "fext", "pending", "ids",
 )  # fmt: skip
-_SCALARS = ("dt", "skin", "damp_rate", "density", "threads")
+_SCALARS = ("dt", "skin", "damp_rate", "density", "threads", "sort_every")
+# per-particle arrays, permuted together when the particles are reordered for locality;
+# ``ids[k]`` is the user's index of the particle in slot ``k``
+_PER_PARTICLE = (
+    "x", "v", "w", "force", "torque", "radius", "mass", "inv_mass", "inertia", "inv_inertia",
+    "alive", "xref", "wmask", "whist", "fext", "pending", "ids",
+)  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -113,7 +120,7 @@ class Simulation:
     ) -> None:
         numerics = numerics or Numerics()
         walls = list(walls)
-        radius = np.ascontiguousarray(radius_m, dtype=float).ravel()
+        radius = np.array(radius_m, dtype=float).ravel()  # a copy: the state is permuted in place
         n = radius.size
         x = np.array(positions_m, dtype=float).reshape(n, 3)
         laws = [contact_pp, contact_pw] + [wl.contact for wl in walls if wl.contact is not None]
@@ -185,7 +192,10 @@ class Simulation:
         s["nbr"] = np.zeros(0, dtype=np.int32)
         s["hist"] = np.zeros((0, hw))
         s["wmask"] = np.zeros(n, dtype=np.int64)
+        s["ids"] = np.arange(n, dtype=np.int64)
         self._s = s
+        self._slot: np.ndarray | None = None  # user index -> slot; None while in user order
+        self.sort_every = int(numerics.sort_every_steps)
         self.dt = time_step(laws, numerics)
         self.damp_rate = 0.0
         self.density = float(density_kg_m3)
@@ -233,11 +243,11 @@ class Simulation:
 
     def mobile_mask(self) -> np.ndarray:
         """Boolean mask, shape (N,), of the mobile particles still in the simulation."""
-        return self._s["alive"] == MOBILE
+        return self.array("alive") == MOBILE
 
     def fixed_mask(self) -> np.ndarray:
         """Boolean mask, shape (N,), of the fixed (rough-wall) particles."""
-        return self._s["alive"] == FIXED
+        return self.array("alive") == FIXED
 
     @property
     def step(self) -> int:
@@ -260,14 +270,65 @@ class Simulation:
         return int(self._s["counters"][2])
 
     def array(self, name: str) -> np.ndarray:
-        """A read-only view of a state array (``x``, ``v``, ``w``, ``alive``, ``radius``, ...)."""
-        a = self._s[name].view()
+        """A state array (``x``, ``v``, ``w``, ``alive``, ``radius``, ...), read-only.
+
+        Per-particle arrays are in the user's particle numbering (the order given at
+        construction), whatever the internal order after reordering for locality: a view
+        while the two agree, a copy otherwise, so do not keep it across :meth:`run`. The pair
+        arrays (``row``, ``nbr``, ``hist``) are internal (slot numbering).
+        """
+        a = self._s[name]
+        if self._slot is not None and name in _PER_PARTICLE:
+            a = a[self._slot]
+        else:
+            a = a.view()
         a.flags.writeable = False
         return a
 
+    def _slots(self, user_indices: np.ndarray) -> np.ndarray:
+        """Internal slots of the given user particle indices."""
+        return user_indices if self._slot is None else self._slot[user_indices]
+
+    def _reorder(self) -> None:
+        """Sort the particles by list cell along a Morton (Z-order) curve for memory locality:
+        the cells around any cell are mostly in a short stretch of memory, at any bed size.
+
+        Positions are not changed, so the list stays valid: it is only renumbered
+        (:func:`~dem_core._kernels.neighbors.permute_pairs`). Removed and pending particles go
+        to the end. Deterministic (stable sort of the current state).
+        """
+        s = self._s
+        live = s["alive"] != REMOVED
+        if not np.any(live):
+            return
+        cut = 2.0 * float(s["radius"][live].max()) + self.skin
+        x = s["x"]
+        lo = x[live].min(axis=0)
+        cell = np.floor((x - lo) / cut)
+        cell[~live] = 0.0
+        key = _morton_key(cell.astype(np.uint64))
+        key[~live] = np.iinfo(np.uint64).max
+        perm = np.argsort(key, kind="stable")  # new slot k holds old slot perm[k]
+        if np.array_equal(perm, np.arange(perm.size)):
+            return
+        inv = np.empty_like(perm)
+        inv[perm] = np.arange(perm.size)
+        s["row"], s["nbr"], s["hist"] = k_nbr.permute_pairs(s["row"], s["nbr"], s["hist"], inv)
+        for name in _PER_PARTICLE:
+            s[name][...] = s[name][perm]
+        self._set_slots()
+
+    def _set_slots(self) -> None:
+        ids = self._s["ids"]
+        if np.array_equal(ids, np.arange(ids.size)):
+            self._slot = None
+        else:
+            self._slot = np.empty_like(ids)
+            self._slot[ids] = np.arange(ids.size)
+
     def pending_indices(self) -> np.ndarray:
         """Indices of the particles still waiting for insertion, in increasing order."""
-        return np.flatnonzero(self._s["pending"])
+        return np.sort(self._s["ids"][np.flatnonzero(self._s["pending"])])
 
     def insert(self, indices, positions_m, velocities_m_s=None) -> None:
         """Bring pending particles into the simulation at the given centres [m], shape (k, 3),
@@ -283,7 +344,10 @@ class Simulation:
             return
         if np.unique(idx).size != idx.size:
             raise ValueError("insert: repeated particle indices")
-        if np.any(idx < 0) or np.any(idx >= s["x"].shape[0]) or not np.all(s["pending"][idx]):
+        if np.any(idx < 0) or np.any(idx >= s["x"].shape[0]):
+            raise ValueError("insert: only pending particles can be inserted")
+        idx = self._slots(idx)
+        if not np.all(s["pending"][idx]):
             raise ValueError("insert: only pending particles can be inserted")
         x = np.asarray(positions_m, dtype=float)
         v = np.zeros_like(x) if velocities_m_s is None else np.asarray(velocities_m_s, float)
@@ -318,7 +382,7 @@ class Simulation:
             raise ValueError(f"external force must have shape ({n}, 3), got {f.shape}")
         if not np.all(np.isfinite(f)):
             raise ValueError("external force contains non-finite values")
-        self._s["fext"][...] = f
+        self._s["fext"][...] = f if self._slot is None else f[self._s["ids"]]
         self._setup_forces()  # the stored force enters the next first half kick
 
     def set_wall_window(self, index: int, active_from_s: float, active_until_s: float) -> None:
@@ -350,6 +414,18 @@ class Simulation:
         """Advance ``n_steps`` time steps."""
         if n_steps <= 0:
             return
+        remaining = int(n_steps)
+        every = self.sort_every
+        while remaining > 0:
+            # segments end at multiples of ``sort_every`` steps, so the reordering (and with
+            # it the round-off) does not depend on how a run is split into calls
+            seg = remaining if every <= 0 else min(remaining, every - self.step % every)
+            self._advance(seg)
+            remaining -= seg
+            if every > 0 and self.step % every == 0:
+                self._reorder()
+
+    def _advance(self, n_steps: int) -> None:
         s = self._s
         if self.threads > 1:
             numba.set_num_threads(self.threads)
@@ -405,10 +481,14 @@ class Simulation:
         """Restore a simulation written by :meth:`save`."""
         from .io import load_state
 
-        arrays, scalars = load_state(path, _STATE, _SCALARS, optional=("pbox", "fext", "pending"))
+        arrays, scalars = load_state(
+            path, _STATE, _SCALARS, optional=("pbox", "fext", "pending", "ids"),
+            scalar_defaults={"sort_every": Numerics().sort_every_steps},
+        )  # fmt: skip
         arrays.setdefault("pbox", np.zeros((2, 3)))  # checkpoints from before periodic axes
         arrays.setdefault("fext", np.zeros_like(arrays["x"]))  # ... and before external forces
         arrays.setdefault("pending", np.zeros(arrays["x"].shape[0], dtype=np.uint8))
+        arrays.setdefault("ids", np.arange(arrays["x"].shape[0], dtype=np.int64))
         sim = cls.__new__(cls)
         sim._s = arrays
         for k in _SCALARS:
@@ -417,8 +497,28 @@ class Simulation:
         sim.dt = float(sim.dt)
         sim.skin = float(sim.skin)
         sim.damp_rate = float(sim.damp_rate)
+        sim.sort_every = int(sim.sort_every)
+        sim._set_slots()
         sim._alloc_buffers()
         return sim
+
+
+def _spread_bits(v: np.ndarray) -> np.ndarray:
+    """The low 21 bits of each value, moved to every third bit position (uint64)."""
+    v = v & np.uint64(0x1FFFFF)
+    for shift, mask in ((32, 0x1F00000000FFFF), (16, 0x1F0000FF0000FF), (8, 0x100F00F00F00F00F),
+                        (4, 0x10C30C30C30C30C3), (2, 0x1249249249249249)):  # fmt: skip
+        v = (v | (v << np.uint64(shift))) & np.uint64(mask)
+    return v
+
+
+def _morton_key(cell: np.ndarray) -> np.ndarray:
+    """Morton code of integer cell coordinates, shape (N, 3) uint64 (< 2^21 per axis)."""
+    return (
+        _spread_bits(cell[:, 0])
+        | (_spread_bits(cell[:, 1]) << np.uint64(1))
+        | (_spread_bits(cell[:, 2]) << np.uint64(2))
+    )
 
 
 def _vec_or_zero(a, n: int) -> np.ndarray:

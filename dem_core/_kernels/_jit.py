@@ -18,8 +18,10 @@ import os
 # barrier; on a host whose cores are shared with other jobs that made the 2-thread build up to
 # 10x slower than 1 thread (measured here, and by the LAMMPS runs in RESULTS.md), while
 # "passive" costs only a futex wake-up per parallel region (two per step). Set before numba
-# starts its threading layer; an explicit user setting wins.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+# starts its threading layer; an explicit user setting of either variable wins (a
+# ``GOMP_SPINCOUNT`` alone means: spin that many iterations, then sleep).
+if "OMP_WAIT_POLICY" not in os.environ and "GOMP_SPINCOUNT" not in os.environ:
+    os.environ["OMP_WAIT_POLICY"] = "PASSIVE"
 
 import numba  # noqa: E402
 

@@ -4,8 +4,10 @@ The list is in compressed-row form: row ``i``, ``nbr[row[i]:row[i + 1]]``, holds
 ``j > i`` within ``r_i + r_j + skin`` (Allen & Tildesley, Computer Simulation of Liquids,
 2nd ed. 2017, sec. 5.3, doi:10.1093/oso/9780198803195.001.0001). The tangential history of
 each pair lives in the slot of the same index as the partner (DEM_NOTES 4); at a rebuild it is
-copied by searching the old row for the same partner. Rows keep their owner (the lower index)
-because particles are never reordered, so no history changes sign.
+copied by searching the old row for the same partner. Rows keep their owner (the lower index).
+When the particles are reordered for locality (:func:`permute_pairs`), a pair whose owner
+changes has its history negated: it is defined from the owner's side (``v_i - v_j``,
+``w_i - w_j``, normal towards ``i``).
 """
 
 from __future__ import annotations
@@ -266,6 +268,44 @@ build_list_parallel = _make_list_builder(True)
 
 
 @jit
+def permute_pairs(row, nbr, hist, inv):
+    """The half list in a new particle order: old particle ``i`` becomes ``inv[i]``.
+
+    Each pair moves to the row of its new lower index; where that swaps the two particles the
+    history is negated (all columns: tangential elongation and rolling torque are both odd in
+    the exchange of i and j). Returns ``(row, nbr, hist)``; rows are not sorted by distance
+    until the next rebuild.
+    """
+    n = row.shape[0] - 1
+    new_row = np.zeros(n + 1, dtype=np.int64)
+    for i in range(n):
+        for k in range(row[i], row[i + 1]):
+            new_row[min(inv[i], inv[nbr[k]]) + 1] += 1
+    for i in range(n):
+        new_row[i + 1] += new_row[i]
+    fill = new_row[:-1].copy()
+    m = nbr.shape[0]
+    hw = hist.shape[1]
+    new_nbr = np.empty(m, dtype=np.int32)
+    new_hist = np.empty((m, hw))
+    for i in range(n):
+        a = inv[i]
+        for k in range(row[i], row[i + 1]):
+            b = inv[nbr[k]]
+            sign = 1.0
+            if b < a:
+                owner, partner, sign = b, a, -1.0
+            else:
+                owner, partner = a, b
+            p = fill[owner]
+            fill[owner] += 1
+            new_nbr[p] = partner
+            for q in range(hw):
+                new_hist[p, q] = sign * hist[k, q]
+    return new_row, new_nbr, new_hist
+
+
+@jit
 def build_half_list(x, radius, alive, skin, old_row, old_nbr, old_hist, period, origin):
     """Build the half neighbour list (CSR layout) and carry the pair histories over.
 
@@ -352,8 +392,14 @@ def _make_wall_candidates(parallel):
                 if near:
                     bits |= 1 << w
                 else:
+                    # write only where needed: whist is N x n_walls x 3 doubles
+                    nonzero = False
                     for a in range(wall_hist.shape[2]):
-                        wall_hist[i, w, a] = 0.0
+                        if wall_hist[i, w, a] != 0.0:
+                            nonzero = True
+                    if nonzero:
+                        for a in range(wall_hist.shape[2]):
+                            wall_hist[i, w, a] = 0.0
             mask[i] = bits
         return mask
 

@@ -282,3 +282,19 @@ def test_periodic_neighbour_list_uses_minimum_image():
     ref = naive.neighbour_pairs(x, radius, skin, period)
     assert set(_pairs(row, nbr)) == ref
     assert len(ref) > len(naive.neighbour_pairs(x, radius, skin)) + 10  # images really counted
+
+
+def test_morton_key_interleaves_the_cell_bits():
+    from dem_core.simulation import _morton_key
+
+    def brute(a, b, c):
+        return sum(
+            (((a >> q) & 1) << (3 * q))
+            | (((b >> q) & 1) << (3 * q + 1))
+            | (((c >> q) & 1) << (3 * q + 2))
+            for q in range(21)
+        )
+
+    cells = np.random.default_rng(0).integers(0, 2**21, (300, 3)).astype(np.uint64)
+    keys = _morton_key(cells)
+    assert [int(k) for k in keys] == [brute(*map(int, c)) for c in cells]

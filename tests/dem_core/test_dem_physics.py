@@ -292,8 +292,9 @@ def test_checkpoint_restart_is_bitwise(tmp_path):
     ]
     kw = {"radius_m": np.full(n, 0.003), "density_kg_m3": RHO, "positions_m": x,
           "velocities_m_s": rng.normal(0, 0.3, (n, 3)), "contact_pp": pp, "contact_pw": pp,
-          "walls": walls, "numerics": dc.Numerics(steps_per_collision=20),
+          "walls": walls, "numerics": dc.Numerics(steps_per_collision=20, sort_every_steps=100),
           "removal_box_m": ((-1, -1, -0.01), (1, 1, 1))}  # fmt: skip
+    # reordered for locality every 100 steps, the checkpoint taken between two reorderings
     full = dc.Simulation(**kw)
     full.run(600)
     part = dc.Simulation(**kw)
@@ -445,3 +446,55 @@ def test_collision_across_a_periodic_boundary():
     with pytest.raises(ValueError, match="shorter than 3 list cutoffs"):
         dc.Simulation(radius_m=[r], density_kg_m3=RHO, contact_pp=law, contact_pw=law,
                       positions_m=[[0, 0, 0]], periodic_m=((0.0, 0.02), None, None))  # fmt: skip
+
+
+def test_reordering_for_locality_keeps_the_physics_and_the_numbering():
+    """Particles given in random order are sorted by cell every 40 steps; the pair list is
+    renumbered (histories negated where a pair's owner swaps). Against the same system never
+    reordered: the same trajectory to round-off, in the user's numbering, with a per-particle
+    external force and an insertion addressed by user index after the reorderings."""
+    rng = np.random.default_rng(5)
+    g = np.arange(0.004, 0.05, 0.0056)
+    x = np.stack(np.meshgrid(g, g, g[:5]), -1).reshape(-1, 3)
+    x += rng.uniform(-1e-4, 1e-4, x.shape)
+    n = len(x)
+    x = x[rng.permutation(n)]  # a user numbering with no spatial locality
+    pp = dc.ContactParameters(
+        friction=0.5, collision_time_s=2e-4, restitution=0.5, rolling_friction=0.05
+    )
+    walls = [
+        dc.Plane(point_m=(0, 0, 0), normal=(0, 0, 1)),
+        dc.Plane(point_m=(0, 0, 0), normal=(1, 0, 0)),
+        dc.Plane(point_m=(0.05, 0, 0), normal=(-1, 0, 0)),
+    ]
+    pending = np.zeros(n, dtype=bool)
+    pending[[3, 17]] = True
+    kw = {
+        "radius_m": rng.uniform(0.0026, 0.0029, n),
+        "density_kg_m3": RHO,
+        "positions_m": x,
+        "velocities_m_s": rng.normal(0, 0.2, (n, 3)),
+        "contact_pp": pp,
+        "contact_pw": pp,
+        "walls": walls,
+        "periodic_m": (None, (0.0, 0.05), None),
+        "pending": pending,
+    }
+    sims = [
+        dc.Simulation(**kw, numerics=dc.Numerics(steps_per_collision=20, sort_every_steps=k))
+        for k in (0, 40)
+    ]
+    fext = rng.normal(0.0, 1e-3, (n, 3))
+    for sim in sims:
+        sim.run(120)
+        sim.set_external_force(fext)
+        sim.insert([17], [[0.025, 0.025, 0.06]])
+        sim.run(130)
+    plain, reordered = sims
+    assert reordered._slot is not None  # the internal order really differs from the user's
+    assert plain._slot is None and plain.contacts().pairs > 50
+    assert list(plain.pending_indices()) == [3] == list(reordered.pending_indices())
+    assert np.array_equal(plain.mobile_mask(), reordered.mobile_mask())
+    for name, tol in (("x", 1e-9), ("v", 1e-6), ("w", 1e-3), ("whist", 1e-10)):
+        np.testing.assert_allclose(reordered.array(name), plain.array(name), rtol=0, atol=tol)
+    assert np.any(plain.array("whist"))

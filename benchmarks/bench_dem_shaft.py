@@ -228,54 +228,82 @@ def snapshot_rtd(path: Path, d_m: float, half_width_m: float, z_exit_m: float, z
     return out
 
 
-def rtd_fem(json_path: Path, snapshots: Path | None) -> dict:
-    """The long DEM run's residence times against the FEM's at the DEM's discharge."""
+def _fem_rtd(case, q_m3_s: float) -> dict:  # type: ignore[no-untyped-def]
+    """The FEM's residence times at discharge ``q_m3_s``: as ``compare`` reports them (101
+    paths) and on 401 paths, flux- and area-weighted, with the arrived fractions by time."""
     from fem_core.post import residence_times
     from rom.compare import with_discharge
     from rom.fem_bridge import fem_inputs
     from rom.fem_run import run_fem
 
-    dem = json.loads(json_path.read_text(encoding="utf-8"))
-    s = dem["summary"]
-    case = default_reduced_case(demonstrator_case())
-    q_dem = float(s["discharge_m3_s"])
-    fem_case = with_discharge(case, q_dem)
+    fem_case = with_discharge(case, q_m3_s)
     t0 = time.perf_counter()
     fem = run_fem(fem_case)
     inputs = fem_inputs(fem_case)
     hw = inputs.half_width_m
-    tw = np.asarray(fem.rtd_times_s)
-    ww = np.asarray(fem.rtd_weights)
+    tw, ww = np.asarray(fem.rtd_times_s), np.asarray(fem.rtd_weights)
     ok = np.isfinite(tw)
     fine = residence_times(fem.solid, inputs.fill_height_m, -hw, hw, n_paths=401)
     okf = np.isfinite(fine.times_s)
+    return {
+        "wall_s": time.perf_counter() - t0, "discharge_m3_s": float(fem.discharge_m3_s),
+        "discharge_source": fem.discharge_source, "fill_height_m": inputs.fill_height_m,
+        "half_width_m": hw,
+        "flux_weighted_101": {"arrived_fraction": float(fem.rtd_arrived_fraction),
+                              **_rtd_stats(tw[ok], ww[ok])},
+        "flux_weighted_401": {"arrived_fraction": float(fine.arrived_fraction),
+                              **_rtd_stats(fine.times_s[okf], fine.weights[okf])},
+        "area_weighted_401": {"arrived_fraction": float(okf.mean()),
+                              **_rtd_stats(fine.times_s[okf])},
+        "cdf_flux_weighted_401": _cdf(fine.times_s, fine.weights),
+        "cdf_area_weighted_401": _cdf(fine.times_s),
+        "rheology": dataclasses.asdict(case.material.rheology),
+    }  # fmt: skip
+
+
+def _calibrated(case):  # type: ignore[no-untyped-def]
+    """``case`` with the rheology of ``results/compare.json``'s calibration (None if none)."""
+    from rom.compare import CALIBRATION_PARAMETERS, with_rheology
+
+    path = HERE / "results" / "compare.json"
+    if not path.exists():
+        return None, {}
+    cal = json.loads(path.read_text())["calibration"]["parameters"]
+    fields = {CALIBRATION_PARAMETERS[k][0]: v for k, v in cal.items()}
+    return with_rheology(case, **fields), cal
+
+
+def rtd_fem(json_path: Path, snapshots: Path | None) -> dict:
+    """The long DEM run's residence times against the FEM's at the DEM's discharge (the case
+    rheology and the one calibrated to the DEM profiles in ``results/compare.json``)."""
+    dem = json.loads(json_path.read_text(encoding="utf-8"))
+    s = dem["summary"]
+    case = default_reduced_case(demonstrator_case())
+    q_dem = float(s["discharge_m3_s"])
     t_dem = np.asarray(dem["rtd_times_s"])
     inp = s["provenance"]["inputs"]
+    fem = _fem_rtd(case, q_dem)
+    cal_case, cal = _calibrated(case)
     res = {
-        "dem_json": str(json_path), "fem_wall_s": time.perf_counter() - t0,
-        "discharge_dem_m3_s": q_dem, "fem_discharge_m3_s": float(fem.discharge_m3_s),
-        "fem_discharge_source": fem.discharge_source,
-        "fem_fill_height_m": inputs.fill_height_m, "dem_bed_height_m": s["bed_height_m"],
+        "dem_json": str(json_path), "discharge_dem_m3_s": q_dem,
+        "dem_bed_height_m": s["bed_height_m"],
         "dem": {"n_tracers": dem["n_tracers"], "arrived_fraction": dem["rtd_arrived_fraction"],
                 "simulated_s": s["simulated_s"], **_rtd_stats(t_dem),
                 "max_s": float(t_dem.max()) if len(t_dem) else None},
         "dem_holdup_s": s["bed_mass_kg"] / s["mass_flow_kg_s"],
-        "fem_flux_weighted_101": {"arrived_fraction": float(fem.rtd_arrived_fraction),
-                                  **_rtd_stats(tw[ok], ww[ok])},
-        "fem_flux_weighted_401": {"arrived_fraction": float(fine.arrived_fraction),
-                                  **_rtd_stats(fine.times_s[okf], fine.weights[okf])},
-        "fem_area_weighted_401": _rtd_stats(fine.times_s[okf]),
         "cdf_dem": _cdf(np.concatenate([t_dem, np.full(dem["n_tracers"] - len(t_dem), np.inf)])),
-        "cdf_fem_flux_weighted_401": _cdf(fine.times_s, fine.weights),
-        "cdf_fem_area_weighted_401": _cdf(fine.times_s),
+        "fem": fem, "calibration": cal,
+        "fem_calibrated": _fem_rtd(cal_case, q_dem) if cal_case is not None else None,
     }  # fmt: skip
+    hw = fem["half_width_m"]
+    fill = fem["fill_height_m"]
     if snapshots is not None and snapshots.exists():
         res["dem_snapshots"] = snapshot_rtd(
             snapshots,
             inp["diameter_m"],
             hw,
             -inp["diameter_m"],
-            inputs.fill_height_m,
+            fill,
             s["settle_time_s"],
             s["bed_height_m"],
         )

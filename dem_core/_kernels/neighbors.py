@@ -115,6 +115,10 @@ def _scan_row(i, tmp, tmpd, x, radius, alive, skin, cell, count, order, nc, peri
                 elif d0 < 0 or d0 >= n0:
                     continue
                 cc = (d2 * n1 + d1) * n0 + d0
+                # a cell lists its particles in increasing index: skip it whole if its last
+                # (largest) one is not above i (about half the stencil once sorted by cell)
+                if count[cc + 1] == count[cc] or order[count[cc + 1] - 1] <= i:
+                    continue
                 for p in range(count[cc], count[cc + 1]):
                     j = order[p]
                     if j <= i or (fixed_i and alive[j] == FIXED):

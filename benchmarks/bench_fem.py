@@ -8,6 +8,15 @@ LU factorisations, seconds); ``--out FILE`` appends it to a results file (the pr
 convention: ``benchmarks/results/fem.md``; the lead merges figures into BENCHMARKS.md).
 
     .venv/bin/python benchmarks/bench_fem.py --sizes 0.1 0.07 0.05 [--feedback] [--out FILE]
+
+``--convergence adaptive`` instead runs the mesh-convergence study of the descent profiles on
+solution-adapted meshes (``fem_core.adapt``): one adaptive sequence from the ``--start-size``
+mesh, ``--cycles`` remeshings marking ``--fraction`` of the elements, every solve converged to
+``--tolerance``; per mesh the relative L2 difference of the four level profiles (fixed 25 mm
+grid, points inside internals excluded) from the previous mesh, the largest pointwise
+difference over the peak, and the observed order from successive differences.
+
+    .venv/bin/python benchmarks/bench_fem.py --convergence adaptive --cycles 3 [--out FILE]
 """
 
 from __future__ import annotations
@@ -20,7 +29,10 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
+
+import numpy as np
 
 HERE = Path(__file__).resolve().parent
 # run as a script, sys.path[0] is benchmarks/: make the repository's packages importable
@@ -33,8 +45,11 @@ from fem_core import (  # noqa: E402
     solve_gas,
     solve_solid,
 )
+from fem_core.adapt import INDICATORS, AdaptSettings, solve_solid_adaptive  # noqa: E402
+from fem_core.post import VelocityEvaluator, descent_profile  # noqa: E402
 from rom.defaults import demonstrator_case  # noqa: E402
 from rom.fem_bridge import fem_inputs  # noqa: E402
+from rom.fem_run import profile_grid  # noqa: E402
 
 #: The dynamic gas trial of D2.3: 1200 m3/h.
 GAS_FLOW_M3_S = 1200.0 / 3600.0
@@ -99,6 +114,85 @@ def run(sizes: list[float], feedback: bool) -> str:
     return "\n".join(head + rows) + "\n"
 
 
+def _profiles(result, inputs) -> np.ndarray:
+    """The four level profiles on the fixed grid, concatenated (m/s; NaN inside internals)."""
+    ev = VelocityEvaluator(result)
+    x = profile_grid(inputs.half_width_m)
+    return np.concatenate([descent_profile(ev, n, z, x).v_m_s for n, z in inputs.levels])
+
+
+def _difference(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """Relative L2 difference and largest difference over the peak, points valid in both."""
+    ok = ~np.isnan(a) & ~np.isnan(b)
+    rel = float(np.linalg.norm(a[ok] - b[ok]) / np.linalg.norm(b[ok]))
+    return rel, float(np.max(np.abs(a[ok] - b[ok])) / np.max(np.abs(b[ok])))
+
+
+def run_adaptive(
+    start_size: float, cycles: int, fraction: float, tolerance: float, indicator: str
+) -> str:
+    """The adaptive mesh-convergence study; returns its markdown section."""
+    inputs = fem_inputs(demonstrator_case())
+    settings = AdaptSettings(cycles=cycles, fraction=fraction, indicator=indicator)
+    numerics = SolidNumerics(mesh=MeshOptions(start_size), tolerance=tolerance, max_iterations=1000)
+    load0 = os.getloadavg()[0]
+    rows: list[str] = []
+    profiles: list[np.ndarray] = []
+    dofs: list[int] = []
+    diffs: list[float] = []
+
+    def record(index, result, cycle) -> None:
+        profiles.append(_profiles(result, inputs))
+        dofs.append(cycle.dofs)
+        rel = peak = order = float("nan")
+        if index:
+            rel, peak = _difference(profiles[-2], profiles[-1])
+            diffs.append(rel)
+        if len(diffs) >= 2:
+            # d_k ~ C N_k^(-p/2) (N ~ h^-2): p from the last two differences and DOF ratios
+            ratio = np.log(dofs[-1] / dofs[-2]) if len(dofs) >= 2 else np.nan
+            order = 2.0 * np.log(diffs[-2] / diffs[-1]) / ratio
+        rows.append(
+            f"| {index} | {cycle.elements} | {cycle.dofs} | {cycle.iterations} | "
+            f"{cycle.mesh_s:.2f} | {cycle.solve_s:.1f} | "
+            + ("-" if not index else f"{rel:.2%}")
+            + " | "
+            + ("-" if not index else f"{peak:.2%}")
+            + " | "
+            + ("-" if np.isnan(order) else f"{order:.2f}")
+            + f" | {os.getloadavg()[0]:.1f} |"
+        )
+        print(rows[-1], flush=True)
+
+    with tempfile.TemporaryDirectory() as cache:
+        numerics = replace(numerics, cache_dir=cache)
+        out = solve_solid_adaptive(inputs.domain, inputs.solid, numerics, settings, record)
+    head = [
+        "## fem_core adaptive mesh convergence "
+        f"({datetime.datetime.now(datetime.UTC):%Y-%m-%d %H:%M} UTC, git {_git_commit()})",
+        "",
+        f"Machine: {platform.machine()} {platform.processor() or ''}, {os.cpu_count()} cores, "
+        f"Python {platform.python_version()}; load average {load0:.1f} at start, "
+        f"{os.getloadavg()[0]:.1f} at end (other jobs share the cores: treat times as upper "
+        "bounds).",
+        f"Command: `.venv/bin/python benchmarks/bench_fem.py --convergence adaptive "
+        f"--start-size {start_size:g} --cycles {cycles} --fraction {fraction:g} "
+        f"--tolerance {tolerance:g} --indicator {indicator}`",
+        "Case: default BFI demonstrator (DR pellets, 106 mm, imposed 3.2 dm3/s, m_p = 1000 s), "
+        f"lithostatic yield pressure, Picard tolerance {tolerance:g}, every solve with the "
+        "full continuation in m_p (no warm start). Norm: relative L2 difference of the four level profiles from the "
+        "previous mesh (fixed 25 mm grid, points inside internals excluded); peak: largest "
+        "pointwise difference over the largest descent; order p: from d ~ h^p with "
+        "h ~ DOFs^-1/2 and the last two differences.",
+        "",
+        "| cycle | triangles | DOFs | Picard its | mesh [s] | solve [s] | rel. L2 vs previous "
+        "| largest / peak | order p | load |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    tail = ["", f"Whole sequence: {out.wall_s:.1f} s."]
+    return "\n".join(head + rows + tail) + "\n"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=float, nargs="+", default=[0.1, 0.07, 0.05])
@@ -106,8 +200,24 @@ def main() -> None:
         "--feedback", action="store_true", help="Also time the solved-pressure yield stress."
     )
     parser.add_argument("--out", type=Path, default=None, help="Append the section to FILE.")
+    parser.add_argument(
+        "--convergence",
+        choices=["adaptive"],
+        default=None,
+        help="Run the mesh-convergence study of the descent profiles on adapted meshes.",
+    )
+    parser.add_argument("--start-size", type=float, default=0.07, help="First mesh size [m].")
+    parser.add_argument("--cycles", type=int, default=3, help="Adaptive remeshings.")
+    parser.add_argument("--fraction", type=float, default=0.3, help="Marked fraction per cycle.")
+    parser.add_argument("--tolerance", type=float, default=1e-5, help="Picard tolerance.")
+    parser.add_argument("--indicator", choices=INDICATORS, default="velocity_jump")
     args = parser.parse_args()
-    text = run(args.sizes, args.feedback)
+    if args.convergence == "adaptive":
+        text = run_adaptive(
+            args.start_size, args.cycles, args.fraction, args.tolerance, args.indicator
+        )
+    else:
+        text = run(args.sizes, args.feedback)
     print(text)
     if args.out is not None:
         with open(args.out, "a", encoding="utf-8") as fh:

@@ -24,10 +24,14 @@ Marking: the fixed fraction ``fraction`` of elements with the largest indicator 
 their size divided by ``refine`` (the vertex size is the smallest of the adjacent elements'
 targets, so the refined zone grows by one ring); the other elements keep their size.
 
-Each solve after the first starts from the previous solution interpolated onto the new mesh
-(``warm_start``) at the material's m_p, skipping the continuation in m_p; it is converged to
-the same tolerance. On the demonstrator the warm start does not change the result beyond
-the iteration tolerance (see the benchmark notes) and saves most of the iterations.
+Every solve runs the full continuation in m_p from scratch. ``warm_start`` instead starts
+each solve after the first from the previous solution interpolated onto the new mesh, at the
+material's m_p: 4-6x fewer Picard iterations, but biased towards the previous mesh's
+solution. On the demonstrator (tolerance 1e-5) the warm-started profiles differed from the
+cold ones on the same mesh by 0.33 % (38 k unknowns) and 0.90 % (80 k unknowns, 31 instead
+of 200 iterations): the fixed-point iteration contracts slowly there, so the change per
+iteration falls below the tolerance far from the fixed point. Off by default; never for a
+convergence study.
 """
 
 from __future__ import annotations
@@ -75,7 +79,8 @@ class AdaptSettings:
         Error indicator, one of :data:`INDICATORS`.
     warm_start : bool
         Start each solve after the first from the previous solution at the material's m_p
-        (no continuation); not with pressure feedback, which always runs its continuation.
+        (no continuation; faster but biased towards the previous solution, see the module
+        docstring); not with pressure feedback, which always runs its continuation.
     """
 
     cycles: int = 3
@@ -83,7 +88,7 @@ class AdaptSettings:
     refine: float = 2.0
     min_size_m: float = 0.002
     indicator: str = "velocity_jump"
-    warm_start: bool = True
+    warm_start: bool = False
 
     def __post_init__(self) -> None:
         if isinstance(self.cycles, bool) or not isinstance(self.cycles, int) or self.cycles < 1:

@@ -91,37 +91,47 @@ def test_tube_case_gas_solve_matches_rom_ergun(tmp_path) -> None:
 
 @pytest.mark.slow
 def test_descent_profile_mesh_convergence(tmp_path) -> None:
-    """Descent profiles on the four levels at h = 0.07 m and 0.05 m, refined 6x near the outlet
-    and the internals, Picard tolerance 1e-5 (the default 1e-4 leaves 0.1-0.6 % of iteration
-    error in the profiles).
+    """Descent profiles on the four levels on solution-adapted meshes: the difference between
+    successive meshes falls.
 
-    Norm: relative L2 difference of the four profiles on the fixed 25 mm grid together (points
-    inside internals excluded, nothing else). Measured: 1.44 %, largest pointwise difference
-    2.9 % of the peak; issue 3 asks for 1 %: not met. With the default 3x refinement
-    the same pair differs by 1.7 % (and 0.1 vs 0.07 m by 1.7 %). The differences sit in the
-    shear layers next to the cylinders and at the edge of the flowing core above the tree,
-    plus a 1 % shift of the central descent; the edge of the core lies outside the refined
-    zones, so only uniform refinement (not affordable here) would reach 1 %.
+    Sequence: the default h = 0.07 m mesh, then two remeshings that halve the size of the 15 %
+    of elements with the largest velocity jump ``h_K |gamma_dot|`` (the shear bands of the
+    nearly rigid-plastic bed, :mod:`fem_core.adapt`); Picard tolerance 1e-5 and the full
+    continuation on every mesh (a warm start biases a mesh's solution towards the previous
+    one by up to 0.9 %). Norm: relative L2 difference of the four profiles on the fixed 25 mm
+    grid together (points inside internals excluded, nothing else). Measured
+    (benchmarks/results/fem-adapt.md): 2.56 % (8 k -> 18 k unknowns), 1.38 % (18 k -> 39 k);
+    a third remeshing (39 k -> 80 k, 9 min) gives 1.1 %. Issue 3 asks for 1 %: not met. The
+    uniform pair h = 0.07 / 0.05 m (6x near outlet and internals, 15 k unknowns) differed by
+    1.44 %, 0.10 / 0.07 and 0.07 / 0.05 m (3x) by 1.7 % each.
     """
     import numpy as np
 
-    from fem_core import MeshOptions, SolidNumerics, solve_solid
+    from fem_core import MeshOptions, SolidNumerics
+    from fem_core.adapt import AdaptSettings, solve_solid_adaptive
     from fem_core.post import VelocityEvaluator, descent_profile
 
     inputs = fem_inputs(demonstrator_case())
     x = np.arange(0.0, inputs.half_width_m, 0.025)
     profiles = []
-    for h in (0.07, 0.05):
-        numerics = SolidNumerics(
-            mesh=MeshOptions(h, refine_factor=6.0), tolerance=1e-5, cache_dir=str(tmp_path)
-        )
-        ev = VelocityEvaluator(solve_solid(inputs.domain, inputs.solid, numerics))
+
+    def record(index, result, cycle) -> None:
+        ev = VelocityEvaluator(result)
         profiles.append(
             np.concatenate([descent_profile(ev, n, z, x).v_m_s for n, z in inputs.levels])
         )
-    a, b = profiles
-    ok = ~np.isnan(a) & ~np.isnan(b)
-    assert np.linalg.norm(a[ok] - b[ok]) / np.linalg.norm(b[ok]) < 0.02
+
+    numerics = SolidNumerics(
+        mesh=MeshOptions(0.07), tolerance=1e-5, max_iterations=1000, cache_dir=str(tmp_path)
+    )
+    settings = AdaptSettings(cycles=2, fraction=0.15)
+    solve_solid_adaptive(inputs.domain, inputs.solid, numerics, settings, record)
+    diffs = []
+    for a, b in zip(profiles[:-1], profiles[1:], strict=True):
+        ok = ~np.isnan(a) & ~np.isnan(b)
+        diffs.append(np.linalg.norm(a[ok] - b[ok]) / np.linalg.norm(b[ok]))
+    assert all(d1 < d0 for d0, d1 in zip(diffs[:-1], diffs[1:], strict=True)), diffs
+    assert diffs[-1] < 0.015, diffs
 
 
 def test_wood_discharge_sanity_against_measured_descent(tmp_path, measured_dir) -> None:

@@ -34,6 +34,22 @@ def test_solve_writes_summary_and_h5(tmp_path) -> None:
         assert "gas" in h5
 
 
+def test_solve_with_adaptation_records_the_cycles(tmp_path) -> None:
+    out = tmp_path / "run"
+    res = CliRunner().invoke(
+        fem, ["solve", "--mesh-size", "0.15", "--adapt", "1", "--out", str(out)]
+    )
+    assert res.exit_code == 0, res.output
+    summary = json.loads((out / "summary.json").read_text())
+    adaptation = summary["adaptation"]
+    assert adaptation["indicator"] == "velocity_jump" and adaptation["cycles"] == 1
+    assert len(adaptation["dofs"]) == 2 and adaptation["dofs"][1] > adaptation["dofs"][0]
+    assert summary["dofs"] == adaptation["dofs"][-1]
+    assert summary["continuity_error"] < 0.02
+    with h5py.File(out / "result.h5") as h5:
+        assert json.loads(h5.attrs["adaptation"])["dofs"] == adaptation["dofs"]
+
+
 @pytest.mark.parametrize(
     "args",
     [

@@ -365,17 +365,10 @@ def seeds(openings_mm: list[float], seed_list: list[int], sim_time_s: float, thr
     """
     import itertools
 
-    from rom.compare import (
-        CALIBRATION_PARAMETERS,
-        fem_profiles,
-        profile_rel_l2,
-        with_discharge,
-        with_rheology,
-    )
+    from rom.compare import fem_profiles, profile_rel_l2, with_discharge
 
-    cal_path = HERE / "results" / "compare.json"
-    cal = json.loads(cal_path.read_text())["calibration"]["parameters"] if cal_path.exists() else {}
     base = default_reduced_case(demonstrator_case())
+    cal_case, cal = _calibrated(base)
     out: dict = {"sim_time_s": sim_time_s, "seeds": seed_list, "calibration": cal, "openings": {}}
     for mm in openings_mm:
         runs = {}
@@ -389,9 +382,9 @@ def seeds(openings_mm: list[float], seed_list: list[int], sim_time_s: float, thr
             dem = runs[sd][0]
             fem = fem_profiles(with_discharge(case, dem.discharge_m3_s))
             fem_err[sd] = profile_rel_l2(fem, dem)
-            if cal:
-                fields = {CALIBRATION_PARAMETERS[k][0]: v for k, v in cal.items()}
-                fc = fem_profiles(with_discharge(with_rheology(case, **fields), dem.discharge_m3_s))
+            if cal_case is not None:
+                cal_mm = cal_case.with_(operating=case.operating)
+                fc = fem_profiles(with_discharge(cal_mm, dem.discharge_m3_s))
                 fem_cal_err[sd] = profile_rel_l2(fc, dem)
         pairs = {f"{i}-{j}": _pair_diffs(runs[i][0], runs[j][0])
                  for i, j in itertools.combinations(seed_list, 2)}  # fmt: skip

@@ -208,7 +208,7 @@ def main() -> None:
     )
     parser.add_argument("--start-size", type=float, default=0.07, help="First mesh size [m].")
     parser.add_argument("--cycles", type=int, default=3, help="Adaptive remeshings.")
-    parser.add_argument("--fraction", type=float, default=0.3, help="Marked fraction per cycle.")
+    parser.add_argument("--fraction", type=float, default=0.15, help="Marked fraction per cycle.")
     parser.add_argument("--tolerance", type=float, default=1e-5, help="Picard tolerance.")
     parser.add_argument("--indicator", choices=INDICATORS, default="velocity_jump")
     args = parser.parse_args()

@@ -3,14 +3,16 @@
 Self-contained: it knows 2D domains and meshes (:mod:`fem_core.domain`, :mod:`fem_core.mesh`),
 the Bingham-Papanastasiou rheology (:mod:`fem_core.rheology`), Taylor-Hood Stokes systems with
 weak Navier slip (:mod:`fem_core.stokes`), the viscoplastic solid-flow solver
-(:mod:`fem_core.solid`), its post-processing (:mod:`fem_core.post`) and the Darcy-Forchheimer
-(Ergun) gas solver (:mod:`fem_core.gas`). It never imports ``rom`` or ``dem_core``.
+(:mod:`fem_core.solid`), its solution-adaptive meshing (:mod:`fem_core.adapt`), its
+post-processing (:mod:`fem_core.post`) and the Darcy-Forchheimer (Ergun) gas solver
+(:mod:`fem_core.gas`). It never imports ``rom`` or ``dem_core``.
 """
 
+from fem_core.adapt import AdaptiveSolid, AdaptSettings, solve_solid_adaptive
 from fem_core.domain import CircleHole, Domain2D, PolygonHole, rectangle, tube_domain
 from fem_core.errors import ConvergenceError
 from fem_core.gas import GasNumerics, GasProperties, GasResult, PackedBed, WallPorosity, solve_gas
-from fem_core.mesh import MeshOptions, build_mesh, channel_mesh
+from fem_core.mesh import MeshOptions, SizeField, build_mesh, channel_mesh
 from fem_core.rheology import BinghamPapanastasiou
 from fem_core.solid import (
     PlateFriction,
@@ -22,6 +24,8 @@ from fem_core.solid import (
 )
 
 __all__ = [
+    "AdaptSettings",
+    "AdaptiveSolid",
     "BinghamPapanastasiou",
     "CircleHole",
     "ConvergenceError",
@@ -33,6 +37,7 @@ __all__ = [
     "PackedBed",
     "PlateFriction",
     "PolygonHole",
+    "SizeField",
     "SolidNumerics",
     "SolidParams",
     "SolidResult",
@@ -41,6 +46,7 @@ __all__ = [
     "channel_mesh",
     "solve_gas",
     "solve_solid",
+    "solve_solid_adaptive",
     "solve_viscoplastic",
     "rectangle",
     "tube_domain",

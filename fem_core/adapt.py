@@ -26,12 +26,17 @@ targets, so the refined zone grows by one ring); the other elements keep their s
 
 Every solve runs the full continuation in m_p from scratch. ``warm_start`` instead starts
 each solve after the first from the previous solution interpolated onto the new mesh, at the
-material's m_p: 4-6x fewer Picard iterations, but biased towards the previous mesh's
-solution. On the demonstrator (tolerance 1e-5) the warm-started profiles differed from the
-cold ones on the same mesh by 0.33 % (38 k unknowns) and 0.90 % (80 k unknowns, 31 instead
-of 200 iterations): the fixed-point iteration contracts slowly there, so the change per
-iteration falls below the tolerance far from the fixed point. Off by default; never for a
-convergence study.
+material's m_p: often fewer Picard iterations (on the demonstrator 44 against 145 at 18 k
+unknowns, 31 against 200 at 80 k, but 189 against 181 at 38 k), and biased towards the
+previous mesh's solution: at tolerance 1e-5 the warm-started profiles differed from the
+cold ones on the same mesh by 0.33 % (38 k unknowns) and 0.90 % (80 k): the fixed-point
+iteration contracts slowly there, so the change per iteration falls below the tolerance far
+from the fixed point. Off by default; never for a convergence study.
+
+Measured on the demonstrator (``benchmarks/bench_fem.py --convergence adaptive``: 0.07 m
+start, fraction 0.15, three cycles, 8 k to 82 k unknowns): the four level profiles of
+successive meshes differ by 2.56 %, 1.38 % and 0.62 % (relative L2), against about 1.7 % per
+step of uniform refinement.
 """
 
 from __future__ import annotations
@@ -70,7 +75,9 @@ class AdaptSettings:
     cycles : int
         Remeshings after the first solve (>= 1); the solve on the last mesh is the result.
     fraction : float
-        Fraction of the elements marked for refinement per cycle, in (0, 1].
+        Fraction of the elements marked for refinement per cycle, in (0, 1]. With the
+        one-ring growth of the refined zone, 0.15 multiplies the elements of the demonstrator
+        by 2.2-2.3 per cycle (1688, 3874, 8522 triangles from the 0.07 m mesh).
     refine : float
         Size of a marked element over its current size is ``1 / refine`` (-), > 1.
     min_size_m : float
@@ -84,7 +91,7 @@ class AdaptSettings:
     """
 
     cycles: int = 3
-    fraction: float = 0.3
+    fraction: float = 0.15
     refine: float = 2.0
     min_size_m: float = 0.002
     indicator: str = "velocity_jump"
@@ -294,17 +301,11 @@ def transfer_velocity(result: SolidResult, target: SolidResult | MeshTri) -> np.
     missing = np.isnan(out)
     if missing.any():
         src = result.system.ub
-        tree = cKDTree(src.doflocs.T)
-        scomp = np.empty(src.N, dtype=np.int64)
-        for dofs in (src.nodal_dofs, src.facet_dofs):
-            scomp[dofs[0]] = 0
-            scomp[dofs[1]] = 1
         for c in (0, 1):
             pick = np.flatnonzero(missing & (comp == c))
             if pick.size:
-                own = np.flatnonzero(scomp == c)
-                sub = cKDTree(src.doflocs[:, own].T) if own.size != src.N else tree
-                _, nearest = sub.query(locs[:, pick].T)
+                own = np.concatenate([src.nodal_dofs[c], src.facet_dofs[c]])
+                _, nearest = cKDTree(src.doflocs[:, own].T).query(locs[:, pick].T)
                 out[pick] = result.velocity[own[nearest]]
     return out
 

@@ -91,19 +91,20 @@ def test_tube_case_gas_solve_matches_rom_ergun(tmp_path) -> None:
 
 @pytest.mark.slow
 def test_descent_profile_mesh_convergence(tmp_path) -> None:
-    """Descent profiles on the four levels on solution-adapted meshes: the difference between
-    successive meshes falls.
+    """Descent profiles on the four levels converge on solution-adapted meshes: the
+    difference between successive meshes falls, the two finest within 1 % (issue 3).
 
-    Sequence: the default h = 0.07 m mesh, then two remeshings that halve the size of the 15 %
-    of elements with the largest velocity jump ``h_K |gamma_dot|`` (the shear bands of the
+    Sequence: the default h = 0.07 m mesh, then three remeshings that halve the size of the
+    15 % of elements with the largest velocity jump ``h_K |gamma_dot|`` (the shear bands of the
     nearly rigid-plastic bed, :mod:`fem_core.adapt`); Picard tolerance 1e-5 and the full
     continuation on every mesh (a warm start biases a mesh's solution towards the previous
     one by up to 0.9 %). Norm: relative L2 difference of the four profiles on the fixed 25 mm
     grid together (points inside internals excluded, nothing else). Measured
-    (benchmarks/results/fem-adapt.md): 2.56 % (8 k -> 18 k unknowns), 1.38 % (18 k -> 39 k);
-    a third remeshing (39 k -> 80 k, 9 min) gives 1.1 %. Issue 3 asks for 1 %: not met. The
-    uniform pair h = 0.07 / 0.05 m (6x near outlet and internals, 15 k unknowns) differed by
-    1.44 %, 0.10 / 0.07 and 0.07 / 0.05 m (3x) by 1.7 % each.
+    (benchmarks/results/fem-adapt.md, 8.1 k, 18.1 k, 39.3 k, 82.3 k unknowns): 2.56 %,
+    1.38 %, 0.62 %; about 13 minutes on the loaded 2-core host. Caveat: two other adapted
+    meshes of 38.6 k and 80.3 k unknowns (from a warm-started sequence, solved cold) differ by
+    1.12 %, so at these sizes the pair difference scatters by about 0.5 % with the mesh. The
+    uniform pair h = 0.07 / 0.05 m (6x near outlet and internals) differed by 1.44 %.
     """
     import numpy as np
 
@@ -124,14 +125,14 @@ def test_descent_profile_mesh_convergence(tmp_path) -> None:
     numerics = SolidNumerics(
         mesh=MeshOptions(0.07), tolerance=1e-5, max_iterations=1000, cache_dir=str(tmp_path)
     )
-    settings = AdaptSettings(cycles=2, fraction=0.15)
+    settings = AdaptSettings(cycles=3, fraction=0.15)
     solve_solid_adaptive(inputs.domain, inputs.solid, numerics, settings, record)
     diffs = []
     for a, b in zip(profiles[:-1], profiles[1:], strict=True):
         ok = ~np.isnan(a) & ~np.isnan(b)
         diffs.append(np.linalg.norm(a[ok] - b[ok]) / np.linalg.norm(b[ok]))
     assert all(d1 < d0 for d0, d1 in zip(diffs[:-1], diffs[1:], strict=True)), diffs
-    assert diffs[-1] < 0.015, diffs
+    assert diffs[-1] < 0.01, diffs
 
 
 def test_wood_discharge_sanity_against_measured_descent(tmp_path, measured_dir) -> None:

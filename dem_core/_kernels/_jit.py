@@ -14,14 +14,17 @@ from __future__ import annotations
 
 import os
 
-# The prange build runs on numba's OpenMP layer. libgomp's default wait policy spins at every
-# barrier; on a host whose cores are shared with other jobs that made the 2-thread build up to
-# 10x slower than 1 thread (measured here, and by the LAMMPS runs in RESULTS.md), while
-# "passive" costs only a futex wake-up per parallel region (two per step). Set before numba
-# starts its threading layer; an explicit user setting of either variable wins (a
-# ``GOMP_SPINCOUNT`` alone means: spin that many iterations, then sleep).
+# The prange build runs on numba's OpenMP layer, two parallel regions per step. How a thread
+# waits at a region's end decides the 2-thread speed (slab_silo, N = 20 000, this 2-core VM,
+# M particle-steps/s; BENCHMARKS.md "second session"): libgomp's default spins for a long
+# time, which made the 2-thread build up to 10x slower than 1 thread when another job shared
+# the cores; "passive" (sleep at once) costs a futex wake-up per region: 12.0-12.8 quiet,
+# 8.1-8.2 beside one busy process; a short spin, GOMP_SPINCOUNT=3000 (about 0.1 ms), before
+# sleeping: 15.3-15.4 quiet, 7.4-7.6 beside one busy process (10 000: 14.9-15.2 / 6.4;
+# 30 000: 15.7 / 4.6). Default: the short spin. Set before numba starts its threading layer;
+# an explicit user setting of either variable wins.
 if "OMP_WAIT_POLICY" not in os.environ and "GOMP_SPINCOUNT" not in os.environ:
-    os.environ["OMP_WAIT_POLICY"] = "PASSIVE"
+    os.environ["GOMP_SPINCOUNT"] = "3000"
 
 import numba  # noqa: E402
 

@@ -309,8 +309,13 @@ def shaft(case_path: str | None, opening_mm: float | None, depth_d: float, front
                                 f"{run.profiles_std_m_s[i, j]:.6g}"])  # fmt: skip
         with (out_dir / "rtd.csv").open("w", newline="", encoding="utf-8") as f:
             w = csv.writer(f)
-            w.writerow(["residence_time_s"])
-            w.writerows([[f"{t:.6g}"] for t in run.rtd_times_s])
+            w.writerow(["residence_time_s", "flux_weight"])
+            w.writerows(
+                [
+                    [f"{t:.6g}", f"{q:.6g}"]
+                    for t, q in zip(run.rtd_times_s, run.rtd_weights, strict=True)
+                ]
+            )
         _write_json(out_dir / "run.json", summary)
     if json_path is not None:
         _write_json(json_path, summary)

@@ -38,8 +38,9 @@ reduction changes: ``benchmarks/results/dem-shaft.md``.
 Outputs (:class:`DemShaftRun`): coarse-grained descent profiles on the evaluation levels on the
 FEM's folded x grid (:func:`rom.fem_run.profile_grid`), NaN inside internals; outlet mass flow
 and bulk volume flow scaled to the rig depth; mass flux through each level (continuity); the
-residence-time distribution of tracer particles tagged in the settled surface layer (exit time
-after the gate opens); the simulated time to a steady state; cost figures and provenance.
+residence-time distribution of tracer particles tagged in the settled surface layer (timed from
+the fill height, flux-weighted, as the FEM's); the simulated time to a steady state; cost
+figures and provenance.
 
 Engines: :func:`discharge_result` reduces a stream of :class:`ShaftSample` (positions,
 velocities, live mask) from a :class:`ShaftEngine` to the result: :class:`DemCoreEngine` steps
@@ -520,10 +521,19 @@ class DemShaftRun:
     beverloo_size_factor : float
         Beverloo discharge ratio of the coarse-grained to the real particles at this opening.
     rtd_mean_s, rtd_cv, rtd_arrived_fraction : float
-        Residence times (exit time after the gate opened) of the surface-layer tracers; mean
-        and CV are NaN when fewer than :data:`RTD_MIN_ARRIVED` of them have left.
-    rtd_times_s : ndarray
-        Residence times of the tracers that left.
+        Residence-time distribution defined as the FEM's (``rom.fem_run``): tracers of the
+        settled surface layer, each timed from its first descent through the case's fill
+        height ``rtd_start_height_m`` to its exit, flux-weighted (weight: the steady descent
+        velocity at the highest evaluation level at the tracer's x; the FEM weights by the
+        surface velocity); mean, CV and the arrived fraction of the flux. Mean and CV are NaN
+        when less than :data:`RTD_MIN_ARRIVED` has left.
+    rtd_times_s, rtd_weights : ndarray
+        Residence times [s] of the tracers that left, sorted, and their flux weights (over all
+        tracers, so they sum to the arrived fraction).
+    rtd_start_height_m : float
+    rtd_number_mean_s, rtd_number_cv, rtd_number_arrived_fraction : float
+        The same tracers number-weighted and timed from the gate opening (from the DEM's own
+        settled surface): the definition of the first version.
     steady : bool
     jammed : bool
         No particle left the outlet during the last window (an arch formed).
@@ -598,6 +608,11 @@ class DemShaftRun:
     gas_flow_m3_s: float = 0.0
     level_pressure_Pa: np.ndarray = field(default_factory=lambda: np.zeros(0))
     gas_updates: int = 0
+    rtd_weights: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    rtd_start_height_m: float = math.nan
+    rtd_number_mean_s: float = math.nan
+    rtd_number_cv: float = math.nan
+    rtd_number_arrived_fraction: float = math.nan
 
     def summary(self) -> dict:
         """JSON-ready scalars and profiles (NaN as None)."""
@@ -613,7 +628,7 @@ class DemShaftRun:
 
         out = {}
         for k, v in asdict(self).items():
-            if k in ("rtd_times_s",):
+            if k in ("rtd_times_s", "rtd_weights"):
                 continue
             out[k] = clean(v.tolist() if isinstance(v, np.ndarray) else v)
         return out
@@ -893,6 +908,11 @@ def discharge_result(case: Case, setup: ShaftSetup, engine: ShaftEngine, plan: D
     top = np.full(cols.max() + 1, -np.inf)
     np.maximum.at(top, cols, x[:, 2])
     tracer = x[:, 2] > top[cols] - TRACER_LAYER_D * d
+    # residence times count, as the FEM's, from the case's fill height (the DEM bed settles a
+    # little above or below it): a tracer's clock starts when it first descends through it
+    z_start = geo.fill_height_m
+    start = np.full(len(mass), np.nan)
+    start[tracer & (x[:, 2] <= z_start)] = 0.0
     levels = tuple((lv.name, lv.z_m) for lv in geo.evaluation_levels)
     level_z = np.array([z for _, z in levels])
     grid = profile_grid(hw)
@@ -937,6 +957,8 @@ def discharge_result(case: Case, setup: ShaftSetup, engine: ShaftEngine, plan: D
             w_mass[w] += float(np.sum(mass[event]))
             new = event & np.isnan(first_exit)
             first_exit[new] = t_rel
+            crossed = tracer & np.isnan(start) & (z <= z_start)
+            start[crossed] = t_rel
             out_prev, z_prev = out_now, z.copy()
             vz = -s.v[alive, 2]
             za, ma = z[alive], mass[alive]
@@ -980,11 +1002,30 @@ def discharge_result(case: Case, setup: ShaftSetup, engine: ShaftEngine, plan: D
     lflux = np.mean(flux[:n_done][use], axis=0)
     cont = float(np.max(np.abs(lflux / q_slab - 1.0))) if q_slab > 0 and len(lflux) else math.nan
     depth_scale = geo.depth_m / setup.slab_depth_m
+    # number-weighted, from the opening (the DEM's own settled surface)
     arrived = first_exit[tracer]
-    frac = float(np.mean(np.isfinite(arrived))) if tracer.any() else 0.0
-    times = np.sort(arrived[np.isfinite(arrived)])
-    rtd_mean = float(np.mean(times)) if frac >= RTD_MIN_ARRIVED else math.nan
-    rtd_cv = float(np.std(times) / np.mean(times)) if frac >= RTD_MIN_ARRIVED else math.nan
+    n_frac = float(np.mean(np.isfinite(arrived))) if tracer.any() else 0.0
+    n_times = arrived[np.isfinite(arrived)]
+    ok_n = n_frac >= RTD_MIN_ARRIVED
+    rtd_n_mean = float(np.mean(n_times)) if ok_n else math.nan
+    rtd_n_cv = float(np.std(n_times) / np.mean(n_times)) if ok_n else math.nan
+    # flux-weighted, from the fill height, as the FEM's: each tracer weighted by the steady
+    # descent at the highest level at its x (the FEM weights by the surface velocity)
+    top_li = int(np.argmax(level_z)) if len(level_z) else -1
+    v_top = np.nan_to_num(prof_mean[top_li], nan=0.0) if top_li >= 0 else np.ones_like(grid)
+    wt = np.maximum(np.interp(np.abs(x[tracer, 0]), grid, v_top), 0.0)
+    res = first_exit[tracer] - start[tracer]
+    got = np.isfinite(res)
+    w_all = float(np.sum(wt))
+    frac = float(np.sum(wt[got]) / w_all) if w_all > 0.0 else 0.0
+    order = np.argsort(res[got])
+    times, weights = res[got][order], wt[got][order] / max(w_all, 1e-300)
+    if frac >= RTD_MIN_ARRIVED:
+        rtd_mean = float(np.sum(weights * times) / np.sum(weights))
+        rtd_cv = float(np.sqrt(np.sum(weights * (times - rtd_mean) ** 2) / np.sum(weights))
+                       / rtd_mean)  # fmt: skip
+    else:
+        rtd_mean = rtd_cv = math.nan
     wall = time.perf_counter() - t_wall0
     alive = last.alive
     xa = last.x[alive]
@@ -1009,6 +1050,8 @@ def discharge_result(case: Case, setup: ShaftSetup, engine: ShaftEngine, plan: D
         beverloo_size_factor=beverloo_size_factor(case.operating.slide_opening_m, mat.d50_m,
                                                   red.coarse),
         rtd_mean_s=rtd_mean, rtd_cv=rtd_cv, rtd_arrived_fraction=frac, rtd_times_s=times,
+        rtd_weights=weights, rtd_start_height_m=z_start, rtd_number_mean_s=rtd_n_mean,
+        rtd_number_cv=rtd_n_cv, rtd_number_arrived_fraction=n_frac,
         steady=is_steady, jammed=bool(rates[-1] == 0.0),
         steady_time_s=k0 * plan.window_s if is_steady else math.nan,
         window_time_s=np.arange(n_done) * plan.window_s, window_mass_flow_kg_s=rates,

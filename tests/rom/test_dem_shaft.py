@@ -412,3 +412,32 @@ def test_rolling_model_override_and_backend_arguments():
         run_shaft(tiny_case(), TINY, backend="lammps", snapshot_path="x.h5")
     with pytest.raises(ValueError, match="sample_s"):
         run_shaft(tiny_case(), TINY, sim_time_s=0.1, sample_s=0.2)
+
+
+@pytest.fixture(scope="module")
+def long_refilled():
+    """The tiny shaft with refill, long enough (5 s) for the surface tracers to leave."""
+    crit = SteadyCriterion(window_s=0.5, windows=2, tolerance=0.3)
+    return run_shaft(tiny_case(), TINY, sim_time_s=5.0, steady=crit, seed=1)
+
+
+def test_residence_times_are_timed_from_the_fill_height_and_flux_weighted(long_refilled):
+    """The RTD is defined as the FEM's: from the case's fill height, weighted by the surface
+    flux; the first version's number-weighted times from the opening are kept alongside."""
+    r = long_refilled
+    assert r.rtd_start_height_m == tiny_case().geometry.fill_height_m
+    assert r.bed_height_m > r.rtd_start_height_m  # the clock starts below the settled surface
+    t, w = np.asarray(r.rtd_times_s), np.asarray(r.rtd_weights)
+    assert len(t) == len(w) > 20 and np.all(np.diff(t) >= 0.0) and np.all(t > 0.0)
+    assert np.all(w >= 0.0) and w.sum() == pytest.approx(r.rtd_arrived_fraction)
+    assert r.rtd_arrived_fraction >= 0.9 and r.rtd_number_arrived_fraction >= 0.9
+    mean = float(np.sum(w * t) / w.sum())
+    assert r.rtd_mean_s == pytest.approx(mean)
+    cv = float(np.sqrt(np.sum(w * (t - mean) ** 2) / w.sum()) / mean)
+    assert r.rtd_cv == pytest.approx(cv)
+    # from a lower start, weighted towards the fast centre: shorter than from the opening
+    assert r.rtd_mean_s < r.rtd_number_mean_s
+    # steady plug-like flow: the mean is the hold-up time below the start height, within the
+    # start-up transient (the gate opens on a bed at rest)
+    assert 0.5 < r.rtd_mean_s * r.mass_flow_kg_s / (r.bed_mass_kg * r.rtd_start_height_m
+                                                     / r.bed_height_m) < 1.5  # fmt: skip

@@ -1,7 +1,7 @@
 #!/bin/bash
 # 2-thread slab_silo phase B (N = 20 000) for several OpenMP barrier wait settings, quiet and
 # beside one busy process; results in BENCHMARKS.md ("second session", DEM speed).
-cd /work/main
+cd "$(dirname "$0")/.."
 P=benchmarks/_work/slab_silo_N20000_settled.h5
 one() { # label env...
   local label=$1; shift

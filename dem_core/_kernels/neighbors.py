@@ -147,6 +147,27 @@ def _scan_row(i, tmp, tmpd, x, radius, alive, skin, cell, count, order, nc, peri
     return k
 
 
+@jit
+def split_rows(row, n_chunks):
+    """Row boundaries, shape (n_chunks + 1,), that give each chunk about equal pair work."""
+    n = row.shape[0] - 1
+    bounds = np.empty(n_chunks + 1, dtype=np.int64)
+    total = row[n] + n
+    bounds[0] = 0
+    acc = 0
+    c = 1
+    for i in range(n):
+        acc += row[i + 1] - row[i] + 1
+        while c < n_chunks and acc * n_chunks >= c * total:
+            bounds[c] = i + 1
+            c += 1
+    while c <= n_chunks:
+        bounds[c] = n
+        c += 1
+    bounds[n_chunks] = n
+    return bounds
+
+
 def _make_list_builder(parallel):
     """Build the serial or the chunk-parallel list builder from one source."""
     loop = prange if parallel else range
@@ -188,18 +209,7 @@ def _make_list_builder(parallel):
                 start[c] += 1
         # rows split into chunks of about equal work (by the old list); each chunk scans its
         # rows into its own segment of ``flat``; a segment that fills up is retried bigger
-        bounds = np.empty(n_chunks + 1, dtype=np.int64)
-        for c in range(n_chunks + 1):
-            bounds[c] = (n * c) // n_chunks
-        if old_row[n] > 0:
-            total = old_row[n] + n
-            c = 1
-            acc = 0
-            for i in range(n):
-                acc += old_row[i + 1] - old_row[i] + 1
-                while c < n_chunks and acc * n_chunks >= c * total:
-                    bounds[c] = i + 1
-                    c += 1
+        bounds = split_rows(old_row, n_chunks)  # an empty old list: equal row counts
         rowcnt = np.zeros(n, dtype=np.int64)
         used = np.zeros(n_chunks, dtype=np.int64)
         seg = np.empty(n_chunks + 1, dtype=np.int64)

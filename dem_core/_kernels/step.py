@@ -43,6 +43,7 @@ from .neighbors import (
     build_list_parallel,
     build_list_serial,
     min_image,
+    split_rows,
     wall_candidates,
     wall_candidates_parallel,
 )
@@ -401,27 +402,6 @@ def chunk_buffer(n_chunks: int, n: int) -> np.ndarray:
     raw = np.zeros(n_chunks * n * 8 + 8)
     off = (-raw.ctypes.data % 64) // 8
     return raw[off : off + n_chunks * n * 8].reshape(n_chunks, n, 8)
-
-
-@jit
-def split_rows(row, n_chunks):
-    """Row boundaries, shape (n_chunks + 1,), that give each chunk about equal pair work."""
-    n = row.shape[0] - 1
-    bounds = np.empty(n_chunks + 1, dtype=np.int64)
-    total = row[n] + n
-    bounds[0] = 0
-    acc = 0
-    c = 1
-    for i in range(n):
-        acc += row[i + 1] - row[i] + 1
-        while c < n_chunks and acc * n_chunks >= c * total:
-            bounds[c] = i + 1
-            c += 1
-    while c <= n_chunks:
-        bounds[c] = n
-        c += 1
-    bounds[n_chunks] = n
-    return bounds
 
 
 def _make_rebuild(parallel):

@@ -47,6 +47,18 @@ def jit_parallel(fn):
     return numba.njit(parallel=True, **JIT_OPTIONS)(fn)
 
 
+def jit_norc(fn):
+    """Like :func:`jit`, without numba's reference counting (``_nrt=False``).
+
+    For hot helpers that index arrays but never allocate one: numba increments and decrements
+    the reference count of every array argument (an atomic ``lock`` operation, a pipeline
+    barrier) on each call it cannot prove redundant. ``wall_geometry``, called per wall
+    candidate, spent more time in these two operations than in its geometry (perf, slab_silo,
+    2026-12-15). Allocating inside such a function fails to compile.
+    """
+    return numba.njit(_nrt=False, **JIT_OPTIONS)(fn)
+
+
 def jit_inline(fn):
     """Like :func:`jit`, and inlined into its callers at the numba IR level (hot helpers)."""
     return numba.njit(inline="always", **JIT_OPTIONS)(fn)

@@ -28,14 +28,17 @@ mass-related form of Thornton 2015, doi:10.1007/978-3-319-18711-2):
   (``-k xi - gamma v``) instead, so it has no such impulse.
 
 A law is a float64 array of ``LAW_SIZE`` entries:
-``[kn_coef, gn_coef, kappa, mu, mu_r, rolling model, eta_r]``.
+``[kn_coef, gn_coef, kappa, mu, mu_r, rolling model, eta_r]``. The kernels hand it to
+:func:`contact_force` as a tuple of scalars (:func:`law_tuple`), not as an array: an array
+argument of an inlined helper is reference-counted on every call, two atomic operations per
+contact that took about a fifth of the pair loop's time (slab_silo, perf, 2026-12-15).
 """
 
 from __future__ import annotations
 
 import math
 
-from ._jit import jit, jit_inline
+from ._jit import jit_inline, jit_norc
 
 LAW_SIZE = 7
 KN, GN, KAPPA, MU, MUR, ROLL_MODEL, ETA_R = 0, 1, 2, 3, 4, 5, 6
@@ -49,6 +52,20 @@ BOX = 2
 REVOLVED = 3
 WALL_FLOATS = 32
 MAX_POLYGON_VERTICES = 8
+
+
+@jit_norc
+def law_tuple(table, k):
+    """Row ``k`` of a law table (n, LAW_SIZE) as a tuple of ``LAW_SIZE`` floats."""
+    return (
+        table[k, 0],
+        table[k, 1],
+        table[k, 2],
+        table[k, 3],
+        table[k, 4],
+        table[k, 5],
+        table[k, 6],
+    )
 
 
 @jit_inline
@@ -98,8 +115,9 @@ def contact_force(
     ri, rj : float
         Radii [m]; ``rj = 0`` for a wall. The reduced radius ``R* = ri rj / (ri + rj)`` (wall:
         ``ri``) is only formed when rolling resistance is on (it costs a division).
-    law : ndarray, shape (LAW_SIZE,)
-        ``[kn_coef (1/s^2), gn_coef (1/s), kappa, mu, mu_r]``.
+    law : tuple of float, length LAW_SIZE
+        ``(kn_coef (1/s^2), gn_coef (1/s), kappa, mu, mu_r, model, eta_r)``
+        (:func:`law_tuple`).
     hx, hy, hz : float
         Tangential history (spring elongation) [m] before this step.
     mx, my, mz : float
@@ -208,7 +226,7 @@ def contact_force(
     )
 
 
-@jit
+@jit_norc
 def _segment_closest(px, py, pz, ax, ay, az, bx, by, bz):
     """Closest point to p on the segment a-b."""
     ex = bx - ax
@@ -222,7 +240,7 @@ def _segment_closest(px, py, pz, ax, ay, az, bx, by, bz):
     return ax + t * ex, ay + t * ey, az + t * ez
 
 
-@jit
+@jit_norc
 def wall_geometry(kind, wf, w, x, y, z, r):
     """Overlap and contact normal of a sphere with wall ``w``.
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ._jit import jit
-from .contact import contact_force, wall_geometry
+from .contact import contact_force, law_tuple, wall_geometry
 from .neighbors import MOBILE
 
 
@@ -74,7 +74,7 @@ def wall_loads(
                 mi,
                 ri,
                 0.0,
-                wall_law[wl],
+                law_tuple(wall_law, wl),
                 whist[i, wl, 0],
                 whist[i, wl, 1],
                 whist[i, wl, 2],

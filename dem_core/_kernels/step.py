@@ -35,8 +35,8 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from ._jit import jit, jit_parallel
-from .contact import ROLL_EPSD, ROLL_MODEL, contact_force, wall_geometry
+from ._jit import jit, jit_norc, jit_parallel
+from .contact import LAW_SIZE, ROLL_EPSD, ROLL_MODEL, contact_force, law_tuple, wall_geometry
 from .neighbors import (
     FIXED,
     REMOVED,
@@ -49,7 +49,7 @@ from .neighbors import (
 )
 
 
-@jit
+@jit_norc
 def force_rows(
     r0,
     r1,
@@ -88,6 +88,7 @@ def force_rows(
     p0 = pbox[0, 0]
     p1 = pbox[0, 1]
     p2 = pbox[0, 2]
+    ppl = law_tuple(pp_law.reshape((1, LAW_SIZE)), 0)
     for i in range(r0, r1):
         fixed_i = alive[i] == FIXED
         xi0 = x[i, 0]
@@ -151,7 +152,7 @@ def force_rows(
                 mx = hist[k, 3]
                 my = hist[k, 4]
                 mz = hist[k, 5]
-                if pp_law[ROLL_MODEL] == ROLL_EPSD:
+                if ppl[ROLL_MODEL] == ROLL_EPSD:
                     ja = inertia[i] + mi * ri * ri
                     jb = inertia[j] + mj * rj * rj
                     if fixed_i:
@@ -177,7 +178,7 @@ def force_rows(
                 m_eff,
                 ri,
                 rj,
-                pp_law,
+                ppl,
                 hist[k, 0],
                 hist[k, 1],
                 hist[k, 2],
@@ -242,7 +243,7 @@ def force_rows(
                     mi,
                     ri,
                     0.0,
-                    wall_law[wl],
+                    law_tuple(wall_law, wl),
                     whist[i, wl, 0],
                     whist[i, wl, 1],
                     whist[i, wl, 2],
@@ -274,7 +275,7 @@ def force_rows(
         buf[c, i, 5] += tz
 
 
-@jit
+@jit_norc
 def kick_rows(
     i0,
     i1,

@@ -63,6 +63,8 @@ class ProfileSet:
     half_width_m : float
         Half width of the shaft [m].
     provenance : dict
+    rtd_quantiles_s : tuple of float
+        Flux-weighted 10 %, 50 % and 90 % quantiles of the residence time [s] (NaN: unknown).
     """
 
     solver: str
@@ -75,6 +77,7 @@ class ProfileSet:
     rtd_cv: float
     half_width_m: float
     provenance: dict = field(default_factory=dict)
+    rtd_quantiles_s: tuple[float, float, float] = (math.nan, math.nan, math.nan)
 
     def __post_init__(self) -> None:
         p = np.asarray(self.profiles_m_s, dtype=float)
@@ -96,6 +99,7 @@ def fem_profiles(case: Case, *, mesh_size_m: float | None = None) -> ProfileSet:
         level_z_m=np.array([z for _, z in run.levels]), x_m=np.asarray(run.x_m),
         profiles_m_s=np.asarray(run.profiles_m_s), discharge_m3_s=float(run.discharge_m3_s),
         rtd_mean_s=float(run.rtd_mean_s), rtd_cv=float(run.rtd_cv),
+        rtd_quantiles_s=(float(run.rtd_p10_s), float(run.rtd_p50_s), float(run.rtd_p90_s)),
         half_width_m=0.5 * case.geometry.width_m,  # type: ignore[union-attr]
         provenance={
             "case_hash": case.hash, "mesh_size_m": mesh_size_m,
@@ -125,6 +129,7 @@ def dem_profiles(case: Case, reduction=None, **run_kwargs) -> ProfileSet:  # typ
         level_z_m=np.array([z for _, z in run.levels]), x_m=np.asarray(run.x_m),
         profiles_m_s=np.asarray(run.profiles_m_s), discharge_m3_s=float(run.discharge_m3_s),
         rtd_mean_s=float(run.rtd_mean_s), rtd_cv=float(run.rtd_cv),
+        rtd_quantiles_s=(float(run.rtd_p10_s), float(run.rtd_p50_s), float(run.rtd_p90_s)),
         half_width_m=0.5 * case.geometry.width_m,
         provenance={**run.provenance, "n_particles": run.n_particles, "wall_s": run.wall_s,
                     "steady": run.steady, "steady_time_s": run.steady_time_s,
@@ -266,6 +271,10 @@ def compare(
         f"{reference.solver}_cv": reference.rtd_cv,
         f"{model.solver}_cv": model.rtd_cv,
     }
+    for p, t_ref, t_mod in zip((10, 50, 90), reference.rtd_quantiles_s, model.rtd_quantiles_s,
+                               strict=True):  # fmt: skip
+        rtd[f"{reference.solver}_p{p}_s"] = float(t_ref)
+        rtd[f"{model.solver}_p{p}_s"] = float(t_mod)
     return Comparison(
         reference=reference, model=model, wall_band_m=float(wall_band_m), bands=tuple(bands),
         rel_l2=profile_rel_l2(model, reference),

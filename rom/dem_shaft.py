@@ -530,6 +530,9 @@ class DemShaftRun:
     rtd_times_s, rtd_weights : ndarray
         Residence times [s] of the tracers that left, sorted, and their flux weights (over all
         tracers, so they sum to the arrived fraction).
+    rtd_p10_s, rtd_p50_s, rtd_p90_s : float
+        Flux-weighted 10 %, 50 % and 90 % quantiles of the residence time [s] of all the
+        tracers (those still inside count as later than any); NaN as mean and CV.
     rtd_start_height_m : float
     rtd_number_mean_s, rtd_number_cv, rtd_number_arrived_fraction : float
         The same tracers number-weighted and timed from the gate opening (from the DEM's own
@@ -613,6 +616,9 @@ class DemShaftRun:
     rtd_number_mean_s: float = math.nan
     rtd_number_cv: float = math.nan
     rtd_number_arrived_fraction: float = math.nan
+    rtd_p10_s: float = math.nan
+    rtd_p50_s: float = math.nan
+    rtd_p90_s: float = math.nan
 
     def summary(self) -> dict:
         """JSON-ready scalars and profiles (NaN as None)."""
@@ -1026,6 +1032,14 @@ def discharge_result(case: Case, setup: ShaftSetup, engine: ShaftEngine, plan: D
                        / rtd_mean)  # fmt: skip
     else:
         rtd_mean = rtd_cv = math.nan
+    rtd_q = [math.nan] * 3
+    if frac >= RTD_MIN_ARRIVED:
+        from fem_core.post import weighted_quantile  # the FEM's definition of the quantiles
+
+        # the tracers still inside count as later than any that left
+        w_all_q = np.append(weights, max(1.0 - frac, 0.0))
+        rtd_q = weighted_quantile(np.append(times, np.inf), w_all_q,
+                                  np.array([0.1, 0.5, 0.9])).tolist()  # fmt: skip
     wall = time.perf_counter() - t_wall0
     alive = last.alive
     xa = last.x[alive]
@@ -1051,7 +1065,8 @@ def discharge_result(case: Case, setup: ShaftSetup, engine: ShaftEngine, plan: D
                                                   red.coarse),
         rtd_mean_s=rtd_mean, rtd_cv=rtd_cv, rtd_arrived_fraction=frac, rtd_times_s=times,
         rtd_weights=weights, rtd_start_height_m=z_start, rtd_number_mean_s=rtd_n_mean,
-        rtd_number_cv=rtd_n_cv, rtd_number_arrived_fraction=n_frac,
+        rtd_number_cv=rtd_n_cv, rtd_number_arrived_fraction=n_frac, rtd_p10_s=rtd_q[0],
+        rtd_p50_s=rtd_q[1], rtd_p90_s=rtd_q[2],
         steady=is_steady, jammed=bool(rates[-1] == 0.0),
         steady_time_s=k0 * plan.window_s if is_steady else math.nan,
         window_time_s=np.arange(n_done) * plan.window_s, window_mass_flow_kg_s=rates,

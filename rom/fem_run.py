@@ -22,6 +22,10 @@ if TYPE_CHECKING:
 PROFILE_SPACING_M = 0.025
 #: Speed below which material counts as stagnant, as a fraction of the mean surface descent.
 STAGNANT_FRACTION_OF_DESCENT = 0.01
+#: Equal-flux cells of the residence-time tracing (before the adaptive refinement).
+RTD_PATHS = 201
+#: Paths slower than this multiple of the hold-up time (bed area / discharge) count as stagnant.
+RTD_MAX_TIME_HOLDUP = 20.0
 
 
 def profile_grid(half_width_m: float) -> np.ndarray:
@@ -49,7 +53,13 @@ class FemRun:
     continuity_error : float
         Largest relative deviation of a level flux from the discharge.
     rtd_mean_s, rtd_cv, rtd_arrived_fraction : float
-        Residence-time statistics of material points traced from the surface.
+        Residence-time statistics of material points traced from the surface, flux-weighted
+        (``fem_core.post.residence_times``): tracers of the median particle size, whose centres
+        start at least half a diameter from the walls.
+    rtd_p10_s, rtd_p50_s, rtd_p90_s : float
+        Flux-weighted 10 %, 50 % and 90 % quantiles of the residence time (s).
+    rtd_wall_margin_m : float
+        Closest start of a tracer centre to a wall (m): half the median particle diameter.
     stagnant_fraction : float
         Area fraction moving slower than 1 % of the mean surface descent.
     tap_pressure_Pa : dict
@@ -72,6 +82,10 @@ class FemRun:
     rtd_cv: float
     rtd_arrived_fraction: float
     stagnant_fraction: float
+    rtd_p10_s: float = float("nan")
+    rtd_p50_s: float = float("nan")
+    rtd_p90_s: float = float("nan")
+    rtd_wall_margin_m: float = 0.0
     rtd_times_s: np.ndarray = field(default_factory=lambda: np.empty(0))
     rtd_weights: np.ndarray = field(default_factory=lambda: np.empty(0))
     tap_pressure_Pa: dict[str, float] = field(default_factory=dict)
@@ -154,13 +168,21 @@ def run_fem(
         fluxes[name] = level_flux(ev, z, -hw, hw) * inputs.depth_m
     q = q2d * inputs.depth_m
     continuity = max(abs(f / q - 1.0) for f in fluxes.values()) if fluxes else 0.0
-    rtd = residence_times(solid, inputs.fill_height_m, -hw, hw)
+    # Tracers of the median particle size start with their centres half a diameter from the
+    # walls: closer in, the time diverges as a power of the distance (fem_core.post) and the
+    # variance would depend on the sampling instead of the flow.
+    holdup_s = inputs.domain.area_m2 / q2d
+    rtd = residence_times(
+        solid, inputs.fill_height_m, -hw, hw, n_paths=RTD_PATHS,
+        max_time_s=RTD_MAX_TIME_HOLDUP * holdup_s, wall_margin_m=0.5 * case.material.d50_m,
+    )  # fmt: skip
     descent = q2d / (2.0 * hw)
     run = FemRun(
         levels=inputs.levels, x_m=x_grid, profiles_m_s=profiles,
         discharge_m3_s=inputs.discharge_m3_s, discharge_source=inputs.discharge_source,
         level_flux_m3_s=fluxes, continuity_error=continuity, rtd_mean_s=rtd.mean_s,
-        rtd_cv=rtd.cv, rtd_arrived_fraction=rtd.arrived_fraction,
+        rtd_cv=rtd.cv, rtd_arrived_fraction=rtd.arrived_fraction, rtd_p10_s=rtd.p10_s,
+        rtd_p50_s=rtd.p50_s, rtd_p90_s=rtd.p90_s, rtd_wall_margin_m=rtd.wall_margin_m,
         rtd_times_s=np.asarray(rtd.times_s), rtd_weights=np.asarray(rtd.weights),
         stagnant_fraction=stagnant_fraction(solid, STAGNANT_FRACTION_OF_DESCENT * descent),
         solid=solid, adaptation=adaptation,

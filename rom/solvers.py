@@ -183,6 +183,13 @@ def shaft_grids(solver: str, case: Case) -> dict[str, np.ndarray]:
             "level_z_m": np.array([lv.z_m for lv in levels])}  # fmt: skip
 
 
+def _rtd_quantile_specs() -> tuple[OutputSpec, ...]:
+    """The flux-weighted residence-time quantiles that the FEM and the DEM solvers share."""
+    return tuple(OutputSpec(f"rtd_p{p}_s", (), "s",
+                            f"flux-weighted {p} % quantile of the residence time")
+                 for p in (10, 50, 90))  # fmt: skip
+
+
 def _profiles_spec(n_levels: int, nx: int) -> OutputSpec:
     """The descent-profile output that the FEM and the DEM solvers share."""
     return OutputSpec("profiles_m_s", (n_levels, nx), "m/s",
@@ -218,8 +225,10 @@ class FemSolver:
         return (
             _profiles_spec(n_levels, nx),
             OutputSpec("discharge_m3_s", (), "m3/s", "bulk volume discharge (imposed)"),
-            OutputSpec("rtd_mean_s", (), "s", "mean residence time, surface to outlet"),
-            OutputSpec("rtd_cv", (), "-", "coefficient of variation of the residence time"),
+            OutputSpec("rtd_mean_s", (), "s",
+                       "flux-weighted mean residence time, surface to outlet"),
+            OutputSpec("rtd_cv", (), "-", "flux-weighted coefficient of variation of it"),
+            *_rtd_quantile_specs(),
             OutputSpec("continuity_error", (), "-", "largest relative level-flux error"),
             OutputSpec("stagnant_fraction", (), "-", "area fraction slower than 1 % of descent"),
             OutputSpec("tap_pressure_Pa", (n_levels,), "Pa",
@@ -231,7 +240,7 @@ class FemSolver:
         return shaft_grids(self.name, case)
 
     def solve(self, case: Case, numerics: dict[str, object], seed: int) -> SolveOutput:
-        from rom.fem_run import run_fem
+        from rom.fem_run import RTD_MAX_TIME_HOLDUP, RTD_PATHS, run_fem
 
         size = numerics.get("mesh_size_m")
         run = run_fem(case, mesh_size_m=None if size is None else float(size))  # type: ignore[arg-type]
@@ -239,6 +248,8 @@ class FemSolver:
         vals = {
             "profiles_m_s": run.profiles_m_s, "discharge_m3_s": np.asarray(run.discharge_m3_s),
             "rtd_mean_s": np.asarray(run.rtd_mean_s), "rtd_cv": np.asarray(run.rtd_cv),
+            "rtd_p10_s": np.asarray(run.rtd_p10_s), "rtd_p50_s": np.asarray(run.rtd_p50_s),
+            "rtd_p90_s": np.asarray(run.rtd_p90_s),
             "continuity_error": np.asarray(run.continuity_error),
             "stagnant_fraction": np.asarray(run.stagnant_fraction),
             "tap_pressure_Pa": taps, "dp_total_Pa": np.asarray(float(np.max(taps))),
@@ -249,6 +260,9 @@ class FemSolver:
             "iterations": str(getattr(solid, "iterations", "")),
             "discharge_source": run.discharge_source,
             "mesh_hash": _mesh_hash(solid), "solid_numerics": repr(getattr(solid, "numerics", "")),
+            "rtd": f"paths={RTD_PATHS} refined, wall_margin_m={run.rtd_wall_margin_m}, "
+                   f"max_time={RTD_MAX_TIME_HOLDUP} x hold-up, "
+                   f"arrived_fraction={run.rtd_arrived_fraction}",
         }  # fmt: skip
         return SolveOutput(vals, prov)
 
@@ -352,6 +366,7 @@ class DemShaftSolver:
             OutputSpec("rtd_mean_s", (), "s",
                        "flux-weighted mean residence time, fill height to outlet (as the FEM)"),
             OutputSpec("rtd_cv", (), "-", "flux-weighted coefficient of variation of it"),
+            *_rtd_quantile_specs(),
             OutputSpec("rtd_arrived_fraction", (), "-",
                        "flux fraction of the surface tracers that left in the run"),
             OutputSpec("continuity_error", (), "-", "largest relative level-flux error"),
@@ -383,7 +398,8 @@ class DemShaftSolver:
         vals = {
             "profiles_m_s": r.profiles_m_s, "discharge_m3_s": r.discharge_m3_s,
             "discharge_kg_s": r.discharge_kg_s, "rtd_mean_s": r.rtd_mean_s, "rtd_cv": r.rtd_cv,
-            "rtd_arrived_fraction": r.rtd_arrived_fraction,
+            "rtd_arrived_fraction": r.rtd_arrived_fraction, "rtd_p10_s": r.rtd_p10_s,
+            "rtd_p50_s": r.rtd_p50_s, "rtd_p90_s": r.rtd_p90_s,
             "continuity_error": r.continuity_error, "steady_time_s": r.steady_time_s,
             "n_particles": float(r.n_particles),
             "wall_s_per_simulated_s": r.wall_s_per_simulated_s,

@@ -396,7 +396,7 @@ def residence_times(
     wall_margin_m : float
         No path starts closer than this to either end of the surface (m), >= 0.
     path_tol_m : float, optional
-        Local position error per step (m); default 1e-5 of the surface height above the outlet.
+        Local position error per step (m); default 1e-4 of the surface height above the outlet.
     refine_rtol : float
         Relative time difference of neighbouring cells that triggers their refinement, > 0.
     refine_levels : int
@@ -423,7 +423,7 @@ def residence_times(
             f"refine_rtol must be > 0 and refine_levels >= 0, got {refine_rtol}, {refine_levels}"
         )
     ds = step_m if step_m is not None else height / 200.0  # 200 steps per shaft height
-    tol = path_tol_m if path_tol_m is not None else 1e-5 * height
+    tol = path_tol_m if path_tol_m is not None else 1e-4 * height
     if not (ds > 0.0 and tol > 0.0):
         raise ValueError(f"step_m and path_tol_m must be positive, got {ds}, {tol}")
     ev = VelocityEvaluator(result)

@@ -89,7 +89,9 @@ def force_rows(
     p1 = pbox[0, 1]
     p2 = pbox[0, 2]
     ppl = law_tuple(pp_law.reshape((1, LAW_SIZE)), 0)
-    for i in range(r0, r1):
+    cu = np.uint64(c)
+    for ii in range(r0, r1):
+        i = np.uint64(ii)
         fixed_i = alive[i] == FIXED
         xi0 = x[i, 0]
         xi1 = x[i, 1]
@@ -108,8 +110,10 @@ def force_rows(
         tx = 0.0
         ty = 0.0
         tz = 0.0
-        for k in range(row[i], row[i + 1]):
-            j = nbr[k]
+        for ks in range(row[i], row[i + 1]):
+            # unsigned indices: numba adds a negative-index fix-up to every signed index
+            k = np.uint64(ks)
+            j = np.uint64(nbr[k])
             dx = xi0 - x[j, 0]
             dy = xi1 - x[j, 1]
             dz = xi2 - x[j, 2]
@@ -202,16 +206,19 @@ def force_rows(
             tx += ri * res[3] + res[6]
             ty += ri * res[4] + res[7]
             tz += ri * res[5] + res[8]
-            buf[c, j, 0] -= res[0]
-            buf[c, j, 1] -= res[1]
-            buf[c, j, 2] -= res[2]
-            buf[c, j, 3] += rj * res[3] - res[6]
-            buf[c, j, 4] += rj * res[4] - res[7]
-            buf[c, j, 5] += rj * res[5] - res[8]
+            buf[cu, j, 0] -= res[0]
+            buf[cu, j, 1] -= res[1]
+            buf[cu, j, 2] -= res[2]
+            buf[cu, j, 3] += rj * res[3] - res[6]
+            buf[cu, j, 4] += rj * res[4] - res[7]
+            buf[cu, j, 5] += rj * res[5] - res[8]
         m = wmask[i]
         if m != 0:
-            for wl in range(nw):
-                if not ((m >> wl) & 1) or not wall_active[wl]:
+            for ws in range(nw):
+                if not ((m >> ws) & 1):
+                    continue
+                wl = np.uint64(ws)
+                if not wall_active[wl]:
                     continue
                 delta, nx, ny, nz = wall_geometry(wall_kind[wl], wall_f, wl, xi0, xi1, xi2, ri)
                 if delta <= 0.0:
@@ -267,12 +274,12 @@ def force_rows(
                 tx += ri * res[3] + res[6]
                 ty += ri * res[4] + res[7]
                 tz += ri * res[5] + res[8]
-        buf[c, i, 0] += fx
-        buf[c, i, 1] += fy
-        buf[c, i, 2] += fz
-        buf[c, i, 3] += tx
-        buf[c, i, 4] += ty
-        buf[c, i, 5] += tz
+        buf[cu, i, 0] += fx
+        buf[cu, i, 1] += fy
+        buf[cu, i, 2] += fz
+        buf[cu, i, 3] += tx
+        buf[cu, i, 4] += ty
+        buf[cu, i, 5] += tz
 
 
 @jit_norc
@@ -313,7 +320,8 @@ def kick_rows(
     nc = buf.shape[0]
     h = 0.5 * dt
     moved = 0
-    for i in range(i0, i1):
+    for ii in range(i0, i1):
+        i = np.uint64(ii)  # unsigned: no negative-index fix-up (see force_rows)
         st = alive[i]
         if st == REMOVED:
             continue
@@ -324,7 +332,8 @@ def kick_rows(
             tx = 0.0
             ty = 0.0
             tz = 0.0
-            for cc in range(nc):
+            for cs in range(nc):
+                cc = np.uint64(cs)
                 fx += buf[cc, i, 0]
                 fy += buf[cc, i, 1]
                 fz += buf[cc, i, 2]

@@ -3,7 +3,10 @@
 ``cache=True`` keeps compilation (10-20 s for the time loop) out of every run but the first;
 ``error_model="numpy"`` drops the Python zero-division checks from the hot loops (a division by
 zero gives inf/nan like NumPy instead of raising); ``fastmath`` stays off because it gained
-0-3.5 % in the prototype (DEM_NOTES 2) and would break bitwise restart reproducibility.
+0-3.5 % in the prototype (DEM_NOTES 2) and would break bitwise restart reproducibility. Even
+FMA contraction alone (``fastmath={"contract"}``: +3-5 % on slab_silo, 2026-12-15) breaks
+``test_checkpoint_restart_is_bitwise``: the same expression is contracted differently where
+LLVM inlines it into different callers (the set-up force pass and the time loop).
 
 Caveat of ``cache=True``: numba invalidates a cached function when its own source file changes,
 not when a jitted callee in another file does. After editing a kernel, delete

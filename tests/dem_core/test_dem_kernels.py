@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import os
+import subprocess
 import sys
 from pathlib import Path
 
@@ -298,3 +300,17 @@ def test_morton_key_interleaves_the_cell_bits():
     cells = np.random.default_rng(0).integers(0, 2**21, (300, 3)).astype(np.uint64)
     keys = _morton_key(cells)
     assert [int(k) for k in keys] == [brute(*map(int, c)) for c in cells]
+
+
+@pytest.mark.skipif(bool(os.environ.get("NUMBA_DISABLE_JIT")), reason="already the interpreted run")
+def test_kernels_also_pass_interpreted():
+    """The kernel tests of this module pass with NUMBA_DISABLE_JIT=1 (the kernels as plain
+    Python/NumPy): the compiled-only tricks in them (unsigned indices, tuples of law
+    scalars, ``_nrt=False``) must not change what the code means."""
+    env = dict(os.environ, NUMBA_DISABLE_JIT="1")
+    proc = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", __file__],
+        env=env, capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-2000:]
+    assert " passed" in proc.stdout and "failed" not in proc.stdout

@@ -17,6 +17,15 @@ grid, points inside internals excluded) from the previous mesh, the largest poin
 difference over the peak, and the observed order from successive differences.
 
     .venv/bin/python benchmarks/bench_fem.py --convergence adaptive --cycles 3 [--out FILE]
+
+``--sweep SPEC`` instead solves the solid flow of every sample of a dataset spec (default:
+the main job's ``datasets/specs/default_fem.toml``, 64 samples) with the ``--yield-pressure``
+model, one after the other in this process: per sample converged yes/no, Picard iterations,
+LU factorisations, solid seconds and the continuity error between the evaluation levels
+(``--json FILE`` keeps the rows; ``--set NAME=VALUE`` overrides a ``SolidNumerics`` field).
+
+    .venv/bin/python benchmarks/bench_fem.py --sweep datasets/specs/default_fem.toml \
+        --yield-pressure solved [--json FILE] [--set anderson_depth=8] [--out FILE]
 """
 
 from __future__ import annotations
@@ -193,6 +202,75 @@ def run_adaptive(
     return "\n".join(head + rows + tail) + "\n"
 
 
+def run_sweep(
+    spec_path: Path, yield_pressure: str, overrides: dict[str, float], json_path: Path | None
+) -> str:
+    """Solid solves of every sample of a spec, one after the other (see the module doc)."""
+    import json
+
+    from fem_core import ConvergenceError
+    from fem_core.post import level_flux
+    from rom.sweep import load_spec
+
+    spec = load_spec(spec_path)
+    size = dict(spec.numerics).get("mesh_size_m")
+    rows, records = [], []
+    load0 = os.getloadavg()[0]
+    with tempfile.TemporaryDirectory() as cache:
+        for i, (point, case) in enumerate(zip(spec.design(), spec.cases(), strict=True)):
+            inputs = fem_inputs(case)
+            num = SolidNumerics(cache_dir=cache, pressure_feedback=yield_pressure == "solved")
+            if size is not None:
+                num = replace(num, mesh=MeshOptions(float(size)))
+            num = replace(num, **overrides)
+            rec: dict[str, object] = {"sample": i, **{k: float(v) for k, v in point.items()}}
+            t = time.perf_counter()
+            try:
+                solid = solve_solid(inputs.domain, inputs.solid, num)
+            except ConvergenceError as err:
+                rec.update(converged=False, seconds=time.perf_counter() - t, error=str(err),
+                           iterations=len(err.history), last_change=float(err.history[-1]))  # fmt: skip
+            else:
+                ev = VelocityEvaluator(solid)
+                hw, q = inputs.half_width_m, inputs.solid.outlet_flux_m2_s
+                cont = max(abs(level_flux(ev, z, -hw, hw) / q - 1.0) for _, z in inputs.levels)
+                rec.update(converged=True, seconds=solid.wall_s, iterations=solid.iterations,
+                           lu=solid.system.factorisations, continuity=cont,
+                           stages=[list(s) for s in solid.stages])  # fmt: skip
+            rec["load"] = os.getloadavg()[0]
+            records.append(rec)
+            par = " | ".join(f"{float(v):.4g}" for v in point.values())
+            rows.append(
+                f"| {i} | {par} | {'yes' if rec['converged'] else 'NO'} | {rec['iterations']} | "
+                f"{rec.get('lu', '')} | {rec['seconds']:.1f} | "
+                f"{100 * rec.get('continuity', float('nan')):.2f} | {rec['load']:.1f} |"
+            )
+            print(rows[-1], flush=True)
+            if json_path is not None:
+                json_path.write_text(json.dumps(records, indent=1))
+    ok = [r for r in records if r["converged"]]
+    its = np.array([r["iterations"] for r in ok]) if ok else np.zeros(1)
+    sec = np.array([r["seconds"] for r in ok]) if ok else np.zeros(1)
+    cont = np.array([r["continuity"] for r in ok]) if ok else np.zeros(1)
+    head = [
+        f"## fem_core sweep robustness: {spec.name}, yield pressure {yield_pressure} "
+        f"({datetime.datetime.now(datetime.UTC):%Y-%m-%d %H:%M} UTC, git {_git_commit()})",
+        "",
+        f"Machine: {platform.machine()} {platform.processor() or ''}, {os.cpu_count()} cores, "
+        f"1 thread, load average {load0:.1f} at start, {os.getloadavg()[0]:.1f} at end. "
+        f"Overrides: {overrides or 'none'}.",
+        f"Converged {len(ok)} of {len(records)}; iterations {its.min()}-{its.max()} (median "
+        f"{np.median(its):.0f}); solid seconds {sec.min():.1f}-{sec.max():.1f} (median "
+        f"{np.median(sec):.1f}, total {sec.sum():.0f}); continuity {100 * cont.max():.2f} % "
+        "at most.",
+        "",
+        "| sample | " + " | ".join(spec.parameter_names) + " | converged | Picard its | LU | "
+        "solid [s] | continuity [%] | load |",
+        "|---" * (len(spec.parameter_names) + 7) + "|",
+    ]
+    return "\n".join(head + rows) + "\n"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=float, nargs="+", default=[0.1, 0.07, 0.05])
@@ -211,8 +289,21 @@ def main() -> None:
     parser.add_argument("--fraction", type=float, default=0.15, help="Marked fraction per cycle.")
     parser.add_argument("--tolerance", type=float, default=1e-5, help="Picard tolerance.")
     parser.add_argument("--indicator", choices=INDICATORS, default="velocity_jump")
+    parser.add_argument("--sweep", type=Path, default=None, help="Solve every sample of SPEC.")
+    parser.add_argument("--yield-pressure", choices=["lithostatic", "solved"], default="solved")
+    parser.add_argument("--json", type=Path, default=None, help="Sweep rows as JSON.")
+    parser.add_argument(
+        "--set", action="append", default=[], metavar="NAME=VALUE",
+        help="Override a SolidNumerics field in the sweep (float).",
+    )  # fmt: skip
     args = parser.parse_args()
-    if args.convergence == "adaptive":
+    if args.sweep is not None:
+        overrides = {}
+        for item in args.set:
+            name, _, value = item.partition("=")
+            overrides[name] = int(value) if value.isdigit() else float(value)
+        text = run_sweep(args.sweep, args.yield_pressure, overrides, args.json)
+    elif args.convergence == "adaptive":
         text = run_adaptive(
             args.start_size, args.cycles, args.fraction, args.tolerance, args.indicator
         )

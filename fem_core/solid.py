@@ -139,11 +139,13 @@ class SolidNumerics:
     stage_tolerance : float
         Looser tolerance that ends each continuation stage (-).
     max_iterations : int
-        Limit on all Picard iterations together.
+        Limit on all Picard iterations together. 300: the solved-pressure feedback needs
+        71-176 over the default FEM sweep box (64 samples, h = 0.07 m), lithostatic 40-60.
     relaxation : float
         Weight of the new viscosity in the log-viscosity update (Anderson damping), in (0, 1].
     anderson_depth : int
-        Number of previous iterates in the Anderson mixing (0: plain relaxed Picard).
+        Number of previous iterates in the Anderson mixing (0: plain relaxed Picard), without
+        pressure feedback.
     m_start_s : float
         First m_p of the continuation (s).
     m_factor : float
@@ -152,13 +154,24 @@ class SolidNumerics:
         Yield stress from the solved mean pressure, ``tau_y = c + p_s sin(phi)`` with ``p_s``
         the solved P1 pressure clipped at zero and filtered over ``pressure_filter_m`` (the
         clip acts in the yield stress only: the pressure field itself is returned as solved).
-        ``False``: from the ``initial_pressure`` estimate (lithostatic in :func:`solve_solid`).
+        The default (issue 3's model). ``False``: from the ``initial_pressure`` estimate
+        (lithostatic in :func:`solve_solid`), about 2.3x cheaper.
     feedback_m_start_s : float
         m_p (s) of the first, lithostatic stage of a feedback solve; the feedback switches on
         there and is continued up to the material's m_p.
     feedback_m_factor : float
-        Largest growth of m_p per feedback stage (-), > 1. Factor 10 stalls on the
-        demonstrator at m_p = 1000 s; sqrt(10) converges.
+        Largest growth of m_p per feedback stage (-), > 1. With Anderson depth 5, factor 10
+        stalls on the demonstrator at m_p = 1000 s and sqrt(10) converges; with depth 20,
+        10^0.75 (10 -> 46 -> 215 -> 1000 s) converges over the sweep box in the fewest
+        iterations (median 86 against 149 with sqrt(10) and depth 5).
+    feedback_anderson_depth : int
+        Anderson depth of every stage of a feedback solve, >= 0. The joint (viscosity,
+        pressure) fixed point contracts slowly near 1e-3 (a few nodes switch between
+        clipped and not); a longer history shortens that plateau (final stage at m_p = 1000 s
+        on the demonstrator: 78 iterations at depth 5, 62 at 10, 45 at 20).
+    feedback_stage_tolerance : float
+        ``stage_tolerance`` of the intermediate stages of a feedback solve (-); the stages
+        only need to bring the next one near its fixed point.
     pressure_filter_m : float
         Length l (m) of the Helmholtz filter ``(1 - l^2 Laplacian) p_s = max(p, 0)`` applied to
         the fed-back pressure; 0 only clips. On the demonstrator (h = 0.07 m) the feedback
@@ -181,14 +194,16 @@ class SolidNumerics:
     mesh: MeshOptions = field(default_factory=lambda: MeshOptions(size_m=0.07))
     tolerance: float = 1e-4
     stage_tolerance: float = 1e-2
-    max_iterations: int = 200
+    max_iterations: int = 300
     relaxation: float = 0.7
     anderson_depth: int = 5
     m_start_s: float = 100.0
     m_factor: float = 10.0
-    pressure_feedback: bool = False
+    pressure_feedback: bool = True
     feedback_m_start_s: float = 10.0
-    feedback_m_factor: float = 3.1623
+    feedback_m_factor: float = 5.6234
+    feedback_anderson_depth: int = 20
+    feedback_stage_tolerance: float = 3e-2
     pressure_filter_m: float = 0.1
     friction_velocity_floor: float = 0.05
     reuse_factorisation: bool = True
@@ -197,16 +212,16 @@ class SolidNumerics:
     def __post_init__(self) -> None:
         if not 0.0 < self.relaxation <= 1.0:
             raise ValueError("relaxation must lie in (0, 1]")
-        if self.anderson_depth < 0:
-            raise ValueError("anderson_depth must be >= 0")
+        if self.anderson_depth < 0 or self.feedback_anderson_depth < 0:
+            raise ValueError("anderson_depth and feedback_anderson_depth must be >= 0")
         if not self.m_factor > 1.0 or not self.m_start_s > 0.0:
             raise ValueError("need m_start_s > 0 and m_factor > 1")
         if not self.feedback_m_factor > 1.0 or not self.feedback_m_start_s > 0.0:
             raise ValueError("need feedback_m_start_s > 0 and feedback_m_factor > 1")
         if not self.pressure_filter_m >= 0.0:
             raise ValueError("pressure_filter_m must be >= 0")
-        if not 0.0 < self.tolerance <= self.stage_tolerance:
-            raise ValueError("need 0 < tolerance <= stage_tolerance")
+        if not 0.0 < self.tolerance <= min(self.stage_tolerance, self.feedback_stage_tolerance):
+            raise ValueError("need 0 < tolerance <= stage_tolerance, feedback_stage_tolerance")
         if self.max_iterations < 1:
             raise ValueError("max_iterations must be >= 1")
 
@@ -370,6 +385,8 @@ def solve_viscoplastic(
     x = np.zeros(system.ndofs)
     have_x = False
     m_list = _continuation(num, m_final, feedback_on)
+    depth = num.feedback_anderson_depth if feedback_on else num.anderson_depth
+    stage_tol = num.feedback_stage_tolerance if feedback_on else num.stage_tolerance
     if initial_velocity is not None:
         u0 = np.asarray(initial_velocity, dtype=float)
         if feedback_on:
@@ -396,7 +413,7 @@ def solve_viscoplastic(
     y = pack(start, None)
 
     for s_index, (m_p, feedback) in enumerate(m_list):
-        tol = num.tolerance if s_index == len(m_list) - 1 else num.stage_tolerance
+        tol = num.tolerance if s_index == len(m_list) - 1 else stage_tol
         if feedback and p_nodes is None:
             # Switch the feedback on from the solved pressure of the converged field.
             p_nodes = smooth(x[system.nu : system.nu + system.np_])
@@ -460,7 +477,7 @@ def solve_viscoplastic(
                 change = max(change, _rel_change(p_next, np.maximum(p_state, 0.0)))
                 p_y, p_y_f = yield_fields(p_next)
             y = _anderson_update(
-                y, pack(targets(u, p_y, p_y_f, m_p), p_next), ys, fs, num.anderson_depth,
+                y, pack(targets(u, p_y, p_y_f, m_p), p_next), ys, fs, depth,
                 num.relaxation,
             )  # fmt: skip
             t_iter += time.perf_counter() - ti

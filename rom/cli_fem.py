@@ -57,9 +57,9 @@ def fem() -> None:
 @click.option(
     "--yield-pressure",
     type=click.Choice(["lithostatic", "solved"]),
-    default="lithostatic",
+    default="solved",
     show_default=True,
-    help="Pressure in the yield stress: lithostatic, or the solved pressure (slower).",
+    help="Pressure in the yield stress: the solved pressure, or lithostatic (about 2.3x faster).",
 )
 @click.option(
     "--adapt",

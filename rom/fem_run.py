@@ -39,6 +39,8 @@ class FemRun:
 
     Attributes
     ----------
+    yield_pressure : str
+        The yield-pressure model of the solve (``"solved"`` or ``"lithostatic"``).
     levels : tuple of (name, z_m)
         Evaluation levels.
     x_m : ndarray
@@ -93,6 +95,7 @@ class FemRun:
     gas: object = None
     wall_s: float = 0.0
     adaptation: dict[str, object] | None = None
+    yield_pressure: str = "solved"
 
 
 #: Yield-pressure models of :func:`run_fem`: the lithostatic estimate or the solved pressure.
@@ -103,7 +106,7 @@ def run_fem(
     case: Case,
     mesh_size_m: float | None = None,
     cache_dir: str | None = None,
-    yield_pressure: str = "lithostatic",
+    yield_pressure: str = "solved",
     adapt: AdaptSettings | None = None,
 ) -> FemRun:
     """Solve a shaft case with ``fem_core`` and post-process it.
@@ -117,9 +120,9 @@ def run_fem(
     cache_dir : str, optional
         Mesh cache folder.
     yield_pressure : {"lithostatic", "solved"}
-        Pressure in the yield stress ``tau_y = p sin(phi)``: the lithostatic ``rho_b g`` depth
-        (default, about 2.7x cheaper) or the solved mean pressure, clipped at zero and
-        filtered (``fem_core.SolidNumerics.pressure_feedback``).
+        Pressure in the yield stress ``tau_y = p sin(phi)``: the solved mean pressure, clipped
+        at zero and filtered (default, issue 3's model, ``fem_core.SolidNumerics.
+        pressure_feedback``), or the lithostatic ``rho_b g`` depth (about 2.3x cheaper).
     adapt : fem_core.adapt.AdaptSettings, optional
         Solution-adaptive meshing of the solid solve (:func:`fem_core.adapt.solve_solid_adaptive`,
         starting from the ``mesh_size_m`` mesh); the outputs come from the last mesh. The gas
@@ -185,7 +188,7 @@ def run_fem(
         rtd_p50_s=rtd.p50_s, rtd_p90_s=rtd.p90_s, rtd_wall_margin_m=rtd.wall_margin_m,
         rtd_times_s=np.asarray(rtd.times_s), rtd_weights=np.asarray(rtd.weights),
         stagnant_fraction=stagnant_fraction(solid, STAGNANT_FRACTION_OF_DESCENT * descent),
-        solid=solid, adaptation=adaptation,
+        solid=solid, adaptation=adaptation, yield_pressure=yield_pressure,
     )  # fmt: skip
     if case.operating.gas_flow_m3_s > 0.0:
         if inputs.bed is None:

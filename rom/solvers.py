@@ -203,15 +203,21 @@ class FemSolver:
     Outputs: descent profiles on the evaluation levels (fixed folded x grid), discharge,
     residence-time mean and CV, continuity error, stagnant fraction, and the gas pressure at the
     axis of every level against the bed surface (zero without gas flow) with its maximum
-    ``dp_total_Pa``. Numerics: ``mesh_size_m``. A run that does not converge fails the sample
-    with the solver's message (the sweep goes on).
+    ``dp_total_Pa``. Numerics: ``mesh_size_m``, ``yield_pressure`` (``"solved"``, the default,
+    or ``"lithostatic"``, :func:`rom.fem_run.run_fem`). A run that does not converge fails the
+    sample with the solver's message (the sweep goes on).
     """
 
     name = "fem"
-    _allowed: dict[str, type] = {"mesh_size_m": float}
+    _allowed: dict[str, type] = {"mesh_size_m": float, "yield_pressure": str}
 
     def check_numerics(self, numerics: dict[str, object]) -> None:
+        from rom.fem_run import YIELD_PRESSURES
+
         _check_keys(self.name, numerics, self._allowed)
+        yp = numerics.get("yield_pressure", "solved")
+        if yp not in YIELD_PRESSURES:
+            raise ValueError(f"fem: numerics.yield_pressure = {yp!r}, allowed {YIELD_PRESSURES}")
         size = numerics.get("mesh_size_m")
         if isinstance(size, float) and not 0.005 <= size <= 0.5:
             raise ValueError(f"fem: numerics.mesh_size_m = {size} m outside [0.005, 0.5] m")
@@ -243,7 +249,8 @@ class FemSolver:
         from rom.fem_run import RTD_MAX_TIME_HOLDUP, RTD_PATHS, run_fem
 
         size = numerics.get("mesh_size_m")
-        run = run_fem(case, mesh_size_m=None if size is None else float(size))  # type: ignore[arg-type]
+        run = run_fem(case, mesh_size_m=None if size is None else float(size),  # type: ignore[arg-type]
+                      yield_pressure=str(numerics.get("yield_pressure", "solved")))  # fmt: skip
         taps = np.array([run.tap_pressure_Pa.get(name, 0.0) for name, _ in run.levels])
         vals = {
             "profiles_m_s": run.profiles_m_s, "discharge_m3_s": np.asarray(run.discharge_m3_s),
@@ -258,7 +265,7 @@ class FemSolver:
         prov = {
             "dofs": str(getattr(solid, "dofs", "")),
             "iterations": str(getattr(solid, "iterations", "")),
-            "discharge_source": run.discharge_source,
+            "discharge_source": run.discharge_source, "yield_pressure": run.yield_pressure,
             "mesh_hash": _mesh_hash(solid), "solid_numerics": repr(getattr(solid, "numerics", "")),
             "rtd": f"paths={RTD_PATHS} refined, wall_margin_m={run.rtd_wall_margin_m}, "
                    f"max_time={RTD_MAX_TIME_HOLDUP} x hold-up, "

@@ -30,7 +30,7 @@ def test_solve_writes_summary_and_h5(tmp_path) -> None:
     q = [summary[f"rtd_p{p}_s"] for p in (10, 50, 90)]
     assert 0.0 < q[0] < q[1] < q[2] and q[0] < summary["rtd_mean_s"] < q[2]
     assert set(summary["profiles"]) == set(summary["dp_Pa"])
-    assert summary["yield_pressure"] == "lithostatic"
+    assert summary["yield_pressure"] == "solved"
     with h5py.File(out / "result.h5") as h5:
         assert h5["solid/velocity_m_s"].shape[1] == 2
         assert "gas" in h5

@@ -78,6 +78,9 @@ def test_plug_flow_residence_time_is_exact() -> None:
         BinghamPapanastasiou(np.radians(30.0), 10.0, 10.0),
         lambda x: np.array([0 * x[0], -RHO * G + 0 * x[0]]),
         lambda x: RHO * G * (HEIGHT - x[1]),
+        # the tracer, not the rheology, is under test: lithostatic keeps the field uniform to
+        # round-off (with the feedback it is uniform to the linear-solve tolerance only)
+        SolidNumerics(pressure_feedback=False),
     )
     rtd = residence_times(result, HEIGHT, -WIDTH / 2, WIDTH / 2, n_paths=11)
     assert rtd.arrived_fraction == pytest.approx(1.0)

@@ -122,9 +122,12 @@ def test_descent_profile_mesh_convergence(tmp_path) -> None:
             np.concatenate([descent_profile(ev, n, z, x).v_m_s for n, z in inputs.levels])
         )
 
+    # Measured with the lithostatic yield pressure (the default until the solved pressure
+    # became it); the solved pressure's uniform pair h = 0.07 / 0.05 m differed by 1.73 %.
     numerics = SolidNumerics(
-        mesh=MeshOptions(0.07), tolerance=1e-5, max_iterations=1000, cache_dir=str(tmp_path)
-    )
+        mesh=MeshOptions(0.07), tolerance=1e-5, max_iterations=1000, cache_dir=str(tmp_path),
+        pressure_feedback=False,
+    )  # fmt: skip
     settings = AdaptSettings(cycles=3, fraction=0.15)
     solve_solid_adaptive(inputs.domain, inputs.solid, numerics, settings, record)
     diffs = []
@@ -178,9 +181,9 @@ def test_run_fem_refuses_unknown_yield_pressure() -> None:
 
 @pytest.mark.slow
 def test_solved_pressure_feedback_on_the_default_demonstrator(tmp_path) -> None:
-    """The yield stress from the solved pressure converges on the default case and mesh
-    (about 130 Picard iterations, against about 50 lithostatic); the pressure arches (the
-    walls and inserts carry the bed: far below lithostatic on the axis), continuity holds.
+    """The yield stress from the solved pressure (the default) converges on the default case
+    and mesh (84 Picard iterations, against 48 lithostatic); the pressure arches (the walls
+    and inserts carry the bed: far below lithostatic on the axis), continuity holds.
     Measured (h = 0.07 m): profiles 6.5 % (relative L2) from the lithostatic ones."""
     import numpy as np
 
@@ -191,8 +194,9 @@ def test_solved_pressure_feedback_on_the_default_demonstrator(tmp_path) -> None:
     result = solve_solid(
         inputs.domain,
         inputs.solid,
-        SolidNumerics(pressure_feedback=True, cache_dir=str(tmp_path)),
+        SolidNumerics(cache_dir=str(tmp_path)),
     )
+    assert result.numerics.pressure_feedback
     assert result.stages[-1][:2] == (inputs.solid.rheology.papanastasiou_m_s, True)
     assert result.history[-1] < result.numerics.tolerance
     ev = VelocityEvaluator(result)

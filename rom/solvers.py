@@ -8,6 +8,7 @@ they are module-level singletons registered in :data:`SOLVERS`.
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -204,12 +205,14 @@ class FemSolver:
     residence-time mean and CV, continuity error, stagnant fraction, and the gas pressure at the
     axis of every level against the bed surface (zero without gas flow) with its maximum
     ``dp_total_Pa``. Numerics: ``mesh_size_m``, ``yield_pressure`` (``"solved"``, the default,
-    or ``"lithostatic"``, :func:`rom.fem_run.run_fem`). A run that does not converge fails the
-    sample with the solver's message (the sweep goes on).
+    or ``"lithostatic"``, :func:`rom.fem_run.run_fem`) and ``adapt_cycles`` (solution-adaptive
+    remeshings of the solid solve from the ``mesh_size_m`` mesh, :mod:`fem_core.adapt`; 0, the
+    default, keeps the fixed mesh). A run that does not converge fails the sample with the
+    solver's message (the sweep goes on).
     """
 
     name = "fem"
-    _allowed: dict[str, type] = {"mesh_size_m": float, "yield_pressure": str}
+    _allowed: dict[str, type] = {"mesh_size_m": float, "yield_pressure": str, "adapt_cycles": int}
 
     def check_numerics(self, numerics: dict[str, object]) -> None:
         from rom.fem_run import YIELD_PRESSURES
@@ -218,6 +221,9 @@ class FemSolver:
         yp = numerics.get("yield_pressure", "solved")
         if yp not in YIELD_PRESSURES:
             raise ValueError(f"fem: numerics.yield_pressure = {yp!r}, allowed {YIELD_PRESSURES}")
+        cycles = numerics.get("adapt_cycles", 0)
+        if isinstance(cycles, int) and not 0 <= cycles <= 6:
+            raise ValueError(f"fem: numerics.adapt_cycles = {cycles} outside [0, 6]")
         size = numerics.get("mesh_size_m")
         if isinstance(size, float) and not 0.005 <= size <= 0.5:
             raise ValueError(f"fem: numerics.mesh_size_m = {size} m outside [0.005, 0.5] m")
@@ -249,8 +255,15 @@ class FemSolver:
         from rom.fem_run import RTD_MAX_TIME_HOLDUP, RTD_PATHS, run_fem
 
         size = numerics.get("mesh_size_m")
+        cycles = int(numerics.get("adapt_cycles", 0))  # type: ignore[call-overload]
+        adapt = None
+        if cycles:
+            from fem_core.adapt import AdaptSettings
+
+            adapt = AdaptSettings(cycles=cycles)
+        yp = str(numerics.get("yield_pressure", "solved"))
         run = run_fem(case, mesh_size_m=None if size is None else float(size),  # type: ignore[arg-type]
-                      yield_pressure=str(numerics.get("yield_pressure", "solved")))  # fmt: skip
+                      yield_pressure=yp, adapt=adapt)  # fmt: skip
         taps = np.array([run.tap_pressure_Pa.get(name, 0.0) for name, _ in run.levels])
         vals = {
             "profiles_m_s": run.profiles_m_s, "discharge_m3_s": np.asarray(run.discharge_m3_s),
@@ -266,6 +279,7 @@ class FemSolver:
             "dofs": str(getattr(solid, "dofs", "")),
             "iterations": str(getattr(solid, "iterations", "")),
             "discharge_source": run.discharge_source, "yield_pressure": run.yield_pressure,
+            "adaptation": json.dumps(run.adaptation, default=float) if run.adaptation else "",
             "mesh_hash": _mesh_hash(solid), "solid_numerics": repr(getattr(solid, "numerics", "")),
             "rtd": f"paths={RTD_PATHS} refined, wall_margin_m={run.rtd_wall_margin_m}, "
                    f"max_time={RTD_MAX_TIME_HOLDUP} x hold-up, "

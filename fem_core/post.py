@@ -287,13 +287,15 @@ def _trace(
     tol_m: float,
     max_time_s: float,
     max_steps: int,
+    stagnant_m_s: float = 0.0,
 ) -> np.ndarray:
     """Travel times (s) from ``(x0, z_start_m)`` to the outlet plane; ``inf`` if lost.
 
     Heun (explicit trapezoid) steps with an embedded Euler error estimate: the local position
     error ``|u2 - u1| dt / 2`` is held below ``tol_m`` by adapting the step length (at most
     ``ds_max``), and a step whose stage lands inside an internal or a wall is retried shorter.
-    The last step is cut linearly at the outlet plane.
+    The last step is cut linearly at the outlet plane. A path whose speed falls below
+    ``stagnant_m_s`` has entered stagnant material and stops, not arrived.
     """
     n = x0.size
     pos = np.vstack([x0, np.full(n, z_start_m)])
@@ -333,7 +335,7 @@ def _trace(
         pos[:, acc] = p_new[:, ok]
         u[:, acc] = u_new[:, ok]
         done[acc[arrived[ok]]] = True
-        stuck = (ds[idx] < ds_min) | (s1 < speed_floor)
+        stuck = (ds[idx] < ds_min) | (s1 < max(speed_floor, stagnant_m_s))
         stuck[ok] |= t[acc] > max_time_s
         active[idx[(ok & arrived) | stuck]] = False
     return np.where(done, t, np.inf)
@@ -353,6 +355,7 @@ def residence_times(
     path_tol_m: float | None = None,
     refine_rtol: float = 0.05,
     refine_levels: int = 3,
+    stagnant_speed_m_s: float = 0.0,
 ) -> ResidenceTimes:
     """Trace material points from the bed surface to the outlet through the steady field.
 
@@ -370,6 +373,13 @@ def residence_times(
     the demonstrator); the flux-weighted variance then depends on how close to the wall the
     first path starts. A tracer of diameter ``d`` cannot start closer than ``d / 2`` to the
     wall, which is the cut-off a caller should pass.
+
+    Why a stagnant speed: a path that grazes the nearly rigid cap on top of an internal creeps
+    at the Papanastasiou regularisation's speed (1e-6 m/s on the demonstrator) and takes
+    thousands of seconds; a handful of such paths set several per cent of the variance, and
+    how many are found depends on the sampling. Material slower than the run's stagnant-zone
+    threshold (``stagnant_speed_m_s``) counts as stagnant, as it does in the stagnant fraction:
+    it is left out of the arrived fraction, which bounds the times of those that arrive.
 
     Paths move with Heun steps of adaptive length (at most ``step_m``, local position error
     below ``path_tol_m``) and stop where they cross ``z_outlet_m`` (the last step is cut at the
@@ -401,6 +411,8 @@ def residence_times(
         Relative time difference of neighbouring cells that triggers their refinement, > 0.
     refine_levels : int
         Largest number of refinements of a cell (each splits it in three), >= 0.
+    stagnant_speed_m_s : float
+        A path slower than this (m/s) anywhere has entered stagnant material: not arrived.
 
     Raises
     ------
@@ -418,6 +430,8 @@ def residence_times(
             f"wall_margin_m = {wall_margin_m} m must be >= 0 and leave part of the surface "
             f"[{x_min_m}, {x_max_m}] m"
         )
+    if not stagnant_speed_m_s >= 0.0:
+        raise ValueError(f"stagnant_speed_m_s must be >= 0, got {stagnant_speed_m_s}")
     if not refine_rtol > 0.0 or refine_levels < 0:
         raise ValueError(
             f"refine_rtol must be > 0 and refine_levels >= 0, got {refine_rtol}, {refine_levels}"
@@ -442,7 +456,7 @@ def residence_times(
 
     def times_of(f: np.ndarray) -> np.ndarray:
         x = x_of(f)
-        t = _trace(ev, x, z0, z_outlet_m, ds, tol, max_time_s, max_steps)
+        t = _trace(ev, x, z0, z_outlet_m, ds, tol, max_time_s, max_steps, stagnant_speed_m_s)
         # The hair between the surface and the start point.
         v = -ev(np.vstack([x, np.full_like(x, z0)]))[1]
         return t + np.where(v > 0.0, (z_top_m - z0) / np.maximum(v, 1e-300), 0.0)

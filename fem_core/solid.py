@@ -28,14 +28,16 @@ Continuation in m_p from ``m_start`` to the material's value with the yield stre
 lithostatic pressure. With pressure feedback the solved pressure sets the yield stress instead
 (clipped at zero and smoothed by a Helmholtz filter, see :class:`SolidNumerics`; its nodal
 values are part of the accelerated fixed point): a lithostatic stage at small m_p, then the
-feedback continued in m_p by factors of sqrt(10), until velocity and yield pressure both stop
-changing. Why the plain feedback failed (FEM_NOTES pitfall 2): under the lithostatic yield stress
-the imposed outlet flux pulls the material through a stiff hopper, so the solved pressure is
+feedback continued in m_p by factors of at most 10^0.75 with a deep (20) Anderson history,
+until velocity and yield pressure both stop changing. It is the default (issue 3's model).
+Why the plain feedback failed (FEM_NOTES pitfall 2): under the lithostatic yield stress the
+imposed outlet flux pulls the material through a stiff hopper, so the solved pressure is
 tensile over most of the lower shaft (down to -370 kPa at the outlet corners against 49 kPa
 lithostatic at h = 0.07 m); clipped, the yield stress there vanishes, the material turns fluid
 and the outlet must hold it back, and the iteration swings between the two states, driven by
 the node-to-node oscillation of the P1 pressure at the singular corners. Continuation from
-m_p = 10 s keeps each stage near its fixed point, the filter removes the corner oscillation.
+a small m_p (10-30 s) keeps each stage near its fixed point, the filter removes the corner
+oscillation.
 The converged pressure shows the arching of a silo: 2-6 kPa on the axis between 1.0 m and
 1.8 m where lithostatic gives 11-28 kPa.
 
@@ -158,12 +160,14 @@ class SolidNumerics:
         (lithostatic in :func:`solve_solid`), about 2.3x cheaper.
     feedback_m_start_s : float
         m_p (s) of the first, lithostatic stage of a feedback solve; the feedback switches on
-        there and is continued up to the material's m_p.
+        there and is continued up to the material's m_p. 10^1.5 s: over the default FEM sweep
+        box (64 samples, h = 0.07 m) 70-154 Picard iterations (median 79), from 10 s 71-176
+        (median 86); all converge either way.
     feedback_m_factor : float
         Largest growth of m_p per feedback stage (-), > 1. With Anderson depth 5, factor 10
         stalls on the demonstrator at m_p = 1000 s and sqrt(10) converges; with depth 20,
-        10^0.75 (10 -> 46 -> 215 -> 1000 s) converges over the sweep box in the fewest
-        iterations (median 86 against 149 with sqrt(10) and depth 5).
+        10^0.75 converges over the sweep box in fewer iterations (from 10 s: median 86 against
+        149 with sqrt(10) and depth 5; from 31.62 s the stages are 100, 316 and 1000 s).
     feedback_anderson_depth : int
         Anderson depth of every stage of a feedback solve, >= 0. The joint (viscosity,
         pressure) fixed point contracts slowly near 1e-3 (a few nodes switch between
@@ -200,7 +204,7 @@ class SolidNumerics:
     m_start_s: float = 100.0
     m_factor: float = 10.0
     pressure_feedback: bool = True
-    feedback_m_start_s: float = 10.0
+    feedback_m_start_s: float = 31.62
     feedback_m_factor: float = 5.6234
     feedback_anderson_depth: int = 20
     feedback_stage_tolerance: float = 3e-2

@@ -175,11 +175,12 @@ def run_fem(
     # walls: closer in, the time diverges as a power of the distance (fem_core.post) and the
     # variance would depend on the sampling instead of the flow.
     holdup_s = inputs.domain.area_m2 / q2d
+    descent = q2d / (2.0 * hw)
     rtd = residence_times(
         solid, inputs.fill_height_m, -hw, hw, n_paths=RTD_PATHS,
         max_time_s=RTD_MAX_TIME_HOLDUP * holdup_s, wall_margin_m=0.5 * case.material.d50_m,
+        stagnant_speed_m_s=STAGNANT_FRACTION_OF_DESCENT * descent,
     )  # fmt: skip
-    descent = q2d / (2.0 * hw)
     run = FemRun(
         levels=inputs.levels, x_m=x_grid, profiles_m_s=profiles,
         discharge_m3_s=inputs.discharge_m3_s, discharge_source=inputs.discharge_source,

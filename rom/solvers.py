@@ -282,7 +282,7 @@ class FemSolver:
             "adaptation": json.dumps(run.adaptation, default=float) if run.adaptation else "",
             "mesh_hash": _mesh_hash(solid), "solid_numerics": repr(getattr(solid, "numerics", "")),
             "rtd": f"paths={RTD_PATHS} refined, wall_margin_m={run.rtd_wall_margin_m}, "
-                   f"max_time={RTD_MAX_TIME_HOLDUP} x hold-up, "
+                   f"max_time={RTD_MAX_TIME_HOLDUP} x hold-up, stagnant below 1 % of the descent, "
                    f"arrived_fraction={run.rtd_arrived_fraction}",
         }  # fmt: skip
         return SolveOutput(vals, prov)

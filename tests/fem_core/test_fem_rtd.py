@@ -86,6 +86,21 @@ def test_margin_removes_the_wall_inflow_and_refinement_resolves_the_wall_layer()
     assert r.weights[0] < r.weights[r.weights.size // 2]
 
 
+def test_slow_material_counts_as_stagnant() -> None:
+    """Paths slower than the stagnant speed leave the arrived fraction: here the wall layers
+    where v < V0 / 2, a flux fraction known in closed form; the arrived times stay exact."""
+    field = channel_field()
+    r = residence_times(field, HEIGHT, -HALF, HALF, n_paths=40, stagnant_speed_m_s=0.5 * V0)  # type: ignore[arg-type]
+    xs = np.sqrt(0.5 / K)
+    assert r.arrived_fraction == pytest.approx((xs - K * xs**3 / 3) / (1 - K / 3), abs=2e-3)
+    ok = np.isfinite(r.times_s)
+    assert np.all(np.abs(r.start_x_m[ok]) < xs * HALF) and r.times_s[ok].max() <= 2 * HEIGHT / V0
+    # 9.3 % of the inflow is stagnant: the 90 % quantile arrives, the 95 % never does
+    assert r.p90_s <= 2 * HEIGHT / V0 and r.quantile(0.95) == np.inf
+    with pytest.raises(ValueError, match="stagnant_speed_m_s"):
+        residence_times(field, HEIGHT, -HALF, HALF, stagnant_speed_m_s=-1.0)  # type: ignore[arg-type]
+
+
 def test_weighted_quantile() -> None:
     v = np.array([3.0, 1.0, 2.0, np.inf])
     w = np.array([1.0, 1.0, 1.0, 1.0])
@@ -112,10 +127,11 @@ def test_bad_arguments_are_refused() -> None:
 
 @pytest.mark.slow
 def test_demonstrator_rtd_statistics_converge_in_the_number_of_paths(tmp_path) -> None:
-    """The default demonstrator (lithostatic, h = 0.07 m), tracers of the median pellet size:
-    the reported statistics at 201 and 801 cells agree (measured: mean 0.03 %, CV 0.2 %,
-    quantiles below 1 %); the mean stays below the hold-up time (the slow wall layer inside
-    the margin and the creeping caps on the inserts carry the rest)."""
+    """The default demonstrator (solved yield pressure, h = 0.07 m), tracers of the median size:
+    the reported statistics at 201 and 801 cells agree (measured: mean 0.02 %, CV 0.2 %,
+    quantiles below 0.3 %; 51 to 1601 cells: CV 0.378-0.382); the mean stays below the
+    hold-up time (the slow wall layer inside the margin and the creeping caps on the inserts,
+    slower than 1 % of the mean descent, carry the rest)."""
     from fem_core import SolidNumerics, solve_solid
     from rom.defaults import demonstrator_case
     from rom.fem_bridge import fem_inputs
@@ -126,7 +142,8 @@ def test_demonstrator_rtd_statistics_converge_in_the_number_of_paths(tmp_path) -
     hw, holdup = inp.half_width_m, inp.domain.area_m2 / inp.solid.outlet_flux_m2_s
     runs = [
         residence_times(solid, inp.fill_height_m, -hw, hw, n_paths=n,
-                        wall_margin_m=0.5 * case.material.d50_m, max_time_s=20 * holdup)
+                        wall_margin_m=0.5 * case.material.d50_m, max_time_s=20 * holdup,
+                        stagnant_speed_m_s=0.01 * inp.solid.outlet_flux_m2_s / (2 * hw))
         for n in (201, 801)
     ]  # fmt: skip
     a, b = runs

@@ -306,7 +306,6 @@ def kick_rows(
     fext,
     damp_rate,
     buf,
-    touched,
 ):
     """Particle pass over ``i0 <= i < i1``.
 
@@ -316,9 +315,7 @@ def kick_rows(
     ``first`` (the state at the end of a run); without ``reduce`` the stored values are used;
     ``second``: second half kick; ``first``: first half kick of the next step and drift.
     Returns 1 if a particle moved farther than half the skin since the last rebuild
-    (``half_skin2`` is its square), else 0. ``touched`` (n_chunks, blocks) uint8: only the
-    buffers of chunks that may have written to a particle's block are read and zeroed (see
-    :func:`mark_blocks`).
+    (``half_skin2`` is its square), else 0.
     """
     nc = buf.shape[0]
     h = 0.5 * dt
@@ -335,11 +332,8 @@ def kick_rows(
             tx = 0.0
             ty = 0.0
             tz = 0.0
-            blk = i >> BLOCK_SHIFT
             for cs in range(nc):
                 cc = np.uint64(cs)
-                if not touched[cc, blk]:
-                    continue
                 fx += buf[cc, i, 0]
                 fy += buf[cc, i, 1]
                 fz += buf[cc, i, 2]
@@ -411,28 +405,6 @@ def kick_rows(
             if d0 * d0 + d1 * d1 + d2 * d2 > half_skin2:
                 moved = 1
     return moved
-
-
-BLOCK_SHIFT = 6  # blocks of 64 particles
-
-
-@jit_norc
-def mark_blocks(row, nbr, rbounds, touched):
-    """Flag, per chunk, the blocks of 64 particles its force pass may write to: its own rows
-    and every partner in its part of the list (a superset of the particles it touches).
-
-    With two chunks on the slab_silo bed (reordered along a Morton curve) 12 % of the blocks
-    are written by both: the kick pass then reads about 1.1 buffer lines per particle instead
-    of one per chunk. Valid until the next rebuild.
-    """
-    nc = touched.shape[0]
-    for c in range(nc):
-        for b in range(touched.shape[1]):
-            touched[c, b] = 0
-        for i in range(rbounds[c], rbounds[c + 1]):
-            touched[c, i >> BLOCK_SHIFT] = 1
-            for k in range(row[i], row[i + 1]):
-                touched[c, nbr[k] >> BLOCK_SHIFT] = 1
 
 
 def chunk_buffer(n_chunks: int, n: int) -> np.ndarray:
@@ -583,8 +555,6 @@ def _make_driver(parallel):
         for c in range(nc + 1):
             pbounds[c] = (n * c) // nc
         rbounds = split_rows(row, nc)
-        touched = np.zeros((nc, (n >> BLOCK_SHIFT) + 1), dtype=np.uint8)
-        mark_blocks(row, nbr, rbounds, touched)
         moved = np.zeros(nc, dtype=np.int64)
         for c in loop(nc):
             moved[c] = kick_rows(
@@ -610,7 +580,6 @@ def _make_driver(parallel):
                 fext,
                 damp_rate,
                 buf,
-                touched,
             )
         for s in range(n_steps):
             counters[0] += 1
@@ -640,7 +609,6 @@ def _make_driver(parallel):
                 counters[1] += 1
                 counters[2] += removed
                 rbounds = split_rows(row, nc)
-                mark_blocks(row, nbr, rbounds, touched)
             update_walls(t, wall_on, wall_off, wall_active, whist)
             for c in loop(nc):
                 force_rows(
@@ -694,7 +662,6 @@ def _make_driver(parallel):
                     fext,
                     damp_rate,
                     buf,
-                    touched,
                 )
         return row, nbr, hist, wmask
 
@@ -789,7 +756,6 @@ def setup_forces(
         fext,
         damp_rate,
         buf,
-        np.ones((buf.shape[0], (n >> BLOCK_SHIFT) + 1), dtype=np.uint8),
     )
 
 

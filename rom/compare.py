@@ -88,11 +88,17 @@ class ProfileSet:
             )
 
 
-def fem_profiles(case: Case, *, mesh_size_m: float | None = None) -> ProfileSet:
-    """Run the FEM on ``case`` and return its :class:`ProfileSet`."""
+def fem_profiles(
+    case: Case, *, mesh_size_m: float | None = None, yield_pressure: str = "solved"
+) -> ProfileSet:
+    """Run the FEM on ``case`` and return its :class:`ProfileSet`.
+
+    ``yield_pressure``: the mean stress in the yield stress, ``"solved"`` (the default) or
+    ``"lithostatic"`` (:func:`rom.fem_run.run_fem`).
+    """
     from rom.fem_run import run_fem
 
-    run = run_fem(case, mesh_size_m=mesh_size_m)
+    run = run_fem(case, mesh_size_m=mesh_size_m, yield_pressure=yield_pressure)
     solid = run.solid
     return ProfileSet(
         solver="fem", level_names=tuple(n for n, _ in run.levels),
@@ -103,6 +109,7 @@ def fem_profiles(case: Case, *, mesh_size_m: float | None = None) -> ProfileSet:
         half_width_m=0.5 * case.geometry.width_m,  # type: ignore[union-attr]
         provenance={
             "case_hash": case.hash, "mesh_size_m": mesh_size_m,
+            "yield_pressure": yield_pressure,
             "dofs": int(getattr(solid, "dofs", 0) or 0),
             "iterations": int(getattr(solid, "iterations", 0) or 0),
             "discharge_source": run.discharge_source, "wall_s": round(run.wall_s, 3),
@@ -354,6 +361,7 @@ def calibrate_fem(
     mesh_size_m: float | None = None,
     max_solves: int = 40,
     progress: Callable[[int, float], None] | None = None,
+    yield_pressure: str = "solved",
 ) -> Calibration:
     """Fit the FEM's rheology to the profiles of ``target`` (e.g. a DEM run of ``case``).
 
@@ -364,7 +372,8 @@ def calibrate_fem(
     bounded least squares (scipy ``least_squares``, trust region reflective) from the best point
     seen; the best evaluated point is returned. A FEM solve that does not converge counts as a
     large misfit (it is recorded in ``failed_solves``), so the fit steers away from it instead
-    of stopping.
+    of stopping. ``yield_pressure`` as in :func:`fem_profiles`; with ``"lithostatic"`` the
+    friction angle only scales the viscosity and is flagged as not identifiable.
     """
     from scipy.optimize import least_squares
 
@@ -407,7 +416,7 @@ def calibrate_fem(
         vals = from_u(u)
         trial = with_rheology(base, **{CALIBRATION_PARAMETERS[k][0]: v for k, v in vals.items()})
         try:
-            run = fem_profiles(trial, mesh_size_m=mesh_size_m)
+            run = fem_profiles(trial, mesh_size_m=mesh_size_m, yield_pressure=yield_pressure)
         except ConvergenceError:
             failed[0] += 1
             history.append((vals, math.inf))

@@ -590,6 +590,7 @@ def write_fem_profile_folder(
     x_m: tuple[float, ...] = (0.0, 0.1, 0.2, 0.3, 0.4, 0.48, 0.53, 0.56, 0.58, 0.59),
     noise: float = 0.01,
     mesh_size_m: float | None = None,
+    yield_pressure: str = "lithostatic",
 ) -> tuple[Truth, dict]:
     """A measured-like descent_profile.csv from the FEM continuum solver (no kinematic law).
 
@@ -599,7 +600,10 @@ def write_fem_profile_folder(
     times the case's mean velocity. ``wall_friction`` in ``effects`` solves with nearly
     no-slip walls (slip length :data:`FEM_WALL_FRICTION_SLIP_M`), otherwise the walls slip
     freely (:data:`FEM_FREE_SLIP_M`). The FEM knows nothing about the loop's kinematic baseline:
-    the loop has to explain a continuum field.
+    the loop has to explain a continuum field. ``yield_pressure``: ``"lithostatic"`` (the
+    default here: the stored fixtures in tests/data/loop_fem_profiles were made with it) or
+    ``"solved"`` (the FEM's default since 2026-12-15: a field with arching, further from the
+    loop's kinematic baseline).
 
     Returns
     -------
@@ -620,6 +624,10 @@ def write_fem_profile_folder(
         raise ValueError(
             f"unknown FEM profile effects {sorted(bad)}; allowed: {list(FEM_PROFILE_EFFECTS)}"
         )
+    if yield_pressure not in ("lithostatic", "solved"):
+        raise ValueError(
+            f"yield_pressure = {yield_pressure!r}: allowed are 'lithostatic' and 'solved'"
+        )
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
@@ -638,7 +646,8 @@ def write_fem_profile_folder(
         porosity=float(mat.bulk_porosity or 0.4),
     )  # fmt: skip
     write_materials(folder, (syn,))
-    numerics = SolidNumerics() if mesh_size_m is None else SolidNumerics(MeshOptions(mesh_size_m))
+    mesh = MeshOptions() if mesh_size_m is None else MeshOptions(mesh_size_m)
+    numerics = SolidNumerics(mesh, pressure_feedback=yield_pressure == "solved")
     x = np.asarray(x_m, dtype=float)
     rows, t0 = [], time.perf_counter()
     for k, opening in enumerate(slide_openings_m):
@@ -657,6 +666,7 @@ def write_fem_profile_folder(
         "solver": "fem_core.solve_solid (Bingham-Papanastasiou, Taylor-Hood, Navier slip)",
         "geometry": "demonstrator shaft without internals", "material": mat.name,
         "wall_slip_length_m": slip, "effects": list(effects), "seed": seed, "noise": noise,
+        "yield_pressure": yield_pressure,
         "solid_numerics": repr(numerics), "wall_s": round(time.perf_counter() - t0, 2),
     }  # fmt: skip
     return Truth("descent_profile", tuple(effects), (syn,), len(rows), noise), provenance

@@ -86,19 +86,26 @@ def test_fem_against_itself_and_written_outputs(tmp_path):
 
 
 @pytest.mark.slow
-def test_calibration_recovers_a_known_rheology():
-    """A FEM run with a changed regularisation and wall slip is the target: the fit finds it;
-    the friction angle, which only scales the lithostatic yield stress, is flagged."""
+@pytest.mark.parametrize("yield_pressure", ["lithostatic", "solved"])
+def test_calibration_recovers_a_known_rheology(yield_pressure):
+    """A FEM run with a changed regularisation and wall slip is the target: the fit finds it.
+    With the lithostatic yield pressure the friction angle only scales the yield stress (and
+    with it the viscosity) uniformly, which leaves a flow of imposed flux unchanged: it is
+    flagged as not identifiable; with the solved pressure it shapes the flow and is not."""
     case = demonstrator_case()
     truth = with_rheology(case, papanastasiou_m_s=60.0, wall_slip_length_m=0.15)
-    target = fem_profiles(truth, mesh_size_m=COARSE)
+    target = fem_profiles(truth, mesh_size_m=COARSE, yield_pressure=yield_pressure)
     cal = calibrate_fem(case, target, parameters=("papanastasiou", "wall_slip", "friction_angle"),
-                        mesh_size_m=COARSE, max_solves=40)  # fmt: skip
+                        mesh_size_m=COARSE, max_solves=40,
+                        yield_pressure=yield_pressure)  # fmt: skip
     assert cal.error_before > 0.05
     assert cal.error_after < 0.2 * cal.error_before
     assert 30.0 < cal.parameters["papanastasiou"] < 120.0
     assert 0.08 < cal.parameters["wall_slip"] < 0.3
-    assert cal.not_identifiable == ("friction_angle",)
+    if yield_pressure == "lithostatic":
+        assert cal.not_identifiable == ("friction_angle",)
+    else:
+        assert cal.not_identifiable == ()
 
 
 def test_calibration_refuses_bad_requests():

@@ -350,3 +350,27 @@ def test_profile_loop_on_fresh_fem_data_finds_wall_friction(tmp_path):
     write_fem_profile_folder(tmp_path / "w", ("wall_friction",), seed=8)
     write_fem_profile_folder(tmp_path / "f", (), seed=8)
     _check_fem_wall_friction(_fem_profile_loop(tmp_path / "w"), _fem_profile_loop(tmp_path / "f"))
+
+
+@pytest.mark.slow
+def test_profile_loop_on_fem_data_with_the_solved_yield_pressure(tmp_path):
+    """FEM data with the solved yield pressure (arching): the wall friction is still found and
+    lowers the held-out error, but less than half of it goes (measured 0.215 -> 0.145 at seed 8,
+    BENCHMARKS "third session"): what remains is arching the kinematic baseline cannot form."""
+    from rom.loop.synthetic import write_fem_profile_folder
+
+    write_fem_profile_folder(tmp_path / "w", ("wall_friction",), seed=8, yield_pressure="solved")
+    write_fem_profile_folder(tmp_path / "f", (), seed=8, yield_pressure="solved")
+    wall, free = _fem_profile_loop(tmp_path / "w"), _fem_profile_loop(tmp_path / "f")
+    assert {e.category for e in wall.added} == {"wall_friction"}
+    assert wall.cv_error_after < wall.cv_error_before
+    loss_wall = wall.parameters()["wall_velocity_loss"][0]
+    loss_free = free.parameters().get("wall_velocity_loss", (0.0, 0.0))[0]
+    assert loss_wall > loss_free + 0.1, (loss_wall, loss_free)
+
+
+def test_fem_profile_folder_refuses_an_unknown_yield_pressure(tmp_path):
+    from rom.loop.synthetic import write_fem_profile_folder
+
+    with pytest.raises(ValueError, match="allowed are 'lithostatic' and 'solved'"):
+        write_fem_profile_folder(tmp_path, yield_pressure="janssen")

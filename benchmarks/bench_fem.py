@@ -188,7 +188,8 @@ def run_adaptive(
         f"--start-size {start_size:g} --cycles {cycles} --fraction {fraction:g} "
         f"--tolerance {tolerance:g} --indicator {indicator}`",
         "Case: default BFI demonstrator (DR pellets, 106 mm, imposed 3.2 dm3/s, m_p = 1000 s), "
-        f"lithostatic yield pressure, Picard tolerance {tolerance:g}, every solve with the "
+        f"{'solved' if numerics.pressure_feedback else 'lithostatic'} yield pressure, "
+        f"Picard tolerance {tolerance:g}, every solve with the "
         "full continuation in m_p (no warm start). Norm: relative L2 difference of the four level profiles from the "
         "previous mesh (fixed 25 mm grid, points inside internals excluded); peak: largest "
         "pointwise difference over the largest descent; order p: from d ~ h^p with "

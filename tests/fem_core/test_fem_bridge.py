@@ -90,9 +90,12 @@ def test_tube_case_gas_solve_matches_rom_ergun(tmp_path) -> None:
 
 
 @pytest.mark.slow
-def test_descent_profile_mesh_convergence(tmp_path) -> None:
+@pytest.mark.parametrize("yield_pressure", ["solved", "lithostatic"])
+def test_descent_profile_mesh_convergence(tmp_path, yield_pressure) -> None:
     """Descent profiles on the four levels converge on solution-adapted meshes: the
-    difference between successive meshes falls, the two finest within 1 % (issue 3).
+    difference between successive meshes falls, the two finest within 1 % (issue 3), with
+    either yield pressure. The solved pressure (the default), BENCHMARKS "third session":
+    8.1 k, 18.1 k, 38.9 k, 81.1 k unknowns: 2.36 %, 1.27 %, 0.67 %, about 10 minutes.
 
     Sequence: the default h = 0.07 m mesh, then three remeshings that halve the size of the
     15 % of elements with the largest velocity jump ``h_K |gamma_dot|`` (the shear bands of the
@@ -100,8 +103,8 @@ def test_descent_profile_mesh_convergence(tmp_path) -> None:
     continuation on every mesh (a warm start biases a mesh's solution towards the previous
     one by up to 0.9 %). Norm: relative L2 difference of the four profiles on the fixed 25 mm
     grid together (points inside internals excluded, nothing else). Measured
-    (benchmarks/results/fem-adapt.md, 8.1 k, 18.1 k, 39.3 k, 82.3 k unknowns): 2.56 %,
-    1.38 %, 0.62 %; about 13 minutes on the loaded 2-core host. Caveat: two other adapted
+    with the lithostatic pressure (benchmarks/results/fem-adapt.md, 8.1 k, 18.1 k, 39.3 k,
+    82.3 k unknowns): 2.56 %, 1.38 %, 0.62 %; about 13 minutes on the loaded 2-core host. Caveat: two other adapted
     meshes of 38.6 k and 80.3 k unknowns (from a warm-started sequence, solved cold) differ by
     1.12 %, so at these sizes the pair difference scatters by about 0.5 % with the mesh. The
     uniform pair h = 0.07 / 0.05 m (6x near outlet and internals) differed by 1.44 %.
@@ -122,11 +125,9 @@ def test_descent_profile_mesh_convergence(tmp_path) -> None:
             np.concatenate([descent_profile(ev, n, z, x).v_m_s for n, z in inputs.levels])
         )
 
-    # Measured with the lithostatic yield pressure (the default until the solved pressure
-    # became it); the solved pressure's uniform pair h = 0.07 / 0.05 m differed by 1.73 %.
     numerics = SolidNumerics(
         mesh=MeshOptions(0.07), tolerance=1e-5, max_iterations=1000, cache_dir=str(tmp_path),
-        pressure_feedback=False,
+        pressure_feedback=yield_pressure == "solved",
     )  # fmt: skip
     settings = AdaptSettings(cycles=3, fraction=0.15)
     solve_solid_adaptive(inputs.domain, inputs.solid, numerics, settings, record)

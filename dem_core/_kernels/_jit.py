@@ -60,8 +60,9 @@ def jit_norc(fn):
     For hot helpers that index arrays but never allocate one: numba increments and decrements
     the reference count of every array argument (an atomic ``lock`` operation, a pipeline
     barrier) on each call it cannot prove redundant. ``wall_geometry``, called per wall
-    candidate, spent more time in these two operations than in its geometry (perf, slab_silo,
-    2026-12-15). Allocating inside such a function fails to compile.
+    candidate, did so with its wall table on every call (seen in its disassembly; the
+    refcount stubs took 14 % of all samples of the pair loop before this and the law tuples,
+    perf, slab_silo, 2026-12-15). Allocating inside such a function fails to compile.
     """
     return numba.njit(_nrt=False, **JIT_OPTIONS)(fn)
 

@@ -23,7 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
-from rom.compare import (
+from rom.case.defaults import demonstrator_case
+from rom.engines.dem_shaft import ShaftReduction, default_reduced_case
+from rom.provenance import git_commit
+from rom.validation.compare import (
     ProfileSet,
     calibrate_fem,
     compare,
@@ -34,9 +37,6 @@ from rom.compare import (
     with_discharge,
     write_comparison,
 )
-from rom.defaults import demonstrator_case
-from rom.dem_shaft import ShaftReduction, default_reduced_case
-from rom.provenance import git_commit
 
 ROOT = Path(__file__).resolve().parent
 WORK = ROOT / "_work" / "compare"

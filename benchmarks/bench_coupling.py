@@ -27,7 +27,8 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
-from rom.coupling import (  # noqa: E402
+from rom.case.defaults import tube_case  # noqa: E402
+from rom.engines.coupling import (  # noqa: E402
     CouplingSettings,
     GasCoupling,
     GasInflow,
@@ -37,8 +38,7 @@ from rom.coupling import (  # noqa: E402
     tube_grid,
     tube_pressure_drop,
 )
-from rom.defaults import tube_case  # noqa: E402
-from rom.dem_bridge import tube_simulation  # noqa: E402
+from rom.engines.dem_tube import tube_simulation  # noqa: E402
 from rom.measured import builtin_material, load_measured  # noqa: E402
 from rom.provenance import REPO_ROOT, git_commit  # noqa: E402
 

@@ -1,7 +1,7 @@
-"""dem_core against its LAMMPS backend (rom.dem_lammps): the tube rig and the shaft.
+"""dem_core against its LAMMPS backend (rom.engines.lammps): the tube rig and the shaft.
 
 Stage ``tube`` (the rig at a small fill): both codes get the same bed
-(``rom.dem_bridge.tube_simulation``, same seed), law, time step and skin, the same protocol
+(``rom.engines.dem_tube.tube_simulation``, same seed), law, time step and skin, the same protocol
 (0.3 s collapse, settle to the kinetic-energy criterion, open the gate, fit the mass flow after
 a transient) and report the same ``TubeDischarge``. dem_core runs with its own rolling model
 (``constant``, the project default) and with ``epsd``, the law LAMMPS gets (``rolling sds``);
@@ -9,7 +9,7 @@ LAMMPS runs once per seed (both models export to the same deck).
 
 Stage ``shaft`` (the tiny test shaft of tests/rom/test_dem_shaft.py: 0.5 m wide, both
 cylinders and the Christmas tree, 0.3 m slot, coarse 3, 4 d periodic slab, refill at the top,
-about 780 spheres): ``rom.dem_shaft.run_shaft`` with ``backend="dem_core"`` (rolling
+about 780 spheres): ``rom.engines.dem_shaft.run_shaft`` with ``backend="dem_core"`` (rolling
 ``constant`` and ``epsd``) and ``backend="lammps"``, the same ``DemShaftRun`` from the same
 post-processing: profiles, discharge, residence times, steady state; mean and standard
 deviation over seeds and the LAMMPS - dem_core(epsd) differences against that spread.
@@ -39,10 +39,10 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 sys.path.insert(0, str(HERE.parent / "tests" / "rom"))
+import rom.engines.lammps as dl  # noqa: E402
 from dem_core.observables import run_discharge  # noqa: E402
-from rom import dem_lammps as dl  # noqa: E402
-from rom.defaults import tube_case  # noqa: E402
-from rom.dem_bridge import SETTLED_KE_FRACTION, tube_discharge, tube_simulation  # noqa: E402
+from rom.case.defaults import tube_case  # noqa: E402
+from rom.engines.dem_tube import SETTLED_KE_FRACTION, tube_discharge, tube_simulation  # noqa: E402
 
 WORK = HERE / "_work"
 
@@ -133,7 +133,7 @@ def _stats(vals: list[float]) -> tuple[float, float]:
 def shaft_stage(args) -> None:  # type: ignore[no-untyped-def]
     from test_dem_shaft import TINY, tiny_case
 
-    from rom.dem_shaft import SteadyCriterion, run_shaft
+    from rom.engines.dem_shaft import SteadyCriterion, run_shaft
 
     case = tiny_case(args.opening)
     if args.rolling_friction is not None:  # the same law in both codes without rolling models

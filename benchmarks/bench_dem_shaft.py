@@ -38,8 +38,8 @@ sys.path.insert(0, str(HERE.parent))
 sys.path.insert(0, str(HERE))
 import numpy as np  # noqa: E402
 
-from rom.defaults import demonstrator_case  # noqa: E402
-from rom.dem_shaft import ShaftReduction, default_reduced_case, run_shaft  # noqa: E402
+from rom.case.defaults import demonstrator_case  # noqa: E402
+from rom.engines.dem_shaft import ShaftReduction, default_reduced_case, run_shaft  # noqa: E402
 
 VARIANTS = {
     "default": ShaftReduction(),
@@ -157,7 +157,7 @@ def snapshot_rtd(path: Path, d_m: float, half_width_m: float, z_exit_m: float, z
                  t_open_s: float, bed_height_m: float) -> dict:  # fmt: skip
     """Surface-tracer residence times read back from a run's particle snapshots.
 
-    The record of a run stopped early, and the weights that :func:`rom.dem_shaft.run_shaft`
+    The record of a run stopped early, and the weights that :func:`rom.engines.dem_shaft.run_shaft`
     does not return. Tracers are chosen as the run does (top ``TRACER_LAYER_D`` diameters of
     columns two diameters wide), but on the first snapshot (0.5 s after opening, not at the
     opening), among the bed's particles (below the settled surface ``bed_height_m`` + 2 d and
@@ -171,7 +171,7 @@ def snapshot_rtd(path: Path, d_m: float, half_width_m: float, z_exit_m: float, z
     """
     import h5py
 
-    from rom.dem_shaft import TRACER_LAYER_D
+    from rom.engines.dem_shaft import TRACER_LAYER_D
 
     with h5py.File(path, "r") as f:
         names = sorted(k for k in f if k.startswith("step_"))
@@ -232,9 +232,9 @@ def _fem_rtd(case, q_m3_s: float) -> dict:  # type: ignore[no-untyped-def]
     """The FEM's residence times at discharge ``q_m3_s``: as ``compare`` reports them (101
     paths) and on 401 paths, flux- and area-weighted, with the arrived fractions by time."""
     from fem_core.post import residence_times
-    from rom.compare import with_discharge
-    from rom.fem_bridge import fem_inputs
-    from rom.fem_run import run_fem
+    from rom.engines.fem_bridge import fem_inputs
+    from rom.engines.fem_run import run_fem
+    from rom.validation.compare import with_discharge
 
     fem_case = with_discharge(case, q_m3_s)
     t0 = time.perf_counter()
@@ -263,7 +263,7 @@ def _fem_rtd(case, q_m3_s: float) -> dict:  # type: ignore[no-untyped-def]
 
 def _calibrated(case):  # type: ignore[no-untyped-def]
     """``case`` with the rheology of ``results/compare.json``'s calibration (None if none)."""
-    from rom.compare import CALIBRATION_PARAMETERS, with_rheology
+    from rom.validation.compare import CALIBRATION_PARAMETERS, with_rheology
 
     path = HERE / "results" / "compare.json"
     if not path.exists():
@@ -314,11 +314,11 @@ COMPARE_WORK = HERE / "_work" / "compare"
 
 
 def _dem_seed(mm: float, seed: int, sim_time_s: float, threads: int):  # type: ignore[no-untyped-def]
-    """The DEM :class:`rom.compare.ProfileSet` of one opening and seed, cached as
+    """The DEM :class:`rom.validation.compare.ProfileSet` of one opening and seed, cached as
     ``bench_compare.py`` caches it (same file names, so ``bench_compare.py --seed`` reuses it)."""
     from bench_compare import _load, _save
 
-    from rom.compare import dem_profiles
+    from rom.validation.compare import dem_profiles
 
     path = COMPARE_WORK / f"dem_{mm:.0f}mm_c2_d4_t{sim_time_s:g}_s{seed}.json"
     if path.exists():
@@ -345,7 +345,7 @@ def _dem_seed(mm: float, seed: int, sim_time_s: float, threads: int):  # type: i
 
 def _pair_diffs(a, b) -> dict:  # type: ignore[no-untyped-def]
     """Per-level RMS profile difference [m/s] and relative L2 of two DEM profile sets."""
-    from rom.compare import profile_rel_l2
+    from rom.validation.compare import profile_rel_l2
 
     pa, pb = np.asarray(a.profiles_m_s), np.asarray(b.profiles_m_s)
     rms = []
@@ -365,7 +365,7 @@ def seeds(openings_mm: list[float], seed_list: list[int], sim_time_s: float, thr
     """
     import itertools
 
-    from rom.compare import fem_profiles, profile_rel_l2, with_discharge
+    from rom.validation.compare import fem_profiles, profile_rel_l2, with_discharge
 
     base = default_reduced_case(demonstrator_case())
     cal_case, cal = _calibrated(base)

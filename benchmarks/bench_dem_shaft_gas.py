@@ -1,6 +1,6 @@
 """The DEM demonstrator with cold air through the side inlets against the same run without gas.
 
-Default reduced case (``rom.dem_shaft.default_reduced_case``: slide gates fully open, coarse 2,
+Default reduced case (``rom.engines.dem_shaft.default_reduced_case``: slide gates fully open, coarse 2,
 4 d periodic slab), same seed, with and without the gas flow; prints and writes to
 ``benchmarks/results/dem-shaft-gas.md``: the gas pressure at the evaluation levels and between
 sections, Ergun on the material's porosity for comparison, the discharge and the level profiles
@@ -20,9 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from rom.correlations import ergun_pressure_gradient
-from rom.defaults import demonstrator_case
-from rom.dem_shaft import ShaftReduction, default_reduced_case, run_shaft
+from rom.case.defaults import demonstrator_case
+from rom.engines.dem_shaft import ShaftReduction, default_reduced_case, run_shaft
+from rom.physics.correlations import ergun_pressure_gradient
 from rom.provenance import git_commit
 
 OUT = Path(__file__).resolve().parent / "results" / "dem-shaft-gas.md"

@@ -1,7 +1,7 @@
 """fem_core benchmark: demonstrator solid-flow and gas solves at three mesh sizes.
 
 Times the default BFI demonstrator case (DR pellets, 106 mm opening, imposed discharge) through
-``rom.fem_bridge`` at three element sizes: meshing (gmsh, uncached), the solid solve (Anderson-
+``rom.engines.fem_bridge`` at three element sizes: meshing (gmsh, uncached), the solid solve (Anderson-
 accelerated Picard) with the lithostatic and, with ``--feedback``, the solved yield pressure,
 and the gas solve at 1200 m3/h. Prints a markdown section (machine, load, DOFs, iterations,
 LU factorisations, seconds); ``--out FILE`` appends it to a results file (the project's
@@ -56,9 +56,9 @@ from fem_core import (  # noqa: E402
 )
 from fem_core.adapt import INDICATORS, AdaptSettings, solve_solid_adaptive  # noqa: E402
 from fem_core.post import VelocityEvaluator, descent_profile  # noqa: E402
-from rom.defaults import demonstrator_case  # noqa: E402
-from rom.fem_bridge import fem_inputs  # noqa: E402
-from rom.fem_run import profile_grid  # noqa: E402
+from rom.case.defaults import demonstrator_case  # noqa: E402
+from rom.engines.fem_bridge import fem_inputs  # noqa: E402
+from rom.engines.fem_run import profile_grid  # noqa: E402
 
 #: The dynamic gas trial of D2.3: 1200 m3/h.
 GAS_FLOW_M3_S = 1200.0 / 3600.0
@@ -211,7 +211,7 @@ def run_sweep(
 
     from fem_core import ConvergenceError
     from fem_core.post import level_flux
-    from rom.sweep import load_spec
+    from rom.sweeps.spec import load_spec
 
     spec = load_spec(spec_path)
     size = dict(spec.numerics).get("mesh_size_m")

@@ -12,7 +12,7 @@ Usage::
 2. High fidelity: the first ``--n-high`` samples of the default FEM sweep (Sobol, the five
    parameters of ``datasets/specs/default_fem.toml``) and ``--test-n`` fresh Latin-hypercube
    FEM points in the same box, held out from everything.
-3. :func:`rom.multifidelity.fit_multifidelity` with default settings (``--cv-members``
+3. :func:`rom.surrogate.multifidelity.fit_multifidelity` with default settings (``--cv-members``
    networks per fold): cross-validated median / p95 relative L2 error of ``lo_only``,
    ``hi_only`` and ``correction`` per shared output, the choice and whether the correction
    pays.
@@ -38,12 +38,18 @@ from pathlib import Path
 
 import numpy as np
 
-from rom.jobs import generate
-from rom.multifidelity import CANDIDATES, MFConfig, SurrogateLow, fit_multifidelity, score_table
 from rom.provenance import REPO_ROOT, file_sha256, git_commit
-from rom.store import OK
 from rom.surrogate import Surrogate, TrainConfig, dataset_inputs, rel_l2, train
-from rom.sweep import Parameter, load_spec, parse_spec
+from rom.surrogate.multifidelity import (
+    CANDIDATES,
+    MFConfig,
+    SurrogateLow,
+    fit_multifidelity,
+    score_table,
+)
+from rom.sweeps.runner import generate
+from rom.sweeps.spec import Parameter, load_spec, parse_spec
+from rom.sweeps.store import OK
 
 FEM_SPEC = REPO_ROOT / "datasets" / "specs" / "default_fem.toml"
 LOW_SPEC = """

@@ -30,12 +30,12 @@ from pathlib import Path
 
 import numpy as np
 
-from rom.check import evaluate
-from rom.jobs import generate
 from rom.provenance import REPO_ROOT, git_commit
-from rom.store import OK
 from rom.surrogate import Surrogate, TrainConfig, dataset_inputs, train
-from rom.sweep import Parameter, load_spec
+from rom.surrogate.check import evaluate
+from rom.sweeps.runner import generate
+from rom.sweeps.spec import Parameter, load_spec
+from rom.sweeps.store import OK
 
 SPEC = REPO_ROOT / "datasets" / "specs" / "default_fem.toml"
 OUTPUTS = ("profiles_m_s", "discharge_m3_s", "dp_total_Pa", "rtd_mean_s", "rtd_cv")

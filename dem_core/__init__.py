@@ -1,8 +1,8 @@
 """dem_core: a compact soft-sphere discrete element engine (numba).
 
 Spheres, fixed walls and contacts, nothing about shafts: cases are translated into these inputs
-by ``rom.dem_bridge``. Physics inputs are :class:`ContactParameters` (mass-related form) and the
-walls of :mod:`dem_core.walls`; numerical settings are :class:`Numerics`; the time step is
+by ``rom.engines.dem_tube``. Physics inputs are :class:`ContactParameters` (mass-related form) and
+the walls of :mod:`dem_core.walls`; numerical settings are :class:`Numerics`; the time step is
 derived (:func:`time_step`).
 """
 

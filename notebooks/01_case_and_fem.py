@@ -16,9 +16,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from rom.defaults import demonstrator_case
-from rom.fem_run import run_fem
-from rom.report import case_summary
+from rom.case.defaults import demonstrator_case
+from rom.engines.fem_run import run_fem
+from rom.reporting.tables import case_summary
 
 SMOKE = os.environ.get("SHAFTROM_SMOKE") == "1"
 OUT = Path(os.environ.get("SHAFTROM_NOTEBOOK_OUT", "runs/notebooks"))

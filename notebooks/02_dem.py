@@ -18,9 +18,9 @@ import numpy as np
 
 import dem_core as dc
 from dem_core.observables import run_discharge
-from rom.correlations import beverloo_circular
-from rom.defaults import tube_case
-from rom.dem_bridge import tube_simulation
+from rom.case.defaults import tube_case
+from rom.engines.dem_tube import tube_simulation
+from rom.physics.correlations import beverloo_circular
 
 SMOKE = os.environ.get("SHAFTROM_SMOKE") == "1"
 OUT = Path(os.environ.get("SHAFTROM_NOTEBOOK_OUT", "runs/notebooks"))

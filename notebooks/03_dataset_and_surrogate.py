@@ -13,10 +13,10 @@ import matplotlib
 matplotlib.use("Agg")
 import numpy as np
 
-from rom.check import evaluate, parity_plot
-from rom.jobs import generate
 from rom.surrogate import TrainConfig, train
-from rom.sweep import parse_spec
+from rom.surrogate.check import evaluate, parity_plot
+from rom.sweeps.runner import generate
+from rom.sweeps.spec import parse_spec
 
 SMOKE = os.environ.get("SHAFTROM_SMOKE") == "1"
 OUT = Path(os.environ.get("SHAFTROM_NOTEBOOK_OUT", "runs/notebooks"))

@@ -7,10 +7,10 @@
 import os
 from pathlib import Path
 
-from rom.baselines import compare_closed_form
 from rom.loop import LoopSettings, run_measured
 from rom.loop.report import summary_lines, write_report
 from rom.measured import load_measured
+from rom.measured.baselines import compare_closed_form
 from rom.provenance import REPO_ROOT
 
 OUT = Path(os.environ.get("SHAFTROM_NOTEBOOK_OUT", "runs/notebooks"))

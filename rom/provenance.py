@@ -8,7 +8,7 @@ import platform
 import subprocess
 from pathlib import Path
 
-from rom import __version__
+from rom._version import __version__
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 

@@ -25,7 +25,7 @@ from rom.loop.models import (
     baseline_model,
     observations,
 )
-from rom.measured import MeasuredData
+from rom.measured.reader import MeasuredData
 
 
 def run_measured(

@@ -24,16 +24,16 @@ from typing import Protocol
 
 import numpy as np
 
-from rom.baselines import bed_porosity
 from rom.case import G, Material
-from rom.correlations import (
+from rom.measured.baselines import bed_porosity
+from rom.measured.reader import MeasuredData
+from rom.physics.correlations import (
     ERGUN_A,
     ERGUN_B,
     bed_reynolds_bfi,
     ergun_pressure_gradient,
 )
-from rom.gas import air_density, air_viscosity
-from rom.measured import MeasuredData
+from rom.physics.gas import air_density, air_viscosity
 
 #: Quantities the loop knows.
 QUANTITIES = ("pressure_drop", "discharge", "descent_profile")
@@ -338,8 +338,8 @@ class PressureDropModel:
     distribution, the wall layer, shape beyond the equivalent diameter and wear are effects
     (:mod:`rom.loop.effects`), not part of the baseline.
 
-    The closed-form check of :mod:`rom.baselines` (``Material.effective_diameter_m``) uses the
-    reference form ``sphericity x d32``; the loop starts one step simpler on purpose, with d50,
+    The closed-form check of :mod:`rom.measured.baselines` (``Material.effective_diameter_m``) uses
+    the reference form ``sphericity x d32``; the loop starts one step simpler on purpose, with d50,
     so that the size distribution is a candidate the data must support rather than an assumption:
     the ``sauter_diameter`` effect with exponent 1 is exactly the reference form.
     """

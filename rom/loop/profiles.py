@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rom.loop.models import LoopError, Observations, Parameter, Terms
-from rom.measured import MeasuredData
+from rom.measured.reader import MeasuredData
 
 #: Largest number of cosine modes of the kinematic series.
 N_MODES = 400
@@ -195,7 +195,7 @@ def profile_observations(data: MeasuredData, half_width_m: float | None = None) 
         The folder.
     half_width_m : float, optional
         Half-width of the shaft [m]; default: that of the demonstrator case
-        (:func:`rom.defaults.demonstrator_case`), since the exchange format does not carry it.
+        (:func:`rom.case.defaults.demonstrator_case`), since the exchange format does not carry it.
 
     Descriptors: ``wall_distance_over_d`` ((W - x) / d50), ``x_over_W``, ``level_height_m``,
     ``size_spread`` (ln(d50/d32)), ``gas_flow_m3_s``, ``trial_index``.
@@ -209,7 +209,7 @@ def profile_observations(data: MeasuredData, half_width_m: float | None = None) 
     if not rows:
         raise LoopError(f"{data.folder}: no usable rows in descent_profile.csv")
     notes = []
-    from rom.defaults import demonstrator_case
+    from rom.case.defaults import demonstrator_case
 
     geometry = demonstrator_case().geometry
     fill_height = geometry.fill_height_m

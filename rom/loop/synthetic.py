@@ -33,8 +33,8 @@ from pathlib import Path
 import numpy as np
 
 from rom.case import G, QuantilePSD
-from rom.gas import air_density, air_viscosity
 from rom.loop.models import DISCHARGE_AIR_PRESSURE_PA, DISCHARGE_AIR_TEMPERATURE_K
+from rom.physics.gas import air_density, air_viscosity
 
 PRESSURE_DROP_EFFECTS = ("wall_channelling", "size_distribution", "particle_shape", "particle_wear")
 DISCHARGE_EFFECTS = ("gas_counterflow", "particle_wear", "particle_shape")
@@ -616,8 +616,8 @@ def write_fem_profile_folder(
     from fem_core import MeshOptions, SolidNumerics, solve_solid
     from fem_core.post import VelocityEvaluator, descent_profile
     from rom.case import ShaftGeometry
-    from rom.defaults import demonstrator_case
-    from rom.fem_bridge import fem_inputs
+    from rom.case.defaults import demonstrator_case
+    from rom.engines.fem_bridge import fem_inputs
 
     bad = set(effects) - set(FEM_PROFILE_EFFECTS)
     if bad:

@@ -1,4 +1,4 @@
-"""rom/dem_bridge.py: case -> dem_core inputs, and the tube-rig discharge."""
+"""rom/engines/dem_tube.py: case -> dem_core inputs, and the tube-rig discharge."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ import pytest
 import dem_core as dc
 from dem_core.observables import MassFlow
 from rom.case import CaseError, QuantilePSD
-from rom.defaults import tube_case
-from rom.dem_bridge import (
+from rom.case.defaults import tube_case
+from rom.engines.dem_tube import (
     contact_law,
     fit_start_s,
     sample_diameters,

@@ -1,4 +1,4 @@
-"""The ``dem`` command group (rom/cli_dem.py)."""
+"""The ``dem`` command group (rom/cli/dem.py)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import json
 
 from click.testing import CliRunner
 
-from rom.cli_dem import dem
+from rom.cli.dem import dem
 
 
 def test_bench_slab_silo_small(tmp_path):

@@ -1,12 +1,12 @@
-"""The one-way case -> fem_core translation (rom/fem_bridge.py)."""
+"""The one-way case -> fem_core translation (rom/engines/fem_bridge.py)."""
 
 from __future__ import annotations
 
 import pytest
 
 from fem_core.domain import GAS_INLET, OUTLET, TOP
-from rom.defaults import demonstrator_case
-from rom.fem_bridge import fem_inputs, shaft_domain
+from rom.case.defaults import demonstrator_case
+from rom.engines.fem_bridge import fem_inputs, shaft_domain
 
 
 def test_demonstrator_translation() -> None:
@@ -61,13 +61,13 @@ def test_default_demonstrator_solid_and_gas_solve(tmp_path) -> None:
 
 def test_tube_case_gas_solve_matches_rom_ergun(tmp_path) -> None:
     """Independent check: fem_core's axisymmetric solve on the gmsh tube mesh against the
-    toolkit's closed-form Ergun (rom.correlations) between the wall taps."""
+    toolkit's closed-form Ergun (rom.physics.correlations) between the wall taps."""
     import numpy as np
 
     from fem_core import GasNumerics, MeshOptions, solve_gas
-    from rom.correlations import ergun_pressure_gradient
-    from rom.defaults import tube_case
-    from rom.fem_bridge import tube_inputs
+    from rom.case.defaults import tube_case
+    from rom.engines.fem_bridge import tube_inputs
+    from rom.physics.correlations import ergun_pressure_gradient
 
     case = tube_case("dr_pellet", gas_flow_m3_s=0.05)
     inputs = tube_inputs(case)
@@ -174,7 +174,7 @@ def test_wood_discharge_sanity_against_measured_descent(tmp_path, measured_dir) 
 
 
 def test_run_fem_refuses_unknown_yield_pressure() -> None:
-    from rom.fem_run import run_fem
+    from rom.engines.fem_run import run_fem
 
     with pytest.raises(ValueError, match="yield_pressure must be one of"):
         run_fem(demonstrator_case(), yield_pressure="janssen")

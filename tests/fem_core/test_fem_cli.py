@@ -8,7 +8,7 @@ import h5py
 import pytest
 from click.testing import CliRunner
 
-from rom.cli_fem import fem
+from rom.cli.fem import fem
 
 
 @pytest.fixture(autouse=True)

@@ -133,8 +133,8 @@ def test_demonstrator_rtd_statistics_converge_in_the_number_of_paths(tmp_path) -
     hold-up time (the slow wall layer inside the margin and the creeping caps on the inserts,
     slower than 1 % of the mean descent, carry the rest)."""
     from fem_core import SolidNumerics, solve_solid
-    from rom.defaults import demonstrator_case
-    from rom.fem_bridge import fem_inputs
+    from rom.case.defaults import demonstrator_case
+    from rom.engines.fem_bridge import fem_inputs
 
     case = demonstrator_case()
     inp = fem_inputs(case)

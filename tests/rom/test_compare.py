@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rom.compare import (
+from rom.case.defaults import demonstrator_case
+from rom.validation.compare import (
     ProfileSet,
     calibrate_fem,
     compare,
@@ -20,7 +21,6 @@ from rom.compare import (
     with_rheology,
     write_comparison,
 )
-from rom.defaults import demonstrator_case
 
 COARSE = 0.12  # mesh size [m] of the fast tests
 

@@ -1,4 +1,4 @@
-"""rom/coupling.py: kernel porosity, Darcy-Forchheimer gas solve, drag, two-way coupling."""
+"""rom/engines/coupling.py: kernel porosity, Darcy-Forchheimer gas solve, drag, two-way coupling."""
 
 from __future__ import annotations
 
@@ -8,8 +8,7 @@ import numpy as np
 import pytest
 
 from dem_core.insertion import lattice_in_cylinder
-from rom.correlations import di_felice_pressure_gradient, ergun_pressure_gradient
-from rom.coupling import (
+from rom.engines.coupling import (
     DRAG_MODELS,
     CouplingError,
     CouplingSettings,
@@ -24,6 +23,7 @@ from rom.coupling import (
     tube_grid,
 )
 from rom.measured import load_measured
+from rom.physics.correlations import di_felice_pressure_gradient, ergun_pressure_gradient
 
 D = 0.012
 AIR = GasState(density_kg_m3=1.18, viscosity_Pa_s=1.83e-5)
@@ -147,7 +147,7 @@ def test_bad_input_is_refused_with_a_message():
 def small_settled_bed(tmp_path_factory):
     """About 600 wood spheres settled in a 100 mm tube (the DEM's first call compiles)."""
     from rom.case import Case, OperatingPoint, TubeGeometry
-    from rom.dem_bridge import tube_simulation
+    from rom.engines.dem_tube import tube_simulation
     from rom.measured import builtin_material
 
     mat = builtin_material("wood_12")
@@ -164,7 +164,7 @@ def small_settled_bed(tmp_path_factory):
 def test_bed_lifts_above_minimum_fluidisation_and_stays_below(small_settled_bed, factor):
     """u_mf from Ergun with the bed's own kernel porosity: (1-eps) rho_p g = Ergun(u_mf)."""
     from dem_core import Simulation
-    from rom.correlations import ergun_superficial_velocity
+    from rom.physics.correlations import ergun_superficial_velocity
 
     path, mat = small_settled_bed
     sim = Simulation.load(path)
@@ -192,7 +192,7 @@ def test_bed_lifts_above_minimum_fluidisation_and_stays_below(small_settled_bed,
 def test_cli_refuses_bad_input_in_one_line(tmp_path):
     from click.testing import CliRunner
 
-    from rom.cli_coupling import coupling
+    from rom.cli.coupling import coupling
 
     res = CliRunner().invoke(
         coupling, ["tube", "--material", "wood_15", "--json", str(tmp_path / "o.json")]
@@ -212,7 +212,7 @@ def test_cli_tube_pressure_drop_against_ergun_and_measured(tmp_path):
 
     from click.testing import CliRunner
 
-    from rom.cli_coupling import coupling
+    from rom.cli.coupling import coupling
 
     out = tmp_path / "dp.json"
     res = CliRunner().invoke(coupling, ["tube", "--material", "wood_12", "--json", str(out)])
@@ -230,7 +230,7 @@ def test_shaft_grid_and_side_inlets_give_the_pressure_between_sections():
     """Demonstrator slab (one geometry definition): open area = outline minus internals;
     gas from the two side inlets leaves at the top, the bed below the inlets is stagnant."""
     from rom.case import ShaftGeometry
-    from rom.coupling import shaft_grid, shaft_inflows, uniform_porosity
+    from rom.engines.coupling import shaft_grid, shaft_inflows, uniform_porosity
 
     geo = ShaftGeometry()
     grid = shaft_grid(geo, 0.06)

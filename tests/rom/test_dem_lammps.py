@@ -1,4 +1,4 @@
-"""rom/dem_lammps.py: export of dem_core cases to LAMMPS, and (slow, with lammps) the runs.
+"""rom/engines/lammps.py: export of dem_core cases to LAMMPS, and (slow, with lammps) the runs.
 
 The default tests need no LAMMPS: they check the deck (laws, walls, regions, timeline) and the
 reader. Tests marked ``lammps`` run LAMMPS through the ``lammps`` package and are skipped
@@ -15,11 +15,11 @@ import numpy as np
 import pytest
 
 import dem_core as dc
+import rom.engines.lammps as dl
 from dem_core.observables import DescentProfile
 from dem_core.walls import wall_table
-from rom import dem_lammps as dl
-from rom.defaults import tube_case
-from rom.dem_bridge import contact_law, tube_simulation
+from rom.case.defaults import tube_case
+from rom.engines.dem_tube import contact_law, tube_simulation
 
 HAVE_LAMMPS = dl.lammps_available()
 needs_lammps = pytest.mark.skipif(not HAVE_LAMMPS, reason='needs lammps: pip install "lammps[mpi]"')
@@ -228,7 +228,7 @@ def _fake_lammps(case, red, seed: int):  # type: ignore[no-untyped-def]
     """A ``run_deck`` stand-in that plays the deck with dem_core on the same bed and writes
     what LAMMPS writes: the dump (full precision, shuffled atom order, ids ``k + 1``) and the
     log lines the reader parses (OPEN with the kinetic energy, Loop time of each run, DONE)."""
-    from rom import dem_shaft as ds
+    import rom.engines.dem_shaft as ds
 
     def run_deck(deck, *, ranks=1, progress=None, poll_s=0.5):  # type: ignore[no-untyped-def]
         setup = ds.shaft_simulation(case, red, seed=seed)
@@ -272,7 +272,7 @@ def test_shaft_read_back_gives_the_dem_core_run(tmp_path, monkeypatch):
     backend, version, deck and ranks; the cost is LAMMPS's loop time of the discharge."""
     from test_dem_shaft import TINY, assert_same_results, tiny_case
 
-    from rom import dem_shaft as ds
+    import rom.engines.dem_shaft as ds
 
     case = tiny_case()
     crit = ds.SteadyCriterion(window_s=0.1, windows=2, tolerance=0.5)
@@ -306,8 +306,8 @@ def test_shaft_backend_without_lammps_names_the_install_command(monkeypatch, tmp
     from click.testing import CliRunner
     from test_dem_shaft import TINY, tiny_case
 
-    from rom import dem_shaft as ds
-    from rom.cli_dem import dem
+    import rom.engines.dem_shaft as ds
+    from rom.cli.dem import dem
 
     real = builtins.__import__
 
@@ -370,8 +370,8 @@ def test_frictionless_bed_follows_dem_core_step_by_step(tube, tmp_path, ranks):
 def test_shaft_walls_follow_dem_core_step_by_step(tmp_path):
     """The reduced demonstrator (hopper panels and tree faces as prism faces, horizontal
     cylinders, the gate, periodic depth and height): 800 frictionless steps agree to round-off."""
-    ds = pytest.importorskip("rom.dem_shaft")
-    from rom.defaults import demonstrator_case
+    ds = pytest.importorskip("rom.engines.dem_shaft")
+    from rom.case.defaults import demonstrator_case
 
     case = ds.default_reduced_case(demonstrator_case())
     setup = ds.shaft_simulation(case, ds.ShaftReduction(coarse=3.0))
@@ -415,7 +415,7 @@ def test_tube_discharge_lammps_matches_dem_core(tmp_path):
     """Same bed, law, step and protocol: the same settled bed (within 1 d) and discharge rate
     within 15 % (single runs of this bed scatter by 5-9 % over seeds: benchmarks/results/
     lammps.md)."""
-    from rom.dem_bridge import tube_discharge
+    from rom.engines.dem_tube import tube_discharge
 
     case = tube_case("wood_12", 0.106)
     kw = {"fill_height_m": 0.12, "transient_s": 0.3, "measure_s": 0.6, "seed": 1}
@@ -477,7 +477,7 @@ def test_shaft_in_lammps_gives_the_same_result_type(tmp_path):
     timed after the opening, downward profiles on the four levels and the backend recorded."""
     from test_dem_shaft import TINY, tiny_case
 
-    from rom import dem_shaft as ds
+    import rom.engines.dem_shaft as ds
 
     case = tiny_case()
     crit = ds.SteadyCriterion(window_s=0.25, windows=2, tolerance=0.5)
@@ -507,7 +507,7 @@ def test_shaft_lammps_agrees_with_dem_core_on_the_tiny_shaft(tmp_path):
     seed means 0.007-0.011 m/s on levels of 0.24-0.35 m/s; single runs differ more."""
     from test_dem_shaft import TINY, tiny_case
 
-    from rom import dem_shaft as ds
+    import rom.engines.dem_shaft as ds
 
     case = tiny_case()
     mat = case.material

@@ -1,4 +1,4 @@
-"""rom/dem_shaft.py: the shaft demonstrator in dem_core (walls, reductions, run, solver)."""
+"""rom/engines/dem_shaft.py: the shaft demonstrator in dem_core (walls, reductions, run, solver)."""
 
 from __future__ import annotations
 
@@ -10,9 +10,8 @@ import pytest
 
 import dem_core as dc
 from rom.case import Case, CaseError, ChristmasTree, Cylinder, OperatingPoint, ShaftGeometry
-from rom.defaults import demonstrator_case, tube_case
-from rom.dem_bridge import contact_law
-from rom.dem_shaft import (
+from rom.case.defaults import demonstrator_case, tube_case
+from rom.engines.dem_shaft import (
     ReductionError,
     ShaftReduction,
     SteadyCriterion,
@@ -23,9 +22,10 @@ from rom.dem_shaft import (
     run_shaft,
     shaft_simulation,
 )
-from rom.fem_run import profile_grid
+from rom.engines.dem_tube import contact_law
+from rom.engines.fem_run import profile_grid
 from rom.measured import builtin_material
-from rom.solvers import get_solver
+from rom.sweeps.solvers import get_solver
 
 #: the tiny test reduction: 43 mm spheres, a 4 d periodic slab (about 800 particles)
 TINY = ShaftReduction(coarse=3.0, depth_d=4.0)
@@ -250,7 +250,7 @@ def test_cli_shaft_writes_profiles_and_provenance(tmp_path):
 
     from click.testing import CliRunner
 
-    from rom.cli_dem import dem
+    from rom.cli.dem import dem
 
     path = tiny_case().save(tmp_path / "tiny.toml")
     out = tmp_path / "out"
@@ -275,7 +275,7 @@ def test_gas_through_the_side_inlets_of_the_shaft():
     """Coupled cold air: pressure falls from the inlets to the surface at about Ergun's rate,
     and is flat below the inlets, where the gas stands."""
     from rom.case import GasInlet
-    from rom.correlations import ergun_pressure_gradient
+    from rom.physics.correlations import ergun_pressure_gradient
 
     base = tiny_case(0.30)
     geo = replace(base.geometry, gas_inlets=(GasInlet("left", 0.20, 0.25),
@@ -298,7 +298,7 @@ def test_gas_through_the_side_inlets_of_the_shaft():
 
 # ---- engines: the one post-processing of dem_core's stepping and of read-back samples --------
 def _copy(s):  # type: ignore[no-untyped-def]
-    from rom.dem_shaft import ShaftSample
+    from rom.engines.dem_shaft import ShaftSample
 
     return ShaftSample(s.time_s, s.step, s.x.copy(), s.v.copy(), s.alive.copy())
 
@@ -370,7 +370,12 @@ def assert_same_results(a, b) -> None:  # type: ignore[no-untyped-def]
 def test_post_processing_consumes_any_engine_stream_identically(refilled):
     """run_shaft is DemCoreEngine + discharge_result (the ``refilled`` run again); a replay of
     its recorded samples through the same post-processing gives the identical result."""
-    from rom.dem_shaft import DemCoreEngine, discharge_plan, discharge_result, run_provenance
+    from rom.engines.dem_shaft import (
+        DemCoreEngine,
+        discharge_plan,
+        discharge_result,
+        run_provenance,
+    )
 
     case, ref = tiny_case(), refilled
     crit = SteadyCriterion(window_s=0.5, windows=2, tolerance=0.3)

@@ -1,6 +1,6 @@
 """Multi-fidelity correction: pays on a smooth bias, not on unrelated data; persistence; errors.
 
-Synthetic in-memory data (rom.store): a low-fidelity family of profiles with structure a
+Synthetic in-memory data (rom.sweeps.store): a low-fidelity family of profiles with structure a
 quadratic in the inputs cannot follow, and high-fidelity samples made from it.
 """
 
@@ -13,7 +13,8 @@ import warnings
 import numpy as np
 import pytest
 
-from rom.multifidelity import (
+from rom.surrogate import OutOfDomainWarning, TrainConfig, rel_l2, train
+from rom.surrogate.multifidelity import (
     FunctionLow,
     InputLink,
     MFConfig,
@@ -24,8 +25,7 @@ from rom.multifidelity import (
     link_inputs,
     score_table,
 )
-from rom.store import OK, new_dataset, record
-from rom.surrogate import OutOfDomainWarning, TrainConfig, rel_l2, train
+from rom.sweeps.store import OK, new_dataset, record
 
 X = np.linspace(0.0, 1.0, 20)
 LEVELS = np.array([0.5, 1.0, 1.5])
@@ -264,8 +264,8 @@ def test_bad_inputs_are_refused():
 def test_cli_train_mf(tmp_path, lo_folder):
     from click.testing import CliRunner
 
-    from rom.cli_mf import train_mf
-    from rom.store import commit
+    from rom.cli.mf import train_mf
+    from rom.sweeps.store import commit
 
     commit(hi_dataset("bias", 10), tmp_path / "hi.h5")
     args = ["--low", str(lo_folder), "--high", str(tmp_path / "hi.h5"), "--out",

@@ -5,9 +5,9 @@ from __future__ import annotations
 import json
 import math
 
-from rom.baselines import compare_closed_form
 from rom.measured import load_measured
-from rom.report import baseline_table
+from rom.measured.baselines import compare_closed_form
+from rom.reporting.tables import baseline_table
 
 
 def test_every_tube_row_is_compared_and_reported(measured_dir, tmp_path, capsys):

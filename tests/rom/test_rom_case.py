@@ -20,8 +20,8 @@ from rom.case import (
     TablePSD,
     TubeGeometry,
 )
-from rom.codec import CaseFormatError
-from rom.defaults import demonstrator_case, tube_case
+from rom.case.codec import CaseFormatError
+from rom.case.defaults import demonstrator_case, tube_case
 from rom.measured import builtin_material
 
 

@@ -33,7 +33,7 @@ def test_case_show_default_and_file(tmp_path, capsys):
 
 def test_bad_case_file_exits_2_one_line(tmp_path, capsys):
     bad = tmp_path / "bad.toml"
-    from rom.defaults import demonstrator_case
+    from rom.case.defaults import demonstrator_case
 
     bad.write_text(demonstrator_case().to_toml().replace("d50_m = 0.0143", "d50_m = 0.025"))
     assert main(["case", "show", str(bad)]) == 2

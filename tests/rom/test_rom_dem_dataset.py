@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from rom import jobs
-from rom.store import OK
-from rom.sweep import parse_spec
+import rom.sweeps.runner as jobs
+from rom.sweeps.spec import parse_spec
+from rom.sweeps.store import OK
 
 SPEC = """
 name = "dem_tiny"
@@ -26,7 +26,7 @@ measure_s = 0.4
 
 
 def test_dem_spec_is_validated():
-    from rom.sweep import SpecError
+    from rom.sweeps.spec import SpecError
 
     with pytest.raises(SpecError, match="unknown numerics key 'steps'"):
         parse_spec(SPEC + "steps = 3.0\n")

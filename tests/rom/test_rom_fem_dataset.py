@@ -7,9 +7,9 @@ import json
 import numpy as np
 import pytest
 
-from rom import jobs
-from rom.store import OK
-from rom.sweep import parse_spec
+import rom.sweeps.runner as jobs
+from rom.sweeps.spec import parse_spec
+from rom.sweeps.store import OK
 
 SPEC = """
 name = "fem_tiny"
@@ -54,8 +54,8 @@ def test_fem_sweep_outputs_and_provenance(tmp_path):
 
 
 def test_fem_solver_numerics_yield_pressure_and_adaptation(tmp_path):
-    from rom.defaults import demonstrator_case
-    from rom.solvers import get_solver
+    from rom.case.defaults import demonstrator_case
+    from rom.sweeps.solvers import get_solver
 
     solver = get_solver("fem")
     with pytest.raises(ValueError, match="yield_pressure"):

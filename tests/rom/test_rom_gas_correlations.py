@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from rom import correlations as cr
-from rom.gas import air_density, air_viscosity
+import rom.physics.correlations as cr
+from rom.physics.gas import air_density, air_viscosity
 
 
 def test_air_properties_hand_values():

@@ -12,10 +12,10 @@ import h5py
 import numpy as np
 import pytest
 
-from rom import jobs
-from rom.solvers import get_solver
-from rom.store import FAILED, MISSING, OK, load_dataset
-from rom.sweep import SpecError, parse_spec
+import rom.sweeps.runner as jobs
+from rom.sweeps.solvers import get_solver
+from rom.sweeps.spec import SpecError, parse_spec
+from rom.sweeps.store import FAILED, MISSING, OK, load_dataset
 
 SPEC = """
 name = "t"

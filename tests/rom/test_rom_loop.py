@@ -15,8 +15,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from rom.cli_loop import loop
-from rom.correlations import ergun_pressure_gradient
+from rom.cli.loop import loop
 from rom.loop import CATEGORIES, LoopSettings, library, run_measured
 from rom.loop.engine import aicc, cross_validate, fit, make_folds, predict
 from rom.loop.models import (
@@ -33,6 +32,7 @@ from rom.loop.synthetic import (
     write_profile_folder,
 )
 from rom.measured import load_measured
+from rom.physics.correlations import ergun_pressure_gradient
 
 # ---------------------------------------------------------------------------------------------
 # Library contract

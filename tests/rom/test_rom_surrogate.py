@@ -8,8 +8,7 @@ import warnings
 import numpy as np
 import pytest
 
-from rom import jobs
-from rom.store import OK
+import rom.sweeps.runner as jobs
 from rom.surrogate import (
     OutOfDomainWarning,
     Surrogate,
@@ -19,7 +18,8 @@ from rom.surrogate import (
     rel_l2,
     train,
 )
-from rom.sweep import parse_spec
+from rom.sweeps.spec import parse_spec
+from rom.sweeps.store import OK
 
 SPEC = """
 name = "tiny"
@@ -133,7 +133,7 @@ def test_bad_requests(tiny):
 
 
 def test_check_against_the_full_solver(tiny, tmp_path):
-    from rom.check import run_check
+    from rom.surrogate.check import run_check
 
     _, model = tiny
     folder = model.save(tmp_path / "m")
@@ -144,7 +144,7 @@ def test_check_against_the_full_solver(tiny, tmp_path):
     assert 0.0 <= out["coverage_90"] <= 1.0 and out["median_rel_l2"] < 0.05
     assert (tmp_path / "chk" / "parity.png").stat().st_size > 5000
     # the check points are fresh (new seed) and inside the training box
-    from rom.store import load_dataset
+    from rom.sweeps.store import load_dataset
 
     chk = load_dataset(tmp_path / "chk" / "check.h5")
     lo, hi = (

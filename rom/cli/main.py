@@ -1,0 +1,358 @@
+"""The ``shaftrom`` command line.
+
+Units at this edge: lengths in mm and gas flows in m3/h where the reports use them (the option
+names say so); everything is converted to SI before it reaches the toolkit. Bad input exits
+with status 2 and a one-line message; a traceback means a bug.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+from rom._version import __version__
+from rom.case import Case, CaseError
+from rom.case.codec import CaseFormatError
+from rom.errors import OptimiseError, SurrogateError
+from rom.measured.reader import MeasuredDataError, load_measured
+from rom.reporting.tables import (
+    baseline_table,
+    case_summary,
+    files_table,
+    findings_table,
+)
+from rom.sweeps.spec import SpecError
+from rom.sweeps.store import StoreError
+from rom.validation.compare import CompareError
+
+#: Errors that mean "bad input": reported in one line with exit status 2.
+INPUT_ERRORS = (
+    CaseError, CaseFormatError, MeasuredDataError, SpecError, StoreError, SurrogateError,
+    OptimiseError, CompareError,
+)  # fmt: skip
+
+
+def _load_case(file: str | None) -> Case:
+    from rom.case.defaults import demonstrator_case
+
+    return demonstrator_case() if file is None else Case.load(file)
+
+
+def _write_json(path: str, payload: object) -> None:
+    Path(path).write_text(json.dumps(payload, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="shaftrom")
+def cli() -> None:
+    """shaftrom: reduced-order models of direct-reduction shaft furnaces."""
+
+
+# -- case ------------------------------------------------------------------------------------
+@cli.group()
+def case() -> None:
+    """Inspect and write case files (TOML, SI units)."""
+
+
+@case.command("show")
+@click.argument("file", required=False, type=click.Path(dir_okay=False))
+@click.option("--toml", "as_toml", is_flag=True, help="Print the case as TOML instead.")
+@click.option("--save", type=click.Path(dir_okay=False), help="Also write the case TOML here.")
+def case_show(file: str | None, as_toml: bool, save: str | None) -> None:
+    """Show FILE (default: the embedded BFI demonstrator case), validated, with its hash."""
+    c = _load_case(file)
+    click.echo(c.to_toml() if as_toml else case_summary(c))
+    if save:
+        c.save(save)
+        click.echo(f"wrote {save}")
+
+
+# -- measured --------------------------------------------------------------------------------
+@cli.group()
+def measured() -> None:
+    """Read measured-data folders in the exchange format."""
+
+
+@measured.command("check")
+@click.argument("folder", type=click.Path(file_okay=False))
+@click.option("--json", "json_file", type=click.Path(dir_okay=False), help="Write findings.")
+def measured_check(folder: str, json_file: str | None) -> None:
+    """Read FOLDER and report what was read and any data-quality findings."""
+    data = load_measured(folder)
+    click.echo(files_table(data))
+    click.echo("")
+    click.echo(findings_table(data))
+    if json_file:
+        _write_json(
+            json_file,
+            {
+                "folder": data.folder,
+                "files": dict(data.files),
+                "materials": sorted(data.materials),
+                "findings": [f.__dict__ for f in data.findings],
+            },
+        )
+
+
+# -- correlations ----------------------------------------------------------------------------
+@cli.command("correlations")
+@click.argument("folder", type=click.Path(file_okay=False))
+@click.option(
+    "--json", "json_file", type=click.Path(dir_okay=False), help="Write rows and summary JSON."
+)
+def correlations(folder: str, json_file: str | None) -> None:
+    """Closed-form predictions (Ergun, Eisfeld-Schnitzlein, Di Felice, Beverloo) vs FOLDER."""
+    from rom.measured.baselines import compare_closed_form
+
+    data = load_measured(folder)
+    report = compare_closed_form(data)
+    click.echo(baseline_table(report))
+    if json_file:
+        _write_json(json_file, report.to_json())
+        click.echo(f"wrote {json_file}")
+
+
+# -- dataset ---------------------------------------------------------------------------------
+@cli.group()
+def dataset() -> None:
+    """Generate and inspect sweep datasets (HDF5)."""
+
+
+@dataset.command("generate")
+@click.argument("spec", type=click.Path(dir_okay=False))
+@click.option("--out", required=True, type=click.Path(dir_okay=False), help="HDF5 file.")
+@click.option(
+    "--workers", default=2, show_default=True, type=click.IntRange(min=0),
+    help="Local Dask worker processes (0: solve in this process).",
+)  # fmt: skip
+@click.option("--scheduler", default=None, help="Address of an existing Dask scheduler.")
+@click.option("--retry-failed", is_flag=True, help="Recompute samples recorded as failed.")
+@click.option("--no-progress", is_flag=True, help="No progress bar.")
+def dataset_generate(
+    spec: str, out: str, workers: int, scheduler: str | None, retry_failed: bool,
+    no_progress: bool,
+) -> None:  # fmt: skip
+    """Run the sweep SPEC into --out; re-running resumes the missing samples."""
+    from rom.sweeps.runner import generate
+    from rom.sweeps.spec import load_spec
+
+    generate(
+        load_spec(spec), out, workers=workers, scheduler=scheduler, retry_failed=retry_failed,
+        progress=not no_progress, log=click.echo,
+    )  # fmt: skip
+
+
+@dataset.command("info")
+@click.argument("file", type=click.Path(dir_okay=False))
+def dataset_info(file: str) -> None:
+    """Counts, input and output ranges, failures and provenance of a dataset FILE."""
+    from rom.reporting.tables import dataset_summary
+    from rom.sweeps.store import load_dataset
+
+    click.echo(dataset_summary(load_dataset(file)))
+
+
+# -- surrogates -------------------------------------------------------------------------------
+@cli.command("train")
+@click.argument("dataset_file", type=click.Path(dir_okay=False))
+@click.option("--out", required=True, type=click.Path(file_okay=False), help="Model folder.")
+@click.option("--members", default=5, show_default=True, type=click.IntRange(min=2))
+@click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0))
+@click.option("--design", default="auto", show_default=True,
+              type=click.Choice(["auto", "pod", "direct"]))  # fmt: skip
+@click.option("--output", "outputs", multiple=True, help="Output to learn (repeat; default all).")
+@click.option(
+    "--max-epochs",
+    default=300,
+    show_default=True,
+    type=click.IntRange(min=10),
+    help="Adam warm-up epochs before the L-BFGS refinement.",
+)
+def train_cmd(dataset_file: str, out: str, members: int, seed: int, design: str,
+              outputs: tuple[str, ...], max_epochs: int) -> None:  # fmt: skip
+    """Train a surrogate (deep ensemble, conformal intervals) on DATASET_FILE."""
+    from rom.provenance import file_sha256
+    from rom.surrogate.ensemble import TrainConfig, train
+    from rom.sweeps.store import load_dataset
+
+    ds = load_dataset(dataset_file)
+    model = train(
+        ds, outputs=outputs or None, design=design, dataset_hash=file_sha256(dataset_file),
+        config=TrainConfig(members=members, seed=seed, max_epochs=max_epochs), progress=click.echo,
+    )  # fmt: skip
+    model.save(out)
+    click.echo(f"wrote {out}")
+
+
+@cli.command("check")
+@click.option("--model", "model_dir", required=True, type=click.Path(file_okay=False))
+@click.option("--n", default=20, show_default=True, type=click.IntRange(min=2))
+@click.option(
+    "--out",
+    default=None,
+    type=click.Path(file_okay=False),
+    help="Folder for check.h5, parity.png, check.json (default: MODEL/check).",
+)
+@click.option("--json", "json_file", default=None, type=click.Path(dir_okay=False))
+@click.option("--workers", default=2, show_default=True, type=click.IntRange(min=0))
+@click.option("--seed", default=12345, show_default=True, type=click.IntRange(min=0))
+def check_cmd(model_dir: str, n: int, out: str | None, json_file: str | None, workers: int,
+              seed: int) -> None:  # fmt: skip
+    """Fresh points in the training domain: full solver against surrogate."""
+    from rom.reporting.tables import table
+    from rom.surrogate.check import run_check
+
+    rep = run_check(model_dir, n, out or str(Path(model_dir) / "check"), seed=seed,
+                    workers=workers, log=click.echo)  # fmt: skip
+    rows = [(k, v["median_rel_l2"], v["p95_rel_l2"], v["max_rel_l2"], v["coverage"])
+            for k, v in rep.per_output.items()]  # fmt: skip
+    click.echo(table(("output", "median rel. L2", "p95", "max", "90 % coverage"), rows))
+    click.echo(f"speed-up {rep.speedup:.3g}x ({rep.solver_s_per_sample:.3g} s solver, "
+               f"{rep.surrogate_s_per_sample:.3g} s surrogate per sample)")  # fmt: skip
+    if json_file:
+        _write_json(json_file, rep.to_json())
+
+
+@cli.command("optimise")
+@click.option("--model", "model_dir", required=True, type=click.Path(file_okay=False))
+@click.option("--objective", "objectives", multiple=True, default=("uniformity",),
+              show_default=True, type=click.Choice(["uniformity", "throughput", "pressure_drop",
+                                                    "rtd_cv"]),
+              help="Repeat for a multi-objective study (Pareto front).")  # fmt: skip
+@click.option("--level", default="level_1", show_default=True, help="Level for uniformity.")
+@click.option("--target-throughput-dm3-s", type=float, default=None,
+              help="Target discharge [dm3/s] (throughput becomes |Q - Q*| / Q*).")  # fmt: skip
+@click.option("--dp-max-pa", type=float, default=None, help="Pressure-drop limit [Pa].")
+@click.option("--vary", multiple=True, help="Input to optimise (repeat; default all numeric).")
+@click.option("--fix", "fixes", multiple=True, help="NAME=VALUE (SI) for an input held fixed.")
+@click.option("--trials", default=200, show_default=True, type=click.IntRange(min=1))
+@click.option("--storage", default=None, help="Optuna RDB URL (default sqlite in --out).")
+@click.option(
+    "--dataset",
+    "dataset_file",
+    default=None,
+    type=click.Path(dir_okay=False),
+    help="Training dataset: disagreeing optima are added, the model retrained.",
+)
+@click.option("--rounds", default=3, show_default=True, type=click.IntRange(min=1))
+@click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0))
+@click.option("--out", required=True, type=click.Path(file_okay=False))
+def optimise_cmd(model_dir: str, objectives: tuple[str, ...], level: str,
+                 target_throughput_dm3_s: float | None, dp_max_pa: float | None,
+                 vary: tuple[str, ...], fixes: tuple[str, ...], trials: int, storage: str | None,
+                 dataset_file: str | None, rounds: int, seed: int, out: str) -> None:  # fmt: skip
+    """Optimise on the surrogate; verify each optimum with the full solver."""
+    from rom.optimise.study import Goal, optimise
+    from rom.reporting.tables import table
+
+    fixed = []
+    for item in fixes:
+        name, sep, value = item.partition("=")
+        try:
+            fixed.append((name, float(value)))
+        except ValueError:
+            raise click.BadParameter(
+                f"{item!r}: expected NAME=NUMBER", param_hint="--fix"
+            ) from None
+        if not sep:
+            raise click.BadParameter(f"{item!r}: expected NAME=NUMBER", param_hint="--fix")
+    goal = Goal(
+        objectives=objectives, level=level, dp_max_Pa=dp_max_pa, vary=vary, fixed=tuple(fixed),
+        target_throughput_m3_s=None if target_throughput_dm3_s is None
+        else target_throughput_dm3_s * 1e-3,
+    )  # fmt: skip
+    res = optimise(model_dir, goal, out, trials=trials, storage=storage, seed=seed, rounds=rounds,
+                   dataset=dataset_file, log=click.echo)  # fmt: skip
+    rows = []
+    for o in res.optima:
+        for k, name in enumerate(goal.objectives):
+            rows.append((", ".join(f"{p}={v:.4g}" for p, v in o.params.items()), name,
+                         o.surrogate[k], f"[{o.interval[k][0]:.4g}, {o.interval[k][1]:.4g}]",
+                         (o.solver or [float("nan")])[k], "yes" if o.agrees else "NO"))  # fmt: skip
+    click.echo(table(("optimum", "objective", "surrogate", "interval", "solver", "agree"), rows))
+    click.echo(f"wrote {Path(out) / 'optimise.json'}")
+
+
+# -- main job --------------------------------------------------------------------------------
+@cli.command("demo")
+@click.option(
+    "--out", default="runs", show_default=True, type=click.Path(file_okay=False),
+    help="Parent folder of the run folder runs/<timestamp>/.",
+)  # fmt: skip
+@click.option(
+    "--measured", "measured_dir", default=None, type=click.Path(file_okay=False),
+    help="Measured-data folder (default: the repository's datasets/measured).",
+)  # fmt: skip
+@click.option("--case", "case_file", default=None, type=click.Path(dir_okay=False))
+@click.option("--spec", default=None, type=click.Path(dir_okay=False),
+              help="FEM sweep spec (default: datasets/specs/default_fem.toml).")  # fmt: skip
+@click.option("--workers", default=2, show_default=True, type=click.IntRange(min=0))
+@click.option("--check-n", default=8, show_default=True, type=click.IntRange(min=2),
+              help="Fresh FEM points for the held-out check.")  # fmt: skip
+@click.option("--trials", default=120, show_default=True, type=click.IntRange(min=2))
+@click.option(
+    "--max-epochs",
+    default=300,
+    show_default=True,
+    type=click.IntRange(min=10),
+    help="Adam warm-up epochs before the L-BFGS refinement.",
+)
+@click.option("--rounds", default=2, show_default=True, type=click.IntRange(min=1),
+              help="Verify-and-retrain rounds of the optimisation.")  # fmt: skip
+def demo(
+    out: str, measured_dir: str | None, case_file: str | None, spec: str | None, workers: int,
+    check_n: int, trials: int, max_epochs: int, rounds: int,
+) -> None:  # fmt: skip
+    """Main job: case, FEM dataset, surrogate, verified optimum, measured loop, report."""
+    from rom.pipeline import DEFAULT_SPEC, MainJobSettings, run_main_job
+
+    settings = MainJobSettings(
+        spec=Path(spec) if spec else DEFAULT_SPEC, workers=workers, check_n=check_n,
+        trials=trials, max_epochs=max_epochs, rounds=rounds,
+    )  # fmt: skip
+    run_main_job(out=out, measured_dir=measured_dir, case_file=case_file, echo=click.echo,
+                 settings=settings)  # fmt: skip
+
+
+def _register_engine_commands() -> None:
+    """The engine, coupling, comparison, multi-fidelity and loop commands live in their own
+    modules (heavy imports lazily there)."""
+    from rom.cli.compare import compare_cmd
+    from rom.cli.coupling import coupling
+    from rom.cli.dem import dem
+    from rom.cli.fem import fem
+    from rom.cli.loop import loop
+    from rom.cli.mf import train_mf
+
+    cli.add_command(fem)
+    cli.add_command(dem)
+    cli.add_command(coupling)
+    cli.add_command(compare_cmd)
+    cli.add_command(train_mf)
+    cli.add_command(loop)
+
+
+_register_engine_commands()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Console entry point: bad input -> one line on stderr and exit status 2."""
+    try:
+        cli.main(args=argv, prog_name="shaftrom", standalone_mode=False)
+    except click.exceptions.Abort:
+        click.echo("aborted", err=True)
+        return 1
+    except click.exceptions.ClickException as exc:
+        exc.show()
+        return exc.exit_code
+    except INPUT_ERRORS as exc:
+        click.echo(f"shaftrom: error: {exc}", err=True)
+        return 2
+    except click.exceptions.Exit as exc:
+        return exc.exit_code
+    return 0
+
+
+__all__ = ["cli", "main"]

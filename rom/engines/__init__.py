@@ -1,0 +1,2 @@
+"""Engine adapters: one-way translations of a case into fem_core, dem_core and LAMMPS, and their
+runs."""

@@ -1,0 +1,409 @@
+"""Surrogate-backed process optimisation with optuna, every optimum verified by the full solver.
+
+Objectives (``--objective``, several give a Pareto front):
+
+- ``uniformity`` : coefficient of variation (std / mean over the folded x grid) of the descent
+  profile at one evaluation level (``level``), minimised: uniform descent;
+- ``throughput`` : bulk discharge, maximised, or ``|Q - Q*| / Q*`` minimised with a target;
+- ``pressure_drop`` : the gas pressure drop, minimised;
+- ``rtd_cv`` : residence-time coefficient of variation, minimised.
+
+A pressure-drop limit (``dp_max_Pa``) is a constraint (optuna's ``constraints_func``). The study
+lives in optuna's RDB storage (SQLite by default, any RDB URL for several workers).
+
+Verification: each reported optimum is solved with the full solver (the training data's solver,
+numerics and base case). The surrogate's interval for an objective is the spread of the
+objective over the ensemble members times the conformal factor of the underlying output. If the
+solver lies outside that interval the point is added to the training data, the surrogate is
+retrained and the study is run again (a simple active-learning loop) until they agree or the
+budget of rounds ends; the report says which.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from rom.errors import OptimiseError
+from rom.surrogate.check import primary_output, training_spec
+from rom.surrogate.ensemble import Surrogate, SurrogateError, TrainConfig, member_outputs, train
+from rom.sweeps.solvers import get_solver
+from rom.sweeps.store import OK, Dataset
+
+OBJECTIVES = ("uniformity", "throughput", "pressure_drop", "rtd_cv")
+
+
+@dataclass(frozen=True)
+class Goal:
+    """What to optimise: objectives, constraint, search space."""
+
+    objectives: tuple[str, ...] = ("uniformity",)
+    level: str = "level_1"
+    target_throughput_m3_s: float | None = None
+    dp_max_Pa: float | None = None
+    vary: tuple[str, ...] = ()
+    fixed: tuple[tuple[str, float], ...] = ()
+
+    def directions(self) -> list[str]:
+        out = []
+        for o in self.objectives:
+            maximise = o == "throughput" and self.target_throughput_m3_s is None
+            out.append("maximize" if maximise else "minimize")
+        return out
+
+
+def _output_for(model: Surrogate, kind: str) -> str:
+    names = model.outputs
+    if kind == "profile":
+        return primary_output(model)
+    candidates = {
+        "throughput": ("discharge_m3_s",),
+        "pressure_drop": ("dp_total_Pa", "dp_per_m_Pa_m"),
+        "rtd_cv": ("rtd_cv",),
+    }[kind]
+    for c in candidates:
+        if c in names:
+            return c
+    raise OptimiseError(
+        f"objective {kind!r} needs one of the outputs {candidates}; the model has {names}"
+    )
+
+
+def objective_values(
+    goal: Goal, outputs: dict[str, np.ndarray], level_index: int, names: dict[str, str]
+) -> np.ndarray:
+    """Objective values (n, k) from output arrays (n, ...)."""
+    cols = []
+    for o in goal.objectives:
+        if o == "uniformity":
+            prof = outputs[names["profile"]][:, level_index, :]
+            mean = np.nanmean(prof, axis=1)
+            cols.append(np.nanstd(prof, axis=1) / mean)
+        elif o == "throughput":
+            q = outputs[names["throughput"]].reshape(-1)
+            t = goal.target_throughput_m3_s
+            cols.append(q if t is None else np.abs(q - t) / t)
+        elif o == "pressure_drop":
+            cols.append(outputs[names["pressure_drop"]].reshape(-1))
+        else:
+            cols.append(outputs[names["rtd_cv"]].reshape(-1))
+    return np.column_stack(cols)
+
+
+@dataclass
+class Optimum:
+    """One reported optimum with its verification."""
+
+    params: dict[str, float]
+    surrogate: list[float]
+    interval: list[list[float]]
+    solver: list[float] | None = None
+    agrees: bool | None = None
+    dp: float | None = None
+    feasible_solver: bool | None = None
+
+
+@dataclass
+class OptimiseResult:
+    """Everything the optimisation found and checked, round by round."""
+
+    goal: Goal
+    rounds: list[dict[str, object]] = field(default_factory=list)
+    optima: list[Optimum] = field(default_factory=list)
+    converged: bool = False
+    model_dir: str = ""
+
+    def to_json(self) -> dict[str, object]:
+        return {
+            "objectives": list(self.goal.objectives), "directions": self.goal.directions(),
+            "level": self.goal.level, "dp_max_Pa": self.goal.dp_max_Pa,
+            "target_throughput_m3_s": self.goal.target_throughput_m3_s,
+            "verified_and_agreeing": self.converged, "rounds": self.rounds,
+            "optima": [o.__dict__ for o in self.optima], "model_dir": self.model_dir,
+        }  # fmt: skip
+
+
+class _Problem:
+    """Surrogate evaluation of objectives, constraint and intervals for a goal."""
+
+    def __init__(self, model: Surrogate, goal: Goal) -> None:
+        self.model, self.goal = model, goal
+        sp = model.space
+        if sp.categorical:
+            cats = ", ".join(n for n, _ in sp.categorical)
+            raise OptimiseError(
+                f"the model has categorical inputs ({cats}); optimisation searches numeric "
+                f"inputs only: train a model per material"
+            )
+        bounds = dict(zip(sp.numeric, zip(sp.low, sp.high, strict=True), strict=True))
+        vary = goal.vary or tuple(n for n in sp.numeric if n not in dict(goal.fixed))
+        for n in (*vary, *dict(goal.fixed)):
+            if n not in sp.names:
+                raise OptimiseError(f"parameter {n!r} is not a model input ({', '.join(sp.names)})")
+        self.bounds = {n: bounds[n] for n in vary}
+        self.fixed = {n: dict(goal.fixed).get(n, 0.5 * (bounds[n][0] + bounds[n][1]))
+                      for n in sp.numeric if n not in self.bounds}  # fmt: skip
+        self.names = {"profile": primary_output(model)}
+        for o in goal.objectives:
+            if o not in OBJECTIVES:
+                raise OptimiseError(f"objective {o!r} is not one of {', '.join(OBJECTIVES)}")
+            if o != "uniformity":
+                self.names[o] = _output_for(model, o)
+        if goal.dp_max_Pa is not None:
+            self.names["pressure_drop"] = _output_for(model, "pressure_drop")
+        self.level_index = self._level_index()
+
+    def _level_index(self) -> int:
+        if "uniformity" not in self.goal.objectives:
+            return 0
+        spec = training_spec(self.model)
+        names = [lv.name for lv in spec.case.geometry.evaluation_levels]  # type: ignore[union-attr]
+        if self.goal.level not in names:
+            raise OptimiseError(f"level {self.goal.level!r} is not one of {', '.join(names)}")
+        return names.index(self.goal.level)
+
+    def inputs(self, params: dict[str, float]) -> dict[str, np.ndarray]:
+        return {n: np.array([v]) for n, v in {**self.fixed, **params}.items()}
+
+    def evaluate(self, params: dict[str, float]) -> tuple[np.ndarray, np.ndarray, float | None]:
+        """Objectives (k,), their interval (k, 2), pressure drop (if constrained)."""
+        x, _ = self.model.space.encode(self.inputs(params))
+        members = member_outputs(self.model, x)  # output -> (members, 1, ...)
+        n_members = next(iter(members.values())).shape[0]
+        per_member = np.stack([
+            objective_values(self.goal, {k: v[m] for k, v in members.items()},
+                             self.level_index, self.names)[0]
+            for m in range(n_members)
+        ])  # fmt: skip
+        mean = per_member.mean(axis=0)
+        qs = np.array([self.model.heads[self._output_of(o)].q for o in self.goal.objectives])
+        half = qs * per_member.std(axis=0, ddof=1)
+        dp = None
+        if self.goal.dp_max_Pa is not None:
+            dp = float(np.mean(members[self.names["pressure_drop"]]))
+        return mean, np.column_stack([mean - half, mean + half]), dp
+
+    def _output_of(self, objective: str) -> str:
+        return self.names["profile"] if objective == "uniformity" else self.names[objective]
+
+
+def _study(model: Surrogate, goal: Goal, rnd: int, storage: str, seed: int, trials: int):  # type: ignore[no-untyped-def]
+    """Run one optuna study on the surrogate; return the study and the problem."""
+    import optuna
+
+    prob = _Problem(model, goal)
+    directions = goal.directions()
+    multi = len(directions) > 1
+    if multi:
+        sampler = optuna.samplers.NSGAIISampler(seed=seed + rnd)
+    else:
+        sampler = optuna.samplers.TPESampler(seed=seed + rnd)
+    tag = model.meta.get("training", {}).get("dataset_hash", "")  # type: ignore[union-attr]
+    name = f"shaftrom-{'-'.join(goal.objectives)}-{str(tag)[:12]}-round{rnd}"
+    study = optuna.create_study(study_name=name, storage=storage, directions=directions,
+                                sampler=sampler, load_if_exists=True)  # fmt: skip
+
+    def objective(trial: optuna.Trial) -> float | tuple[float, ...]:
+        params = {n: trial.suggest_float(n, lo, hi) for n, (lo, hi) in prob.bounds.items()}
+        mean, interval, dp = prob.evaluate(params)
+        limit = goal.dp_max_Pa
+        violation = dp - limit if limit is not None and dp is not None else 0.0
+        if limit is not None:
+            trial.set_constraint("pressure_drop_above_limit_Pa", violation)
+        # one attribute write per trial: each write is a database round trip
+        trial.set_user_attr(
+            "eval", {"constraint": [violation], "interval": interval.tolist(), "dp": dp}
+        )
+        return tuple(float(v) for v in mean) if multi else float(mean[0])
+
+    study.optimize(objective, n_trials=trials, show_progress_bar=True)
+    return study, prob
+
+
+def optimise(
+    model_dir: str | Path,
+    goal: Goal,
+    out: str | Path,
+    *,
+    trials: int = 200,
+    storage: str | None = None,
+    seed: int = 0,
+    rounds: int = 3,
+    dataset: str | Path | None = None,
+    n_verify: int = 3,
+    log: Callable[[str], None] = print,
+) -> OptimiseResult:
+    """Optimise on the surrogate, verify with the full solver, retrain where they disagree."""
+    import optuna
+
+    from rom.sweeps.store import load_dataset
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    storage = storage or f"sqlite:///{(out / 'study.db').resolve()}"
+    model = Surrogate.load(model_dir)
+    result = OptimiseResult(goal=goal, model_dir=str(model_dir))
+    data = load_dataset(dataset) if dataset is not None else None
+    for rnd in range(1, rounds + 1):
+        study, prob = _study(model, goal, rnd, storage, seed, trials)
+        chosen = _best_feasible(study, goal, n_verify)
+        optima = [
+            Optimum(
+                dict(t.params),
+                list(t.values),
+                t.user_attrs["eval"]["interval"],
+                dp=t.user_attrs["eval"]["dp"],
+            )
+            for t in chosen
+        ]
+        new_points = _verify(model, prob, optima)
+        agree = all(o.agrees for o in optima)
+        result.rounds.append({
+            "round": rnd, "trials": len(study.trials), "study": study.study_name,
+            "optima": [o.__dict__ for o in optima], "all_agree": agree,
+        })  # fmt: skip
+        _plots(study, goal, out, rnd)
+        verdict = "agrees with" if agree else "disagrees with"
+        log(f"round {rnd}: {len(optima)} optimum/optima verified; solver {verdict} the surrogate")
+        result.optima = optima
+        if agree:
+            result.converged = True
+            break
+        if data is None:
+            log("no --dataset given: cannot add the disagreeing points and retrain; stopping")
+            break
+        data = _augment(data, new_points)
+        base_hash = model.meta["training"]["dataset_hash"]  # type: ignore[index]
+        model = train(data, config=TrainConfig(**model.meta["config"]),  # type: ignore[arg-type]
+                      dataset_hash=f"{base_hash}+verified{rnd}")  # fmt: skip
+        model_dir = out / f"model_round{rnd + 1}"
+        model.save(model_dir)
+        result.model_dir = str(model_dir)
+        log(f"retrained with {len(new_points)} verified point(s) -> {model_dir}")
+    text = json.dumps(result.to_json(), indent=2, default=float) + "\n"
+    (out / "optimise.json").write_text(text, encoding="utf-8")
+    return result
+
+
+def _best_feasible(study, goal: Goal, n_verify: int) -> list:  # type: ignore[no-untyped-def,type-arg]
+    """Best feasible trial (one objective) or up to n_verify of the feasible Pareto front."""
+    done = [t for t in study.trials if t.values is not None]
+    feasible = [t for t in done if max(t.user_attrs["eval"]["constraint"]) <= 0.0]
+    if not feasible:
+        raise OptimiseError("no trial satisfies the pressure-drop constraint; relax dp_max_Pa")
+    sign = np.array([1.0 if d == "minimize" else -1.0 for d in goal.directions()])
+    vals = np.array([t.values for t in feasible]) * sign
+    if len(sign) == 1:
+        return [feasible[int(np.argmin(vals[:, 0]))]]
+    front = [
+        t for i, t in enumerate(feasible)
+        if not np.any(np.all(vals <= vals[i], axis=1) & np.any(vals < vals[i], axis=1))
+    ]  # fmt: skip
+    return _spread(front, n_verify)
+
+
+def _spread(trials: list, n: int) -> list:  # type: ignore[type-arg]
+    """Up to n Pareto trials spread along the first objective (repeated parameters once)."""
+    unique = {tuple(sorted(t.params.items())): t for t in trials}
+    trials = sorted(unique.values(), key=lambda t: t.values[0])
+    if len(trials) <= n:
+        return trials
+    idx = np.unique(np.linspace(0, len(trials) - 1, n).round().astype(int))
+    return [trials[i] for i in idx]
+
+
+def _verify(model: Surrogate, prob: _Problem, optima: list[Optimum]) -> list[tuple[dict, dict]]:  # type: ignore[type-arg]  # noqa: E501
+    """Solve each optimum with the full solver; return (inputs, outputs) of the disagreeing ones."""
+    spec = training_spec(model)
+    solver = get_solver(spec.solver)
+    numerics = dict(spec.numerics)
+    disagree = []
+    for o in optima:
+        point = {**prob.fixed, **o.params}
+        case = spec.case_for(point)
+        sol = solver.solve(case, numerics, seed=0).values
+        vals = objective_values(
+            prob.goal, {k: v[None, ...] for k, v in sol.items()}, prob.level_index, prob.names
+        )[0]
+        o.solver = [float(v) for v in vals]
+        lo = np.array([iv[0] for iv in o.interval])
+        hi = np.array([iv[1] for iv in o.interval])
+        o.agrees = bool(np.all((vals >= lo) & (vals <= hi)))
+        if prob.goal.dp_max_Pa is not None:
+            dp = float(np.mean(sol[prob.names["pressure_drop"]]))
+            o.feasible_solver = dp <= prob.goal.dp_max_Pa
+        if not o.agrees:
+            disagree.append((point, sol))
+    return disagree
+
+
+def _augment(ds: Dataset, points: list[tuple[dict, dict]]) -> Dataset:
+    """A copy of ``ds`` with verified samples appended (status ok)."""
+    from dataclasses import replace
+
+    if not points:
+        return ds
+    k = len(points)
+    inputs = {n: np.concatenate([v, np.array([p[n] for p, _ in points], dtype=v.dtype)])
+              for n, v in ds.inputs.items()}  # fmt: skip
+    outputs = {n: np.concatenate([v, np.stack([np.asarray(o[n], dtype=float) for _, o in points])])
+               for n, v in ds.outputs.items()}  # fmt: skip
+
+    def grow(a: np.ndarray, fill: object) -> np.ndarray:
+        return np.concatenate([a, np.array([fill] * k, dtype=a.dtype)])
+
+    return replace(
+        ds, inputs=inputs, outputs=outputs, status=grow(ds.status, OK),
+        error=grow(ds.error, ""), wall_s=grow(ds.wall_s, math.nan), host=grow(ds.host, ""),
+        case_hash=grow(ds.case_hash, ""), seed=grow(ds.seed, 0),
+        provenance=grow(ds.provenance, '{"verified": true}'),
+    )  # fmt: skip
+
+
+def _plots(study, goal: Goal, out: Path, rnd: int) -> None:  # type: ignore[no-untyped-def]
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    done = [t for t in study.trials if t.values is not None]
+    if not done:
+        return
+    vals = np.array([t.values for t in done])
+    feas = np.array([max(t.user_attrs["eval"]["constraint"]) <= 0.0 for t in done])
+    k = vals.shape[1]
+    fig, axes = plt.subplots(1, 2 if k > 1 else 1, figsize=(11 if k > 1 else 6, 4.2), squeeze=False)
+    ax = axes[0][0]
+    ax.plot(np.flatnonzero(feas), vals[feas, 0], ".", label="feasible")
+    ax.plot(np.flatnonzero(~feas), vals[~feas, 0], "x", color="0.6", label="violates dp limit")
+    best = (np.minimum if goal.directions()[0] == "minimize" else np.maximum).accumulate(
+        np.where(feas, vals[:, 0], np.inf if goal.directions()[0] == "minimize" else -np.inf)
+    )
+    ax.plot(best, "r-", label="best so far")
+    ax.set_xlabel("trial")
+    ax.set_ylabel(goal.objectives[0])
+    ax.set_title(f"optimisation history (round {rnd})")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    if k > 1:
+        ax = axes[0][1]
+        ax.plot(vals[feas, 0], vals[feas, 1], ".", alpha=0.5, label="trials")
+        front = np.array([t.values for t in _best_feasible(study, goal, len(study.trials))])
+        ax.plot(front[:, 0], front[:, 1], "ro", label="Pareto front")
+        ax.set_xlabel(goal.objectives[0])
+        ax.set_ylabel(goal.objectives[1])
+        ax.set_title("Pareto front")
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out / f"optimisation_round{rnd}.png", dpi=110)
+    plt.close(fig)
+
+
+__all__ = ["OBJECTIVES", "Goal", "OptimiseError", "OptimiseResult", "SurrogateError", "optimise"]

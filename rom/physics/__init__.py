@@ -1,0 +1,1 @@
+"""Closed-form physics: packed beds, drag, orifice discharge, gas properties, kinematic descent."""

@@ -1,0 +1,1 @@
+"""Reports at the edge: plain-text tables and the self-contained HTML report."""

@@ -1,0 +1,258 @@
+"""Dataset generation: run a sweep spec's samples on Dask workers into one HDF5 store.
+
+The writer (this process) is the only one that touches the file; workers only solve and return
+arrays. Re-running the same command on the same file resumes: only samples not yet computed
+are submitted (failed ones too with ``retry_failed``). One failing sample is recorded with its
+error and the sweep goes on. See :mod:`rom.sweeps.store` for the schema and the crash-safety
+argument.
+
+Running on an existing Dask cluster (for example one started by dask-jobqueue on SLURM)::
+
+    # on the login node
+    python -c "from dask_jobqueue import SLURMCluster; c = SLURMCluster(cores=1, memory='2GB',
+               processes=1, walltime='02:00:00'); c.scale(jobs=32); print(c.scheduler_address)
+               ; input()"
+    shaftrom dataset generate SPEC.toml --out FILE.h5 --scheduler tcp://HOST:PORT
+
+The workers need the same shaftrom installation (same code version: it is recorded in the
+file's provenance).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import platform
+import time
+import traceback
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from rom.case import Case
+from rom.provenance import provenance
+from rom.sweeps.solvers import get_solver
+from rom.sweeps.spec import SweepSpec
+from rom.sweeps.store import (
+    FAILED,
+    MISSING,
+    OK,
+    Dataset,
+    StoreError,
+    commit,
+    load_dataset,
+    new_dataset,
+    record,
+)
+
+#: Threads per worker process for BLAS/OpenMP/numba: one, so N workers use N cores.
+_WORKER_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
+                       "NUMBA_NUM_THREADS")  # fmt: skip
+
+
+def sample_seed(spec_seed: int, index: int) -> int:
+    """Per-sample seed, independent of the order in which samples run."""
+    return int(np.random.SeedSequence([spec_seed, index]).generate_state(1, dtype=np.uint32)[0])
+
+
+@dataclass(frozen=True)
+class SampleResult:
+    """What a worker returns for one sample."""
+
+    index: int
+    status: int
+    values: dict[str, np.ndarray] | None
+    error: str
+    wall_s: float
+    host: str
+    case_hash: str
+    provenance: dict[str, str]
+
+
+def solve_sample(
+    index: int, case: Case, solver_name: str, numerics: dict[str, object], seed: int
+) -> SampleResult:
+    """Solve one sample; any exception becomes a failed result carrying the error."""
+    t0 = time.perf_counter()
+    try:
+        out = get_solver(solver_name).solve(case, numerics, seed)
+        return SampleResult(index, OK, out.values, "", time.perf_counter() - t0,
+                            platform.node(), case.hash, out.provenance)  # fmt: skip
+    except Exception as exc:  # noqa: BLE001 - a failing sample must not stop the sweep
+        tb = traceback.format_exception_only(type(exc), exc)[-1].strip()
+        return SampleResult(index, FAILED, None, tb, time.perf_counter() - t0,
+                            platform.node(), case.hash, {})  # fmt: skip
+
+
+def open_or_create(spec: SweepSpec, path: Path) -> Dataset:
+    """The dataset of ``spec`` at ``path``: resumed if the file exists, else laid out anew."""
+    for stale in path.parent.glob(f".{path.name}.*.tmp"):
+        stale.unlink()  # a commit interrupted by a kill; the target file itself is intact
+    if path.exists():
+        ds = load_dataset(path)
+        if ds.attrs.get("spec_hash") != spec.hash:
+            raise StoreError(
+                f"{path} was made by another spec (spec hash {ds.attrs.get('spec_hash')!s:.12}, "
+                f"this spec {spec.hash:.12}); use a new --out file"
+            )
+        return ds
+    solver = get_solver(spec.solver)
+    numerics = dict(spec.numerics)
+    outs = solver.outputs(spec.case, numerics)
+    design = spec.design()
+    attrs = {
+        "spec_name": spec.name,
+        "spec_hash": spec.hash,
+        "spec_toml": spec.source_text,
+        "solver": spec.solver,
+        "numerics_json": dict(spec.numerics),
+        "base_case_hash": spec.case.hash,
+        "base_case_toml": spec.case.to_toml(),
+        **{k: str(v) for k, v in provenance().items() if k != "inputs"},
+    }
+    ds = new_dataset(
+        attrs=attrs,
+        design=design,
+        input_order=list(spec.parameter_names),
+        output_specs=[(o.name, o.shape, o.unit, o.description) for o in outs],
+        grids=solver.grids(spec.case, numerics),
+        seeds=np.array([sample_seed(spec.seed, i) for i in range(len(design))], dtype=np.int64),
+    )
+    commit(ds, path)
+    return ds
+
+
+def _record(ds: Dataset, r: SampleResult) -> None:
+    record(ds, r.index, status=r.status, values=r.values, error=r.error, wall_s=r.wall_s,
+           host=r.host, case_hash=r.case_hash, provenance=r.provenance)  # fmt: skip
+
+
+def generate(
+    spec: SweepSpec,
+    out: str | Path,
+    *,
+    workers: int = 2,
+    scheduler: str | None = None,
+    retry_failed: bool = False,
+    progress: bool = True,
+    log: Callable[[str], None] = print,
+) -> Dataset:
+    """Run the missing samples of ``spec`` into ``out`` and return the dataset.
+
+    Parameters
+    ----------
+    spec : SweepSpec
+        Validated sweep.
+    out : path
+        HDF5 file; created, or resumed when it exists (it must come from the same spec).
+    workers : int
+        Local Dask worker processes (one thread each); 0 solves in this process.
+    scheduler : str or None
+        Address of an existing Dask scheduler; then ``workers`` is ignored.
+    retry_failed : bool
+        Also recompute samples recorded as failed.
+    """
+    if workers < 0:
+        raise ValueError(f"workers = {workers}: 0 (in-process) or more worker processes")
+    path = Path(out)
+    if path.parent and not path.parent.exists():
+        path.parent.mkdir(parents=True)
+    ds = open_or_create(spec, path)
+    todo = [int(i) for i in ds.indices(MISSING)]
+    if retry_failed:
+        todo += [int(i) for i in ds.indices(FAILED)]
+    todo.sort()
+    done_before = int((ds.status == OK).sum())
+    log(f"{spec.name}: {ds.n_samples} samples, {done_before} done, {len(todo)} to compute "
+        f"({spec.solver}) -> {path}")  # fmt: skip
+    if not todo:
+        return ds
+    cases = spec.cases()
+    numerics = dict(spec.numerics)
+    bar = _bar(len(todo), spec.name, progress)
+    n_failed = 0
+
+    def take(r: SampleResult) -> None:
+        nonlocal n_failed
+        _record(ds, r)
+        n_failed += r.status == FAILED
+        bar.update(1)
+        bar.set_postfix(failed=n_failed)
+
+    try:
+        if workers == 0 and scheduler is None:
+            for i in todo:
+                take(solve_sample(i, cases[i], spec.solver, numerics, int(ds.seed[i])))
+                commit(ds, path)
+        else:
+            _run_dask(ds, path, todo, cases, spec.solver, numerics, workers, scheduler, take)
+    finally:
+        bar.close()
+    ok = int((ds.status == OK).sum())
+    log(f"{spec.name}: {ok} ok, {int((ds.status == FAILED).sum())} failed, "
+        f"{int((ds.status == MISSING).sum())} not computed")  # fmt: skip
+    return ds
+
+
+def _run_dask(ds, path, todo, cases, solver, numerics, workers, scheduler, take) -> None:  # type: ignore[no-untyped-def]
+    from dask.distributed import Client, LocalCluster, as_completed
+
+    if scheduler is None:
+        for var in _WORKER_THREAD_VARS:
+            os.environ.setdefault(var, "1")
+        cluster = LocalCluster(
+            n_workers=workers, threads_per_worker=1, processes=True,
+            # any free port: the default 8787 clashes with a second job on the same host
+            dashboard_address=":0", silence_logs=logging.ERROR,
+        )  # fmt: skip
+        client = Client(cluster)
+    else:
+        cluster = None
+        client = Client(scheduler)
+    try:
+        futures = [
+            client.submit(
+                solve_sample,
+                i,
+                cases[i],
+                solver,
+                numerics,
+                int(ds.seed[i]),
+                key=f"sample-{i}-{ds.attrs['spec_hash'][:12]}",
+                pure=False,
+            )  # fmt: skip
+            for i in todo
+        ]
+        pending = as_completed(futures)
+        for fut in pending:
+            take(fut.result())
+            # drain whatever else has finished, then commit once: each finished sample is on
+            # disk before we wait for the next one
+            for extra in list(pending.next_batch(block=False)) if pending.has_ready() else []:
+                take(extra.result())
+            commit(ds, path)
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+class _NoBar:
+    def update(self, n: int) -> None:
+        pass
+
+    def set_postfix(self, **kw: object) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def _bar(total: int, name: str, enabled: bool):  # type: ignore[no-untyped-def]
+    if not enabled:
+        return _NoBar()
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=name, unit="sample", dynamic_ncols=True)

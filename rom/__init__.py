@@ -26,7 +26,7 @@ from rom._version import __version__
 #: Public name -> module that defines it.
 _API = {
     "Case": "rom.case.model",
-    "CaseError": "rom.case.model",
+    "CaseError": "rom.case.validate",
     "demonstrator_case": "rom.case.defaults",
     "tube_case": "rom.case.defaults",
     "load_measured": "rom.measured.reader",

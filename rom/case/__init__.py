@@ -1,24 +1,24 @@
 """The one case model: shaft and tube geometry, material, operating point (frozen, SI, TOML)."""
 
-from rom.case.model import (
-    ARCHING_CIRCLE_DIAMETERS,
-    DEMONSTRATOR_MAX_PARTICLE_M,
-    SLOT_TO_CIRCLE_ARCHING,
-    Case,
-    CaseError,
+from rom.case.geometry import (
     ChristmasTree,
-    ContactParameters,
     Cylinder,
     EvaluationLevel,
     GasInlet,
-    Material,
-    OperatingPoint,
-    QuantilePSD,
-    Rheology,
     ShaftGeometry,
-    TablePSD,
     TubeGeometry,
 )
+from rom.case.material import (
+    ARCHING_CIRCLE_DIAMETERS,
+    SLOT_TO_CIRCLE_ARCHING,
+    ContactParameters,
+    Material,
+    QuantilePSD,
+    Rheology,
+    TablePSD,
+)
+from rom.case.model import DEMONSTRATOR_MAX_PARTICLE_M, Case, OperatingPoint
+from rom.case.validate import CaseError
 from rom.physics.constants import G
 
 __all__ = [

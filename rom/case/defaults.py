@@ -15,7 +15,7 @@ def demonstrator_case() -> Case:
 
     The discharge rate is imposed from the measured ultrasonic surface descent times the shaft
     cross-section (a Beverloo slot estimate over-predicts the measured shaft discharge several
-    times; FEM_NOTES, "Discharge through the slide gate").
+    times).
     """
     geo = ShaftGeometry()
     q = DR_SURFACE_DESCENT_M_S * geo.width_m * geo.depth_m

@@ -30,7 +30,7 @@ _API = {
     "demonstrator_case": "rom.case.defaults",
     "tube_case": "rom.case.defaults",
     "load_measured": "rom.measured.reader",
-    "MeasuredData": "rom.measured.reader",
+    "MeasuredData": "rom.measured.schema",
     "compare_closed_form": "rom.measured.baselines",
     "run_fem": "rom.engines.fem_run",
     "FemRun": "rom.engines.fem_run",

@@ -27,7 +27,8 @@ import numpy as np
 
 from rom.case import Case
 from rom.measured.baselines import BaselineReport, compare_closed_form
-from rom.measured.reader import MeasuredData, MeasuredDataError, load_measured
+from rom.measured.reader import load_measured
+from rom.measured.schema import MeasuredData, MeasuredDataError
 from rom.provenance import REPO_ROOT, file_sha256, provenance
 from rom.reporting.tables import baseline_table, case_summary, findings_table
 

@@ -25,7 +25,7 @@ from rom.loop.models import (
     baseline_model,
     observations,
 )
-from rom.measured.reader import MeasuredData
+from rom.measured.schema import MeasuredData
 
 
 def run_measured(

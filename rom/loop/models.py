@@ -26,7 +26,7 @@ import numpy as np
 
 from rom.case import G, Material
 from rom.measured.baselines import bed_porosity
-from rom.measured.reader import MeasuredData
+from rom.measured.schema import MeasuredData
 from rom.physics.correlations import (
     ERGUN_A,
     ERGUN_B,

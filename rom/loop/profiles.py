@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rom.loop.models import LoopError, Observations, Parameter, Terms
-from rom.measured.reader import MeasuredData
+from rom.measured.schema import MeasuredData
 
 #: Largest number of cosine modes of the kinematic series.
 N_MODES = 400

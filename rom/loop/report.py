@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from rom.loop.engine import Dependence, LoopResult, error_metric, relative_residual
-from rom.measured.reader import MeasuredData
+from rom.measured.schema import MeasuredData
 
 
 def _num(x: float) -> float | None:

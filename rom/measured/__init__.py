@@ -1,12 +1,11 @@
 """Measured data: the exchange-format reader, its findings, and closed forms against the tables."""
 
-from rom.measured.reader import (
-    CONSISTENCY_TOLERANCE,
+from rom.measured.materials import GENERIC_RHEOLOGY_SOURCE, PAIRS
+from rom.measured.measurements import CONSISTENCY_TOLERANCE, ERGUN_PLAUSIBLE_FACTOR
+from rom.measured.reader import builtin_data, builtin_material, load_measured
+from rom.measured.schema import (
     DP_STD_REPORTED_TO_PA_M,
-    ERGUN_PLAUSIBLE_FACTOR,
-    GENERIC_RHEOLOGY_SOURCE,
     KINDS,
-    PAIRS,
     SEVERITIES,
     TEXT_UNITS,
     UNITS,
@@ -20,9 +19,6 @@ from rom.measured.reader import (
     MeasuredDataError,
     MinimumOpening,
     PressureDropPoint,
-    builtin_data,
-    builtin_material,
-    load_measured,
 )
 
 __all__ = [

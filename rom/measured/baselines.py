@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from rom.case import Material
-from rom.measured.reader import DischargePoint, MeasuredData, PressureDropPoint
+from rom.measured.schema import DischargePoint, MeasuredData, PressureDropPoint
 from rom.physics.correlations import (
     BEVERLOO_C,
     BEVERLOO_K,

@@ -7,7 +7,7 @@ from collections.abc import Sequence
 
 from rom.case import Case, ShaftGeometry
 from rom.measured.baselines import BaselineReport
-from rom.measured.reader import MeasuredData
+from rom.measured.schema import MeasuredData
 from rom.physics.correlations import beverloo_circular, beverloo_slot
 from rom.sweeps.store import FAILED, MISSING, OK, Dataset
 

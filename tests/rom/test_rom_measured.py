@@ -66,7 +66,9 @@ def test_shared_tables_flag_only_what_is_wrong(measured_dir):
 def test_builtin_copies_match_the_shared_tables():
     for name in ("materials.csv", "dem_contact_parameters.csv", "minimum_openings.csv"):
         assert filecmp.cmp(
-            REPO / "rom" / "data" / name, REPO / "datasets" / "measured" / name, shallow=False
+            REPO / "rom" / "case" / "data" / name,
+            REPO / "datasets" / "measured" / name,
+            shallow=False,
         )
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import hashlib
+import json
 import platform
 import subprocess
 from pathlib import Path
@@ -44,3 +45,11 @@ def provenance(**inputs: object) -> dict[str, object]:
         "python": platform.python_version(),
         "inputs": inputs,
     }
+
+
+def write_json(path: str | Path, payload: object) -> Path:
+    """Write ``payload`` as indented JSON (NaN and infinity refused), creating parent folders."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(payload, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+    return path

@@ -9,7 +9,6 @@ the calibration on a second slide opening that the fit never saw.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import click
@@ -17,15 +16,8 @@ import click
 from rom.cli.dem import dem_reduction_options, sim_seconds_bar
 from rom.validation.compare import (
     CALIBRATION_PARAMETERS,
-    _json_default,
-    calibrate_fem,
-    compare,
-    default_wall_band_m,
-    dem_profiles,
-    fem_profiles,
-    profile_rel_l2,
-    with_discharge,
-    write_comparison,
+    run_comparison,
+    write_summary_json,
 )
 
 
@@ -128,84 +120,38 @@ def compare_cmd(
             operating=dataclasses.replace(case.operating, slide_opening_m=1e-3 * opening_mm)
         )
     reduction = ShaftReduction(depth_d=depth_d, front_back=front_back, coarse=coarse)
-    band = default_wall_band_m(case)
 
-    def run_dem(c: Case, label: str):  # type: ignore[no-untyped-def]
+    def dem_progress(label: str):
         prog, bar = sim_seconds_bar(label, not no_progress)
-        try:
-            return dem_profiles(
-                c, reduction, sim_time_s=sim_time, seed=seed, threads=threads, progress=prog
-            )
-        finally:
-            if bar is not None:
-                bar.close()
+        return prog, (bar.close if bar is not None else lambda: None)
 
-    dem = run_dem(case, f"DEM {1e3 * case.operating.slide_opening_m:.0f} mm")
-    click.echo(
-        f"DEM: discharge {dem.discharge_m3_s * 1e3:.3f} dm3/s, "
-        f"{dem.provenance['n_particles']} particles, "
-        f"{dem.provenance['wall_s']:.0f} s wall"
+    cmp, summary = run_comparison(
+        case,
+        reduction,
+        out_dir,
+        sim_time_s=sim_time,
+        seed=seed,
+        threads=threads,
+        mesh_size_m=mesh_size,
+        calibrate=params if calibrate else (),
+        max_solves=max_solves,
+        holdout_opening_m=None if holdout_opening_mm is None else 1e-3 * holdout_opening_mm,
+        dem_progress=dem_progress,
+        calibration_progress=None
+        if no_progress
+        else lambda n, e: click.echo(f"  solve {n}: rel. L2 {e:.4f}"),
+        log=click.echo,
     )
-    fem_own = fem_profiles(case, mesh_size_m=mesh_size)
-    fem = fem_profiles(with_discharge(case, dem.discharge_m3_s), mesh_size_m=mesh_size)
-    cmp = compare(dem, fem, wall_band_m=band, discharge_model_m3_s=fem_own.discharge_m3_s)
-    extra: dict[str, object] = {
-        "case": case.name,
-        "case_hash": case.hash,
-        "reduction": dataclasses.asdict(reduction),
-        "fem_discharge_source": fem_own.provenance.get("discharge_source"),
-    }
-    if calibrate:
-        click.echo(f"calibrating {', '.join(params)} to the DEM profiles ...")
-        cal = calibrate_fem(
-            case,
-            dem,
-            parameters=params,
-            mesh_size_m=mesh_size,
-            max_solves=max_solves,
-            progress=None
-            if no_progress
-            else lambda n, e: click.echo(f"  solve {n}: rel. L2 {e:.4f}"),
+    if calibrate and summary["calibration"]["not_identifiable"]:
+        click.echo(
+            f"warning: {', '.join(summary['calibration']['not_identifiable'])} barely change "
+            "the FEM profiles: not identifiable from them",
+            err=True,
         )
-        block: dict[str, object] = {
-            "parameters": cal.parameters,
-            "start": cal.start,
-            "error_before": cal.error_before,
-            "error_after": cal.error_after,
-            "sensitivity": cal.sensitivity,
-            "not_identifiable": list(cal.not_identifiable),
-            "n_solves": cal.n_solves,
-            "failed_solves": cal.failed_solves,
-            "wall_s": cal.wall_s,
-        }
-        if cal.not_identifiable:
-            click.echo(
-                f"warning: {', '.join(cal.not_identifiable)} barely change the FEM "
-                "profiles: not identifiable from them",
-                err=True,
-            )
-        if holdout_opening_mm is not None:
-            op2 = dataclasses.replace(case.operating, slide_opening_m=1e-3 * holdout_opening_mm)
-            case2 = case.with_(operating=op2)
-            dem2 = run_dem(case2, f"DEM {holdout_opening_mm:.0f} mm (held out)")
-            before = fem_profiles(with_discharge(case2, dem2.discharge_m3_s), mesh_size_m=mesh_size)
-            after = fem_profiles(
-                with_discharge(cal.calibrated_case(case2), dem2.discharge_m3_s),
-                mesh_size_m=mesh_size,
-            )
-            block["holdout"] = {
-                "slide_opening_m": op2.slide_opening_m,
-                "error_before": profile_rel_l2(before, dem2),
-                "error_after": profile_rel_l2(after, dem2),
-                "dem_discharge_m3_s": dem2.discharge_m3_s,
-            }
-            write_comparison(out_dir / "holdout_before", compare(dem2, before, wall_band_m=band))
-            write_comparison(out_dir / "holdout_after", compare(dem2, after, wall_band_m=band))
-        extra["calibration"] = block
-    summary = write_comparison(out_dir, cmp, extra=extra)
     click.echo(
         f"FEM vs DEM: profile rel. L2 {cmp.rel_l2:.3f}; discharge DEM "
-        f"{dem.discharge_m3_s * 1e3:.3f} vs FEM {fem_own.discharge_m3_s * 1e3:.3f} dm3/s"
+        f"{cmp.discharge_reference_m3_s * 1e3:.3f} vs FEM "
+        f"{cmp.discharge_model_m3_s * 1e3:.3f} dm3/s"
     )
     for b in cmp.bands:
         if b.band != "all":
@@ -224,5 +170,4 @@ def compare_cmd(
             )
     click.echo(f"wrote {out_dir / 'compare.csv'}, compare.json, compare.png")
     if json_path:
-        json_path.parent.mkdir(parents=True, exist_ok=True)
-        json_path.write_text(json.dumps(summary, indent=2, default=_json_default) + "\n")
+        write_summary_json(json_path, summary)

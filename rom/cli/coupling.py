@@ -6,18 +6,15 @@ the reports give them; converted to SI here. Heavy imports happen inside the com
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
 import click
 
+from rom.provenance import write_json
+
 #: seconds per hour, for the m3/h options
 _S_PER_H = 3600.0
-
-
-def _write_json(path: Path, payload: dict) -> None:
-    path.write_text(json.dumps(payload, indent=2, allow_nan=False) + "\n", encoding="utf-8")
 
 
 def _material_options(f):  # type: ignore[no-untyped-def]
@@ -67,7 +64,8 @@ def tube(material: str, drag: str, kernel_width_d: float, interval_steps: int,
     from rom.case import CaseError
     from rom.case.defaults import tube_case
     from rom.engines.coupling import CouplingError, CouplingSettings, tube_pressure_drop
-    from rom.measured.reader import MeasuredDataError, builtin_material, load_measured
+    from rom.measured.reader import builtin_material, load_measured
+    from rom.measured.schema import MeasuredDataError
 
     t0 = time.perf_counter()
     try:
@@ -94,7 +92,7 @@ def tube(material: str, drag: str, kernel_width_d: float, interval_steps: int,
         raise click.UsageError(str(exc)) from exc
     out = res.as_dict()
     out["wall_s"] = time.perf_counter() - t0
-    _write_json(json_path, out)
+    write_json(json_path, out)
     click.echo(f"{material}: {res.n_particles} particles, bed {res.bed_height_m:.3f} m, "
                f"drag {drag}, {n_radial} ring(s)")  # fmt: skip
     click.echo(f"{'flow m3/h':>10} {'u m/s':>7} {'eps':>6} {'coupled Pa/m':>13} "
@@ -146,7 +144,7 @@ def discharge(material: str, drag: str, kernel_width_d: float, interval_steps: i
         raise click.UsageError(str(exc)) from exc
     out = dict(res.__dict__)
     out.update(material=material, orifice_m=orifice_mm * 1e-3, wall_s=time.perf_counter() - t0)
-    _write_json(json_path, out)
+    write_json(json_path, out)
     click.echo(f"{material} orifice {orifice_mm:g} mm, air {flow:g} m3/h: "
                f"{res.mass_flow_kg_s:.3f} kg/s ({res.n_particles} particles, "
                f"bed dp {res.dp_per_m_Pa_m:.0f} Pa/m)")  # fmt: skip

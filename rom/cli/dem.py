@@ -6,15 +6,12 @@ commands so that ``shaftrom --help`` stays fast.
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
 import click
 
-
-def _write_json(path: Path, payload: dict) -> None:
-    path.write_text(json.dumps(payload, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+from rom.provenance import write_json
 
 
 def dem_reduction_options(f):  # type: ignore[no-untyped-def]
@@ -135,7 +132,7 @@ def bench(case: str, n: int, steps: int, threads: int, cache_dir: Path, json_pat
     out.update(
         case=case, phase_a_wall_s=phase_a_s, utc=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
     )
-    _write_json(json_path, out)
+    write_json(json_path, out)
     click.echo(
         f"{case}: N={res.n_particles} threads={threads} "
         f"{res.particle_steps_per_s / 1e6:.3f} M particle-steps/s, Z_pp {res.mean_contacts:.4f}, "
@@ -197,7 +194,7 @@ def tube(material: str, orifice_m: float, fill_m: float, density: float | None,
     out.update(averaged_over_s=res.averaged_over_s, material=material, orifice_m=orifice_m,
                wall_s=time.perf_counter() - t0, seed=seed, contact_from=contact_from,
                density_kg_m3=density)  # fmt: skip
-    _write_json(json_path, out)
+    write_json(json_path, out)
     click.echo(f"{material} orifice {orifice_m:g} m: {res.mass_flow_kg_s:.3f} kg/s over "
                f"{res.averaged_over_s:.2f} s simulated ({res.n_particles} particles)")  # fmt: skip
 
@@ -258,13 +255,13 @@ def shaft(case_path: str | None, opening_mm: float | None, depth_d: float, front
     times of the surface layer and the simulated time to a steady state. With --backend lammps
     the same bed runs in LAMMPS and is read back into the same outputs.
     """
-    import csv
     import dataclasses
 
     from rom.case import Case, CaseError
     from rom.case.defaults import demonstrator_case
     from rom.engines.dem_shaft import ShaftReduction, default_reduced_case, run_shaft
     from rom.engines.lammps import LammpsUnavailableError
+    from rom.reporting.files import write_dem_shaft_run
 
     try:
         case = Case.load(case_path) if case_path else default_reduced_case(demonstrator_case())
@@ -300,25 +297,9 @@ def shaft(case_path: str | None, opening_mm: float | None, depth_d: float, front
         raise click.UsageError(str(exc)) from exc
     summary = run.summary()
     if out_dir is not None:
-        with (out_dir / "profiles.csv").open("w", newline="", encoding="utf-8") as f:
-            w = csv.writer(f)
-            w.writerow(["level", "z_m", "x_m", "v_down_m_s", "v_std_m_s"])
-            for i, (name, z) in enumerate(run.levels):
-                for j, x in enumerate(run.x_m):
-                    w.writerow([name, f"{z:.6g}", f"{x:.6g}", f"{run.profiles_m_s[i, j]:.6g}",
-                                f"{run.profiles_std_m_s[i, j]:.6g}"])  # fmt: skip
-        with (out_dir / "rtd.csv").open("w", newline="", encoding="utf-8") as f:
-            w = csv.writer(f)
-            w.writerow(["residence_time_s", "flux_weight"])
-            w.writerows(
-                [
-                    [f"{t:.6g}", f"{q:.6g}"]
-                    for t, q in zip(run.rtd_times_s, run.rtd_weights, strict=True)
-                ]
-            )
-        _write_json(out_dir / "run.json", summary)
+        write_dem_shaft_run(out_dir, run)
     if json_path is not None:
-        _write_json(json_path, summary)
+        write_json(json_path, summary)
     state_s = f"steady after {run.steady_time_s:.2f} s" if run.steady else "not steady"
     click.echo(
         f"{case.name} opening {case.operating.slide_opening_m * 1e3:g} mm, {run.n_particles} "

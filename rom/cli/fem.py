@@ -7,12 +7,10 @@ flows) and writes ``summary.json``, ``result.h5`` and ``solid.vtu`` into ``--out
 
 from __future__ import annotations
 
-import json
 from dataclasses import replace
 from pathlib import Path
 
 import click
-import numpy as np
 
 from rom.case import Case, CaseError, ShaftGeometry
 
@@ -82,8 +80,8 @@ def solve(
 ) -> None:
     """Solve the steady descent (and the gas flow) of a shaft case."""
     from fem_core import ConvergenceError
-    from fem_core.post import export_vtu
     from rom.engines.fem_run import run_fem
+    from rom.reporting.files import write_fem_run
 
     if mesh_size is not None and not mesh_size > 0.0:
         raise click.BadParameter("must be positive", param_hint="--mesh-size")
@@ -101,82 +99,9 @@ def solve(
         raise click.UsageError(str(err)) from err
     except ConvergenceError as err:
         raise click.ClickException(f"the FEM did not converge: {err}") from err
-    solid, gas = run.solid, run.gas
-    profiles = {
-        name: {"z_m": z, "x_m": run.x_m.tolist(), "v_m_s": _nan_none(run.profiles_m_s[i])}
-        for i, (name, z) in enumerate(run.levels)
-    }
-    summary = {
-        "case": case.name,
-        "case_hash": case.hash,
-        "profiles": profiles,
-        "discharge_m3_s": run.discharge_m3_s,
-        "discharge_source": run.discharge_source,
-        "level_flux_m3_s": run.level_flux_m3_s,
-        "continuity_error": run.continuity_error,
-        "rtd_mean_s": run.rtd_mean_s,
-        "rtd_cv": run.rtd_cv,
-        "rtd_arrived_fraction": run.rtd_arrived_fraction,
-        "rtd_p10_s": run.rtd_p10_s,
-        "rtd_p50_s": run.rtd_p50_s,
-        "rtd_p90_s": run.rtd_p90_s,
-        "stagnant_fraction": run.stagnant_fraction,
-        "yield_pressure": yield_pressure,
-        "iterations": solid.iterations,
-        "dofs": int(solid.dofs),
-        "solid_wall_s": solid.wall_s,
-    }
-    if run.adaptation is not None:
-        summary["adaptation"] = run.adaptation
-    if gas is not None:
-        # Taps on the axis at the evaluation levels; the bed surface is the 0 Pa reference.
-        summary["dp_Pa"] = run.tap_pressure_Pa
-        summary["gas_dofs"] = int(gas.dofs)
-        summary["gas_iterations"] = gas.iterations
-    summary["wall_s"] = run.wall_s
-
-    folder = Path(out)
-    folder.mkdir(parents=True, exist_ok=True)
-    (folder / "summary.json").write_text(
-        json.dumps(summary, indent=2, allow_nan=False) + "\n", encoding="utf-8"
-    )
-    _write_h5(folder / "result.h5", case, solid, gas, profiles, run.adaptation)
-    export_vtu(solid, folder / "solid.vtu")
+    summary = write_fem_run(out, case, run, yield_pressure)
+    solid, folder = run.solid, Path(out)
     click.echo(
         f"{case.name}: {solid.dofs} dofs, {solid.iterations} iterations, "
         f"{summary['wall_s']:.1f} s, continuity {run.continuity_error:.2%}, wrote {folder}"
     )
-
-
-def _nan_none(values: np.ndarray) -> list[float | None]:
-    """JSON has no NaN: points inside internals become null."""
-    return [None if np.isnan(v) else float(v) for v in values]
-
-
-def _write_h5(path: Path, case: Case, solid, gas, profiles, adaptation=None) -> None:
-    import h5py
-
-    nodal = solid.system.ub.nodal_dofs
-    with h5py.File(path, "w") as h5:
-        h5.attrs["case_toml"] = case.to_toml()
-        h5.attrs["case_hash"] = case.hash
-        h5.attrs["solid_numerics"] = repr(solid.numerics)
-        if adaptation is not None:
-            h5.attrs["adaptation"] = json.dumps(adaptation)
-        g = h5.create_group("solid")
-        g["points_m"] = solid.mesh.p.T
-        g["triangles"] = solid.mesh.t.T
-        g["velocity_m_s"] = np.stack([solid.velocity[nodal[0]], solid.velocity[nodal[1]]], axis=1)
-        g["pressure_Pa"] = solid.pressure
-        g["history"] = np.asarray(solid.history)
-        g.attrs.update(iterations=solid.iterations, dofs=solid.dofs, wall_s=solid.wall_s)
-        pg = h5.create_group("profiles")
-        for name, prof in profiles.items():
-            sub = pg.create_group(name)
-            sub["x_m"] = np.asarray(prof["x_m"])
-            sub["v_m_s"] = np.array([np.nan if v is None else v for v in prof["v_m_s"]])
-            sub.attrs["z_m"] = prof["z_m"]
-        if gas is not None:
-            gg = h5.create_group("gas")
-            gg["pressure_Pa"] = gas.pressure[gas.basis.nodal_dofs[0]]
-            gg.attrs.update(iterations=gas.iterations, dofs=gas.dofs, wall_s=gas.wall_s)

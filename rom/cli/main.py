@@ -7,7 +7,6 @@ with status 2 and a one-line message; a traceback means a bug.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import click
@@ -16,7 +15,9 @@ from rom._version import __version__
 from rom.case import Case, CaseError
 from rom.case.codec import CaseFormatError
 from rom.errors import OptimiseError, SurrogateError
-from rom.measured.reader import MeasuredDataError, load_measured
+from rom.measured.reader import load_measured
+from rom.measured.schema import MeasuredDataError
+from rom.provenance import write_json
 from rom.reporting.tables import (
     baseline_table,
     case_summary,
@@ -38,10 +39,6 @@ def _load_case(file: str | None) -> Case:
     from rom.case.defaults import demonstrator_case
 
     return demonstrator_case() if file is None else Case.load(file)
-
-
-def _write_json(path: str, payload: object) -> None:
-    Path(path).write_text(json.dumps(payload, indent=2, allow_nan=False) + "\n", encoding="utf-8")
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -85,7 +82,7 @@ def measured_check(folder: str, json_file: str | None) -> None:
     click.echo("")
     click.echo(findings_table(data))
     if json_file:
-        _write_json(
+        write_json(
             json_file,
             {
                 "folder": data.folder,
@@ -110,7 +107,7 @@ def correlations(folder: str, json_file: str | None) -> None:
     report = compare_closed_form(data)
     click.echo(baseline_table(report))
     if json_file:
-        _write_json(json_file, report.to_json())
+        write_json(json_file, report.to_json())
         click.echo(f"wrote {json_file}")
 
 
@@ -212,7 +209,7 @@ def check_cmd(model_dir: str, n: int, out: str | None, json_file: str | None, wo
     click.echo(f"speed-up {rep.speedup:.3g}x ({rep.solver_s_per_sample:.3g} s solver, "
                f"{rep.surrogate_s_per_sample:.3g} s surrogate per sample)")  # fmt: skip
     if json_file:
-        _write_json(json_file, rep.to_json())
+        write_json(json_file, rep.to_json())
 
 
 @cli.command("optimise")

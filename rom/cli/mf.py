@@ -11,7 +11,6 @@ subclass), which the console entry point turns into one line and exit status 2.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import click
@@ -70,7 +69,7 @@ def train_mf(
     folds: int, cv_members: int, seed: int,
 ) -> None:  # fmt: skip
     """Correct the low-fidelity surrogate --low with the samples of --high; print the table."""
-    from rom.provenance import file_sha256
+    from rom.provenance import file_sha256, write_json
     from rom.surrogate.multifidelity import (
         MFConfig,
         SurrogateLow,
@@ -99,11 +98,13 @@ def train_mf(
         click.echo(f"{name}: {sc['note']}")
     click.echo(f"wrote {out}")
     if json_file:
-        payload = {"scores": model.meta["scores"], "training": model.meta["training"],
-                   "low": low.identity(), "model": str(Path(out).resolve())}  # fmt: skip
-        Path(json_file).write_text(
-            json.dumps(payload, indent=2, allow_nan=False) + "\n", encoding="utf-8"
-        )
+        payload = {
+            "scores": model.meta["scores"],
+            "training": model.meta["training"],
+            "low": low.identity(),
+            "model": str(Path(out).resolve()),
+        }
+        write_json(json_file, payload)
         click.echo(f"wrote {json_file}")
 
 

@@ -588,3 +588,108 @@ __all__ = [
     "with_rheology",
     "write_comparison",
 ]
+
+
+def run_comparison(
+    case: Case,
+    reduction: object,
+    out_dir: Path,
+    *,
+    sim_time_s: float,
+    seed: int = 0,
+    threads: int = 1,
+    mesh_size_m: float | None = None,
+    calibrate: Sequence[str] = (),
+    max_solves: int = 30,
+    holdout_opening_m: float | None = None,
+    dem_progress: Callable[[str], tuple[Callable | None, Callable[[], None]]] | None = None,
+    calibration_progress: Callable[[int, float], None] | None = None,
+    log: Callable[[str], None] = lambda _msg: None,
+) -> tuple[Comparison, dict]:
+    """The ``shaftrom compare`` workflow: DEM and FEM on one case, optionally calibrated.
+
+    Runs the DEM (``reduction``, a :class:`rom.engines.dem_shaft.ShaftReduction`), the FEM at
+    the case's own discharge and at the DEM's, compares them and writes ``out_dir``. With
+    ``calibrate`` (parameter names of :data:`CALIBRATION_PARAMETERS`) the FEM rheology is fitted
+    to the DEM profiles; with ``holdout_opening_m`` the error before and after is reported on a
+    second opening that the fit never saw (its DEM run is separate). ``dem_progress(label)``
+    returns a progress callback and a closer for each DEM run; ``calibration_progress(n, error)``
+    is called after each calibration solve; ``log`` receives the stage lines.
+    Returns the comparison and the summary written to ``compare.json``.
+    """
+
+    def run_dem(c: Case, label: str) -> ProfileSet:
+        prog, close = dem_progress(label) if dem_progress is not None else (None, lambda: None)
+        try:
+            return dem_profiles(
+                c, reduction, sim_time_s=sim_time_s, seed=seed, threads=threads, progress=prog
+            )
+        finally:
+            close()
+
+    band = default_wall_band_m(case)
+    dem = run_dem(case, f"DEM {1e3 * case.operating.slide_opening_m:.0f} mm")
+    log(
+        f"DEM: discharge {dem.discharge_m3_s * 1e3:.3f} dm3/s, "
+        f"{dem.provenance['n_particles']} particles, "
+        f"{dem.provenance['wall_s']:.0f} s wall"
+    )
+    fem_own = fem_profiles(case, mesh_size_m=mesh_size_m)
+    fem = fem_profiles(with_discharge(case, dem.discharge_m3_s), mesh_size_m=mesh_size_m)
+    cmp = compare(dem, fem, wall_band_m=band, discharge_model_m3_s=fem_own.discharge_m3_s)
+    extra: dict[str, object] = {
+        "case": case.name,
+        "case_hash": case.hash,
+        "reduction": dataclasses.asdict(reduction),  # type: ignore[arg-type]
+        "fem_discharge_source": fem_own.provenance.get("discharge_source"),
+    }
+    if calibrate:
+        log(f"calibrating {', '.join(calibrate)} to the DEM profiles ...")
+        cal = calibrate_fem(
+            case,
+            dem,
+            parameters=tuple(calibrate),
+            mesh_size_m=mesh_size_m,
+            max_solves=max_solves,
+            progress=calibration_progress,
+        )
+        block: dict[str, object] = {
+            "parameters": cal.parameters,
+            "start": cal.start,
+            "error_before": cal.error_before,
+            "error_after": cal.error_after,
+            "sensitivity": cal.sensitivity,
+            "not_identifiable": list(cal.not_identifiable),
+            "n_solves": cal.n_solves,
+            "failed_solves": cal.failed_solves,
+            "wall_s": cal.wall_s,
+        }
+        if holdout_opening_m is not None:
+            op2 = dataclasses.replace(case.operating, slide_opening_m=holdout_opening_m)
+            case2 = case.with_(operating=op2)
+            dem2 = run_dem(case2, f"DEM {1e3 * holdout_opening_m:.0f} mm (held out)")
+            before = fem_profiles(
+                with_discharge(case2, dem2.discharge_m3_s), mesh_size_m=mesh_size_m
+            )
+            after = fem_profiles(
+                with_discharge(cal.calibrated_case(case2), dem2.discharge_m3_s),
+                mesh_size_m=mesh_size_m,
+            )
+            block["holdout"] = {
+                "slide_opening_m": op2.slide_opening_m,
+                "error_before": profile_rel_l2(before, dem2),
+                "error_after": profile_rel_l2(after, dem2),
+                "dem_discharge_m3_s": dem2.discharge_m3_s,
+            }
+            write_comparison(out_dir / "holdout_before", compare(dem2, before, wall_band_m=band))
+            write_comparison(out_dir / "holdout_after", compare(dem2, after, wall_band_m=band))
+        extra["calibration"] = block
+    summary = write_comparison(out_dir, cmp, extra=extra)
+    return cmp, summary
+
+
+def write_summary_json(path: Path, summary: dict) -> None:
+    """Write a comparison summary (numpy values and paths converted) to ``path``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(summary, indent=2, default=_json_default) + "\n")

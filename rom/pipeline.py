@@ -63,7 +63,7 @@ def _run_dir(out: str | Path) -> Path:
     return path
 
 
-def _plt():  # type: ignore[no-untyped-def]
+def _plt():
     import matplotlib
 
     matplotlib.use("Agg")
@@ -98,13 +98,20 @@ def plot_baselines(data: MeasuredData, report: BaselineReport, path: Path) -> Pa
         ug = np.linspace(0.05, 1.2 * u.max(), 60)
         rho, mu = pts[0].gas_density_kg_m3, pts[0].gas_viscosity_Pa_s
         d = mat.effective_diameter_m
-        ax1.plot(ug, ergun_pressure_gradient(ug, d, eps, rho, mu), "-", color=c,
-                 label=f"{name} Ergun (eps {eps:.3f}{'*' if note else ''})")  # fmt: skip
+        ax1.plot(
+            ug,
+            ergun_pressure_gradient(ug, d, eps, rho, mu),
+            "-",
+            color=c,
+            label=f"{name} Ergun (eps {eps:.3f}{'*' if note else ''})",
+        )
         ax1.plot(
             ug,
             eisfeld_schnitzlein_pressure_gradient(ug, d, eps, rho, mu, pts[0].container_diameter_m),
-            "--", color=c, label=f"{name} Eisfeld-Schnitzlein",
-        )  # fmt: skip
+            "--",
+            color=c,
+            label=f"{name} Eisfeld-Schnitzlein",
+        )
     ax1.set_xlabel("superficial air velocity u0 [m/s]")
     ax1.set_ylabel("pressure drop [Pa/m]")
     ax1.set_title("Tube rig pressure drop (* porosity estimated)")
@@ -121,13 +128,20 @@ def plot_baselines(data: MeasuredData, report: BaselineReport, path: Path) -> Pa
             if sel:
                 ax2.plot(
                     [q.orifice_diameter_m * 1e3 for q in sel],
-                    [q.volume_flow_m3_s * 1e3 for q in sel],  # type: ignore[operator]
-                    marker, color=c, ls="none",
+                    [q.volume_flow_m3_s * 1e3 for q in sel],
+                    marker,
+                    color=c,
+                    ls="none",
                     label=f"{name} measured" + (" (air up)" if gas else ""),
-                )  # fmt: skip
+                )
         d0 = np.linspace(max(1.6 * mat.d50_m, 0.05), 0.13, 50)
-        ax2.plot(d0 * 1e3, beverloo_circular(d0, mat.d50_m, 1.0) * 1e3, "-", color=c,
-                 label=f"{name} Beverloo C=0.58 k=1.5")  # fmt: skip
+        ax2.plot(
+            d0 * 1e3,
+            beverloo_circular(d0, mat.d50_m, 1.0) * 1e3,
+            "-",
+            color=c,
+            label=f"{name} Beverloo C=0.58 k=1.5",
+        )
     ax2.set_xlabel("orifice diameter [mm]")
     ax2.set_ylabel("bulk volume flow [dm3/s]")
     ax2.set_title("Tube rig discharge")
@@ -139,8 +153,14 @@ def plot_baselines(data: MeasuredData, report: BaselineReport, path: Path) -> Pa
     for model, marker in markers.items():
         sel = [c for c in shown if c.model == model]
         if sel:
-            ax3.plot([ids.index(c.case_id) for c in sel], [1.0 + c.rel_error for c in sel],
-                     marker, ls="none", label=model, alpha=0.85)  # fmt: skip
+            ax3.plot(
+                [ids.index(c.case_id) for c in sel],
+                [1.0 + c.rel_error for c in sel],
+                marker,
+                ls="none",
+                label=model,
+                alpha=0.85,
+            )
     ax3.axhline(1.0, color="k", lw=0.8)
     for f in (0.8, 1.2):
         ax3.axhline(f, color="k", ls=":", lw=0.6)
@@ -155,23 +175,29 @@ def plot_baselines(data: MeasuredData, report: BaselineReport, path: Path) -> Pa
     return path
 
 
-def plot_profiles(runs: dict[str, object], surrogate_at_opt: dict[str, np.ndarray] | None,
-                  path: Path) -> Path:  # fmt: skip
+def plot_profiles(
+    runs: dict[str, object], surrogate_at_opt: dict[str, np.ndarray] | None, path: Path
+) -> Path:
     """FEM descent profiles per level for the named runs (and the surrogate at the optimum)."""
     plt = _plt()
     first = next(iter(runs.values()))
-    levels = first.levels  # type: ignore[attr-defined]
+    levels = first.levels
     fig, axes = plt.subplots(1, len(levels), figsize=(4.2 * len(levels), 4.0), squeeze=False)
     for k, (name, z) in enumerate(levels):
         ax = axes[0][k]
         for label, run in runs.items():
-            ax.plot(run.x_m, run.profiles_m_s[k] * 1e3, "-", label=f"FEM {label}")  # type: ignore[attr-defined]
+            ax.plot(run.x_m, run.profiles_m_s[k] * 1e3, "-", label=f"FEM {label}")
         if surrogate_at_opt is not None:
             m = surrogate_at_opt["mean"][k] * 1e3
-            ax.plot(first.x_m, m, "k--", lw=1, label="surrogate at optimum")  # type: ignore[attr-defined]
-            ax.fill_between(first.x_m, surrogate_at_opt["lower"][k] * 1e3,  # type: ignore[attr-defined]
-                            surrogate_at_opt["upper"][k] * 1e3, color="0.7", alpha=0.5,
-                            label="90 % interval")  # fmt: skip
+            ax.plot(first.x_m, m, "k--", lw=1, label="surrogate at optimum")
+            ax.fill_between(
+                first.x_m,
+                surrogate_at_opt["lower"][k] * 1e3,
+                surrogate_at_opt["upper"][k] * 1e3,
+                color="0.7",
+                alpha=0.5,
+                label="90 % interval",
+            )
         ax.set_title(f"{name} (z = {z:.3f} m)", fontsize=9)
         ax.set_xlabel("distance from the axis x [m]")
         ax.set_ylabel("descent velocity [mm/s]")
@@ -188,12 +214,16 @@ def plot_rtd(runs: dict[str, object], path: Path) -> Path:
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
     for label, run in runs.items():
-        t = np.asarray(run.rtd_times_s)  # type: ignore[attr-defined]
-        w = np.asarray(run.rtd_weights)  # type: ignore[attr-defined]
+        t = np.asarray(run.rtd_times_s)
+        w = np.asarray(run.rtd_weights)
         ok = np.isfinite(t)
         order = np.argsort(t[ok])
-        ax.step(t[ok][order] / 60.0, np.cumsum(w[ok][order]), where="post",
-                label=f"{label}: mean {run.rtd_mean_s / 60:.1f} min, CV {run.rtd_cv:.2f}")  # type: ignore[attr-defined]  # fmt: skip
+        ax.step(
+            t[ok][order] / 60.0,
+            np.cumsum(w[ok][order]),
+            where="post",
+            label=f"{label}: mean {run.rtd_mean_s / 60:.1f} min, CV {run.rtd_cv:.2f}",
+        )
     ax.set_xlabel("residence time [min]")
     ax.set_ylabel("cumulative flux fraction")
     ax.set_title("Residence-time distribution (FEM, traced from the bed surface)")
@@ -264,14 +294,21 @@ def run_main_job(
 
     t = stage(4, "surrogate training and held-out check against the FEM")
     outputs = tuple(o for o in MAIN_OUTPUTS if o in ds.outputs)
-    model = train(ds, outputs=outputs, dataset_hash=file_sha256(ds_path), progress=echo,
-                  config=TrainConfig(max_epochs=cfg.max_epochs))  # fmt: skip
+    model = train(
+        ds,
+        outputs=outputs,
+        dataset_hash=file_sha256(ds_path),
+        progress=echo,
+        config=TrainConfig(max_epochs=cfg.max_epochs),
+    )
     model_dir = model.save(run / "model")
     chk = run_check(model_dir, cfg.check_n, run / "check", workers=cfg.workers, log=echo)
     pc = chk.per_output["profiles_m_s"]
-    echo(f"held-out ({chk.n_ok} fresh FEM points): profiles median rel. L2 "
-         f"{pc['median_rel_l2']:.2%}, p95 {pc['p95_rel_l2']:.2%}, 90 % coverage "
-         f"{pc['coverage']:.0%}, speed-up {chk.speedup:.3g}x")  # fmt: skip
+    echo(
+        f"held-out ({chk.n_ok} fresh FEM points): profiles median rel. L2 "
+        f"{pc['median_rel_l2']:.2%}, p95 {pc['p95_rel_l2']:.2%}, 90 % coverage "
+        f"{pc['coverage']:.0%}, speed-up {chk.speedup:.3g}x"
+    )
     timings["surrogate"] = time.perf_counter() - t
 
     t = stage(5, "optimisation (optuna) verified by the FEM")
@@ -286,16 +323,34 @@ def run_main_job(
     }
     lo = dict(zip(model.space.numeric, model.space.low, strict=True))
     hi = dict(zip(model.space.numeric, model.space.high, strict=True))
-    fixed = tuple((k, float(min(max(v, lo[k]), hi[k]))) for k, v in base_fixed.items()
-                  if k in lo and v is not None)  # fmt: skip
-    goal = Goal(objectives=("uniformity",), level=cfg.level, dp_max_Pa=dp_max,
-                vary=("slide_opening_m", "gas_flow_m3_s"), fixed=fixed)  # fmt: skip
-    opt = optimise(model_dir, goal, run / "optimise", trials=cfg.trials, rounds=cfg.rounds,
-                   dataset=ds_path, log=echo)  # fmt: skip
-    goal2 = Goal(objectives=("uniformity", "throughput"), level=cfg.level,
-                 vary=("slide_opening_m", "discharge_rate_m3_s"),
-                 fixed=tuple(kv for kv in fixed if kv[0] != "discharge_rate_m3_s")
-                 + (("gas_flow_m3_s", float(np.median(ds.inputs["gas_flow_m3_s"]))),))  # fmt: skip
+    fixed = tuple(
+        (k, float(min(max(v, lo[k]), hi[k])))
+        for k, v in base_fixed.items()
+        if k in lo and v is not None
+    )
+    goal = Goal(
+        objectives=("uniformity",),
+        level=cfg.level,
+        dp_max_Pa=dp_max,
+        vary=("slide_opening_m", "gas_flow_m3_s"),
+        fixed=fixed,
+    )
+    opt = optimise(
+        model_dir,
+        goal,
+        run / "optimise",
+        trials=cfg.trials,
+        rounds=cfg.rounds,
+        dataset=ds_path,
+        log=echo,
+    )
+    goal2 = Goal(
+        objectives=("uniformity", "throughput"),
+        level=cfg.level,
+        vary=("slide_opening_m", "discharge_rate_m3_s"),
+        fixed=tuple(kv for kv in fixed if kv[0] != "discharge_rate_m3_s")
+        + (("gas_flow_m3_s", float(np.median(ds.inputs["gas_flow_m3_s"]))),),
+    )
     pareto = optimise(model_dir, goal2, run / "pareto", trials=cfg.trials, rounds=1, log=echo)
     best = opt.optima[0]
     final_model = Surrogate.load(opt.model_dir)
@@ -306,13 +361,15 @@ def run_main_job(
     case_default = spec.case_for(
         {**dict(fixed), "slide_opening_m": opening_default, "gas_flow_m3_s": gas_mid}
     )
-    fem_opt = run_fem(case_opt, mesh_size_m=dict(spec.numerics).get("mesh_size_m"))  # type: ignore[arg-type]
-    fem_def = run_fem(case_default, mesh_size_m=dict(spec.numerics).get("mesh_size_m"))  # type: ignore[arg-type]
-    pred = final_model.predict({n: np.array([point[n]]) for n in final_model.space.numeric},
-                               warn=False)  # fmt: skip
+    fem_opt = run_fem(case_opt, mesh_size_m=dict(spec.numerics).get("mesh_size_m"))
+    fem_def = run_fem(case_default, mesh_size_m=dict(spec.numerics).get("mesh_size_m"))
+    pred = final_model.predict(
+        {n: np.array([point[n]]) for n in final_model.space.numeric}, warn=False
+    )
     at_opt = {k: getattr(pred, k)["profiles_m_s"][0] for k in ("mean", "lower", "upper")}
-    fig_prof = plot_profiles({"default operating point": fem_def, "optimum": fem_opt}, at_opt,
-                             run / "profiles.png")  # fmt: skip
+    fig_prof = plot_profiles(
+        {"default operating point": fem_def, "optimum": fem_opt}, at_opt, run / "profiles.png"
+    )
     fig_rtd = plot_rtd({"default": fem_def, "optimum": fem_opt}, run / "rtd.png")
     timings["optimisation"] = time.perf_counter() - t
 
@@ -320,41 +377,83 @@ def run_main_job(
     loop_results = run_measured(data, None, LoopSettings(seed=0))
     write_report(data, loop_results, run / "loop")
     loop_doc = loop_json(data, loop_results)
-    for q, r in loop_doc["quantities"].items():  # type: ignore[union-attr]
+    for q, r in loop_doc["quantities"].items():
         added = ", ".join(e["name"] for e in r["effects_added"]) or "none"
-        echo(f"{q}: {r['error_metric']} held-out {r['cv_error_before']:.3g} -> "
-             f"{r['cv_error_after']:.3g}; effects added: {added}")  # fmt: skip
+        echo(
+            f"{q}: {r['error_metric']} held-out {r['cv_error_before']:.3g} -> "
+            f"{r['cv_error_after']:.3g}; effects added: {added}"
+        )
     timings["loop"] = time.perf_counter() - t
 
     t = stage(7, "report")
     files = {name: file_sha256(folder / name) for name, _ in data.files}
     results = {
         "case": {"name": case.name, "hash": case.hash},
-        "measured": {"folder": str(folder), "files": dict(data.files),
-                     "findings": [f.__dict__ for f in data.findings]},
+        "measured": {
+            "folder": str(folder),
+            "files": dict(data.files),
+            "findings": [f.__dict__ for f in data.findings],
+        },
         "closed_form": baselines.to_json(),
-        "dataset": {"file": str(ds_path), "spec": spec.name, "spec_hash": spec.hash,
-                    "samples": ds.n_samples, "ok": n_ok, "sha256": file_sha256(ds_path)},
-        "surrogate": {"dir": str(model_dir), "scores": model.meta["scores"],
-                      "held_out_check": chk.to_json()},
+        "dataset": {
+            "file": str(ds_path),
+            "spec": spec.name,
+            "spec_hash": spec.hash,
+            "samples": ds.n_samples,
+            "ok": n_ok,
+            "sha256": file_sha256(ds_path),
+        },
+        "surrogate": {
+            "dir": str(model_dir),
+            "scores": model.meta["scores"],
+            "held_out_check": chk.to_json(),
+        },
         "optimisation": opt.to_json(),
         "pareto": pareto.to_json(),
-        "fem_at_optimum": {"rtd_mean_s": fem_opt.rtd_mean_s, "rtd_cv": fem_opt.rtd_cv,
-                           "continuity_error": fem_opt.continuity_error,
-                           "tap_pressure_Pa": fem_opt.tap_pressure_Pa},
+        "fem_at_optimum": {
+            "rtd_mean_s": fem_opt.rtd_mean_s,
+            "rtd_cv": fem_opt.rtd_cv,
+            "continuity_error": fem_opt.continuity_error,
+            "tap_pressure_Pa": fem_opt.tap_pressure_Pa,
+        },
         "loop": loop_doc,
         "timings_s": timings,
-        "provenance": provenance(case_hash=case.hash, measured_folder=str(folder),
-                                 file_sha256=files, spec=str(cfg.spec), settings=cfg.__dict__),
-    }  # fmt: skip
-    (run / "results.json").write_text(json.dumps(results, indent=2, default=str) + "\n",
-                                      encoding="utf-8")  # fmt: skip
-    sections = _sections(case, data, baselines, ds, chk, model, opt, pareto, best, goal,
-                         loop_doc, run, fig_closed, fig_prof, fig_rtd, timings)  # fmt: skip
-    (run / "report.html").write_text(render(f"shaftrom main job: {case.name}", sections),
-                                     encoding="utf-8")  # fmt: skip
-    echo(f"wrote {run / 'report.html'} and {run / 'results.json'} "
-         f"({time.perf_counter() - t_start:.0f} s in all)")  # fmt: skip
+        "provenance": provenance(
+            case_hash=case.hash,
+            measured_folder=str(folder),
+            file_sha256=files,
+            spec=str(cfg.spec),
+            settings=cfg.__dict__,
+        ),
+    }
+    (run / "results.json").write_text(
+        json.dumps(results, indent=2, default=str) + "\n", encoding="utf-8"
+    )
+    sections = _sections(
+        case,
+        data,
+        baselines,
+        ds,
+        chk,
+        model,
+        opt,
+        pareto,
+        best,
+        goal,
+        loop_doc,
+        run,
+        fig_closed,
+        fig_prof,
+        fig_rtd,
+        timings,
+    )
+    (run / "report.html").write_text(
+        render(f"shaftrom main job: {case.name}", sections), encoding="utf-8"
+    )
+    echo(
+        f"wrote {run / 'report.html'} and {run / 'results.json'} "
+        f"({time.perf_counter() - t_start:.0f} s in all)"
+    )
     return run
 
 
@@ -370,7 +469,7 @@ def _sections(
     best,
     goal,
     loop_doc,
-    run,  # type: ignore[no-untyped-def]
+    run,
     fig_closed,
     fig_prof,
     fig_rtd,

@@ -95,7 +95,7 @@ def compare_cmd(
     no_progress,
     out_dir,
     json_path,
-) -> None:  # type: ignore[no-untyped-def]
+) -> None:
     """Run FEM and DEM on one case; profile differences per level, discharge, residence time."""
     import dataclasses
 

@@ -14,7 +14,7 @@ import click
 from rom.provenance import write_json
 
 
-def dem_reduction_options(f):  # type: ignore[no-untyped-def]
+def dem_reduction_options(f):
     """The DEM shaft reduction and run-length options shared by ``dem shaft`` and ``compare``:
     ``--depth-d``, ``--front-back``, ``--coarse``, ``--sim-time``."""
     for opt in reversed(_REDUCTION_OPTIONS):
@@ -54,7 +54,7 @@ _REDUCTION_OPTIONS = [
 ]
 
 
-def sim_seconds_bar(label: str, enabled: bool):  # type: ignore[no-untyped-def]
+def sim_seconds_bar(label: str, enabled: bool):
     """A tqdm bar over simulated seconds: ``(progress(done_s, total_s), bar)``, or
     ``(None, None)`` when disabled; the bar says "settling" until the discharge starts."""
     if not enabled:
@@ -113,8 +113,13 @@ def dem() -> None:
     show_default=True,
     help="Folder for the settled state (phase A runs once per N).",
 )
-@click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path),
-              required=True, help="Output file.")  # fmt: skip
+@click.option(
+    "--json",
+    "json_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    required=True,
+    help="Output file.",
+)
 def bench(case: str, n: int, steps: int, threads: int, cache_dir: Path, json_path: Path) -> None:
     """Time the slab_silo benchmark (SPEC v2): settle once, then a timed discharge."""
     from dem_core import Simulation, slab_silo
@@ -172,10 +177,23 @@ def bench(case: str, n: int, steps: int, threads: int, cache_dir: Path, json_pat
 )
 @click.option("--threads", type=click.IntRange(min=1), default=1, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
-@click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path),
-              required=True, help="Output file.")  # fmt: skip
-def tube(material: str, orifice_m: float, fill_m: float, density: float | None,
-         contact_from: str | None, threads: int, seed: int, json_path: Path) -> None:  # fmt: skip
+@click.option(
+    "--json",
+    "json_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    required=True,
+    help="Output file.",
+)
+def tube(
+    material: str,
+    orifice_m: float,
+    fill_m: float,
+    density: float | None,
+    contact_from: str | None,
+    threads: int,
+    seed: int,
+    json_path: Path,
+) -> None:
     """DEM discharge of the 300 mm tube rig through a circular orifice."""
     from rom.case import CaseError
     from rom.case.defaults import tube_case
@@ -186,17 +204,31 @@ def tube(material: str, orifice_m: float, fill_m: float, density: float | None,
         case = tube_case(material, orifice_m)
         t0 = time.perf_counter()
         src = builtin_material(contact_from) if contact_from else None
-        res = tube_discharge(case, fill_height_m=fill_m, density_kg_m3=density,
-                             contact_from=src, seed=seed, threads=threads)  # fmt: skip
+        res = tube_discharge(
+            case,
+            fill_height_m=fill_m,
+            density_kg_m3=density,
+            contact_from=src,
+            seed=seed,
+            threads=threads,
+        )
     except (CaseError, KeyError, ValueError) as exc:
         raise click.UsageError(str(exc)) from exc
     out = dict(res.__dict__)
-    out.update(averaged_over_s=res.averaged_over_s, material=material, orifice_m=orifice_m,
-               wall_s=time.perf_counter() - t0, seed=seed, contact_from=contact_from,
-               density_kg_m3=density)  # fmt: skip
+    out.update(
+        averaged_over_s=res.averaged_over_s,
+        material=material,
+        orifice_m=orifice_m,
+        wall_s=time.perf_counter() - t0,
+        seed=seed,
+        contact_from=contact_from,
+        density_kg_m3=density,
+    )
     write_json(json_path, out)
-    click.echo(f"{material} orifice {orifice_m:g} m: {res.mass_flow_kg_s:.3f} kg/s over "
-               f"{res.averaged_over_s:.2f} s simulated ({res.n_particles} particles)")  # fmt: skip
+    click.echo(
+        f"{material} orifice {orifice_m:g} m: {res.mass_flow_kg_s:.3f} kg/s over "
+        f"{res.averaged_over_s:.2f} s simulated ({res.n_particles} particles)"
+    )
 
 
 @dem.command("shaft")
@@ -221,16 +253,30 @@ def tube(material: str, orifice_m: float, fill_m: float, density: float | None,
     show_default=True,
     help="Re-insert leaving particles at the top, or remove them.",
 )
-@click.option("--gas-flow-m3-h", "gas_flow_m3_h", type=click.FloatRange(min=0.0), default=None,
-              help="Cold air through the side inlets [m3/h at the case depth], coupled to the "
-                   "DEM (default: the case's gas flow).")  # fmt: skip
+@click.option(
+    "--gas-flow-m3-h",
+    "gas_flow_m3_h",
+    type=click.FloatRange(min=0.0),
+    default=None,
+    help="Cold air through the side inlets [m3/h at the case depth], coupled to the "
+    "DEM (default: the case's gas flow).",
+)
 @click.option("--threads", type=click.IntRange(min=1), default=1, show_default=True)
-@click.option("--backend", type=click.Choice(["dem_core", "lammps"]), default="dem_core",
-              show_default=True,
-              help="Engine: dem_core, or LAMMPS (needs the 'lammps' package; deck and dump in "
-                   "--out/lammps or a temporary folder; no gas, no --snapshots).")  # fmt: skip
-@click.option("--mpi-ranks", type=click.IntRange(min=1), default=1, show_default=True,
-              help="MPI ranks of the LAMMPS run (mpirun -np N).")  # fmt: skip
+@click.option(
+    "--backend",
+    type=click.Choice(["dem_core", "lammps"]),
+    default="dem_core",
+    show_default=True,
+    help="Engine: dem_core, or LAMMPS (needs the 'lammps' package; deck and dump in "
+    "--out/lammps or a temporary folder; no gas, no --snapshots).",
+)
+@click.option(
+    "--mpi-ranks",
+    type=click.IntRange(min=1),
+    default=1,
+    show_default=True,
+    help="MPI ranks of the LAMMPS run (mpirun -np N).",
+)
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--snapshots", is_flag=True, help="Also write particle snapshots (HDF5) to --out.")
 @click.option("--no-progress", is_flag=True, help="No progress bar.")
@@ -241,12 +287,31 @@ def tube(material: str, orifice_m: float, fill_m: float, density: float | None,
     default=None,
     help="Folder for profiles.csv, rtd.csv and run.json.",
 )
-@click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path),
-              default=None, help="Summary and provenance as JSON.")  # fmt: skip
-def shaft(case_path: str | None, opening_mm: float | None, depth_d: float, front_back: str,
-          coarse: float, refill: str, sim_time: float, gas_flow_m3_h: float | None, threads: int,
-          backend: str, mpi_ranks: int, seed: int, snapshots: bool, no_progress: bool,
-          out_dir: Path | None, json_path: Path | None) -> None:  # fmt: skip
+@click.option(
+    "--json",
+    "json_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Summary and provenance as JSON.",
+)
+def shaft(
+    case_path: str | None,
+    opening_mm: float | None,
+    depth_d: float,
+    front_back: str,
+    coarse: float,
+    refill: str,
+    sim_time: float,
+    gas_flow_m3_h: float | None,
+    threads: int,
+    backend: str,
+    mpi_ranks: int,
+    seed: int,
+    snapshots: bool,
+    no_progress: bool,
+    out_dir: Path | None,
+    json_path: Path | None,
+) -> None:
     """DEM run of the shaft demonstrator on a documented reduction: profiles, discharge, RTD.
 
     Fills the shaft of the case to its fill height, settles, opens the slide gate and
@@ -278,16 +343,27 @@ def shaft(case_path: str | None, opening_mm: float | None, depth_d: float, front
         if snapshots and out_dir is None:
             raise click.UsageError("--snapshots needs --out")
         if backend == "lammps":
-            extra = {"backend": "lammps", "ranks": mpi_ranks,
-                     "lammps_dir": out_dir / "lammps" if out_dir is not None else None}  # fmt: skip
+            extra = {
+                "backend": "lammps",
+                "ranks": mpi_ranks,
+                "lammps_dir": out_dir / "lammps" if out_dir is not None else None,
+            }
         elif mpi_ranks != 1:
             raise click.UsageError("--mpi-ranks is for --backend lammps (dem_core: --threads)")
         else:
             extra = {}
         prog, bar = sim_seconds_bar(f"DEM shaft ({backend})", not no_progress)
         try:
-            run = run_shaft(case, red, sim_time_s=sim_time, threads=threads, seed=seed,
-                            snapshot_path=snap, progress=prog, **extra)  # fmt: skip
+            run = run_shaft(
+                case,
+                red,
+                sim_time_s=sim_time,
+                threads=threads,
+                seed=seed,
+                snapshot_path=snap,
+                progress=prog,
+                **extra,
+            )
         finally:
             if bar is not None:
                 bar.close()
@@ -311,6 +387,7 @@ def shaft(case_path: str | None, opening_mm: float | None, depth_d: float, front
         lmp = run.provenance["inputs"]["lammps"]
         click.echo(f"LAMMPS {lmp['lammps']}, {lmp['ranks']} rank(s), deck {lmp['deck']}")
     if run.gas_updates:
-        taps = ", ".join(f"{n} {p:.0f} Pa" for (n, _), p in zip(run.levels, run.level_pressure_Pa,
-                                                                 strict=True))  # fmt: skip
+        taps = ", ".join(
+            f"{n} {p:.0f} Pa" for (n, _), p in zip(run.levels, run.level_pressure_Pa, strict=True)
+        )
         click.echo(f"gas {run.gas_flow_m3_s * 3600:.0f} m3/h, pressure against the surface: {taps}")

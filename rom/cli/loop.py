@@ -1,4 +1,4 @@
-"""``shaftrom loop``: the measured-data loop of issue 8 on a folder in the exchange format.
+"""``shaftrom loop``: the measured-data loop on a folder in the exchange format.
 
 Registered on the main group by ``rom.cli`` (``cli.add_command(loop)``). A folder that cannot
 be read raises :class:`rom.measured.MeasuredDataError`, which the console entry point turns into
@@ -15,13 +15,18 @@ from rom.loop.models import QUANTITIES, LoopError
 @click.command("loop")
 @click.argument("folder", type=click.Path(file_okay=False))
 @click.option(
-    "--quantity", "quantities", multiple=True, type=click.Choice(QUANTITIES),
+    "--quantity",
+    "quantities",
+    multiple=True,
+    type=click.Choice(QUANTITIES),
     help="Quantity to run (repeatable; default: every quantity with rows in FOLDER).",
-)  # fmt: skip
+)
 @click.option(
-    "--out", required=True, type=click.Path(file_okay=False),
+    "--out",
+    required=True,
+    type=click.Path(file_okay=False),
     help="Report folder: loop.md, loop.json and one residual plot per quantity.",
-)  # fmt: skip
+)
 @click.option("--json", "json_file", type=click.Path(dir_okay=False), help="Also write JSON here.")
 @click.option("--seed", default=0, show_default=True, help="Seed of the held-out fold assignment.")
 def loop(

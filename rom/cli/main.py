@@ -30,9 +30,15 @@ from rom.validation.compare import CompareError
 
 #: Errors that mean "bad input": reported in one line with exit status 2.
 INPUT_ERRORS = (
-    CaseError, CaseFormatError, MeasuredDataError, SpecError, StoreError, SurrogateError,
-    OptimiseError, CompareError,
-)  # fmt: skip
+    CaseError,
+    CaseFormatError,
+    MeasuredDataError,
+    SpecError,
+    StoreError,
+    SurrogateError,
+    OptimiseError,
+    CompareError,
+)
 
 
 def _load_case(file: str | None) -> Case:
@@ -121,24 +127,36 @@ def dataset() -> None:
 @click.argument("spec", type=click.Path(dir_okay=False))
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="HDF5 file.")
 @click.option(
-    "--workers", default=2, show_default=True, type=click.IntRange(min=0),
+    "--workers",
+    default=2,
+    show_default=True,
+    type=click.IntRange(min=0),
     help="Local Dask worker processes (0: solve in this process).",
-)  # fmt: skip
+)
 @click.option("--scheduler", default=None, help="Address of an existing Dask scheduler.")
 @click.option("--retry-failed", is_flag=True, help="Recompute samples recorded as failed.")
 @click.option("--no-progress", is_flag=True, help="No progress bar.")
 def dataset_generate(
-    spec: str, out: str, workers: int, scheduler: str | None, retry_failed: bool,
+    spec: str,
+    out: str,
+    workers: int,
+    scheduler: str | None,
+    retry_failed: bool,
     no_progress: bool,
-) -> None:  # fmt: skip
+) -> None:
     """Run the sweep SPEC into --out; re-running resumes the missing samples."""
     from rom.sweeps.runner import generate
     from rom.sweeps.spec import load_spec
 
     generate(
-        load_spec(spec), out, workers=workers, scheduler=scheduler, retry_failed=retry_failed,
-        progress=not no_progress, log=click.echo,
-    )  # fmt: skip
+        load_spec(spec),
+        out,
+        workers=workers,
+        scheduler=scheduler,
+        retry_failed=retry_failed,
+        progress=not no_progress,
+        log=click.echo,
+    )
 
 
 @dataset.command("info")
@@ -157,8 +175,9 @@ def dataset_info(file: str) -> None:
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="Model folder.")
 @click.option("--members", default=5, show_default=True, type=click.IntRange(min=2))
 @click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0))
-@click.option("--design", default="auto", show_default=True,
-              type=click.Choice(["auto", "pod", "direct"]))  # fmt: skip
+@click.option(
+    "--design", default="auto", show_default=True, type=click.Choice(["auto", "pod", "direct"])
+)
 @click.option("--output", "outputs", multiple=True, help="Output to learn (repeat; default all).")
 @click.option(
     "--max-epochs",
@@ -167,8 +186,15 @@ def dataset_info(file: str) -> None:
     type=click.IntRange(min=10),
     help="Adam warm-up epochs before the L-BFGS refinement.",
 )
-def train_cmd(dataset_file: str, out: str, members: int, seed: int, design: str,
-              outputs: tuple[str, ...], max_epochs: int) -> None:  # fmt: skip
+def train_cmd(
+    dataset_file: str,
+    out: str,
+    members: int,
+    seed: int,
+    design: str,
+    outputs: tuple[str, ...],
+    max_epochs: int,
+) -> None:
     """Train a surrogate (deep ensemble, conformal intervals) on DATASET_FILE."""
     from rom.provenance import file_sha256
     from rom.surrogate.ensemble import TrainConfig, train
@@ -176,9 +202,13 @@ def train_cmd(dataset_file: str, out: str, members: int, seed: int, design: str,
 
     ds = load_dataset(dataset_file)
     model = train(
-        ds, outputs=outputs or None, design=design, dataset_hash=file_sha256(dataset_file),
-        config=TrainConfig(members=members, seed=seed, max_epochs=max_epochs), progress=click.echo,
-    )  # fmt: skip
+        ds,
+        outputs=outputs or None,
+        design=design,
+        dataset_hash=file_sha256(dataset_file),
+        config=TrainConfig(members=members, seed=seed, max_epochs=max_epochs),
+        progress=click.echo,
+    )
     model.save(out)
     click.echo(f"wrote {out}")
 
@@ -195,32 +225,52 @@ def train_cmd(dataset_file: str, out: str, members: int, seed: int, design: str,
 @click.option("--json", "json_file", default=None, type=click.Path(dir_okay=False))
 @click.option("--workers", default=2, show_default=True, type=click.IntRange(min=0))
 @click.option("--seed", default=12345, show_default=True, type=click.IntRange(min=0))
-def check_cmd(model_dir: str, n: int, out: str | None, json_file: str | None, workers: int,
-              seed: int) -> None:  # fmt: skip
+def check_cmd(
+    model_dir: str, n: int, out: str | None, json_file: str | None, workers: int, seed: int
+) -> None:
     """Fresh points in the training domain: full solver against surrogate."""
     from rom.reporting.tables import table
     from rom.surrogate.check import run_check
 
-    rep = run_check(model_dir, n, out or str(Path(model_dir) / "check"), seed=seed,
-                    workers=workers, log=click.echo)  # fmt: skip
-    rows = [(k, v["median_rel_l2"], v["p95_rel_l2"], v["max_rel_l2"], v["coverage"])
-            for k, v in rep.per_output.items()]  # fmt: skip
+    rep = run_check(
+        model_dir,
+        n,
+        out or str(Path(model_dir) / "check"),
+        seed=seed,
+        workers=workers,
+        log=click.echo,
+    )
+    rows = [
+        (k, v["median_rel_l2"], v["p95_rel_l2"], v["max_rel_l2"], v["coverage"])
+        for k, v in rep.per_output.items()
+    ]
     click.echo(table(("output", "median rel. L2", "p95", "max", "90 % coverage"), rows))
-    click.echo(f"speed-up {rep.speedup:.3g}x ({rep.solver_s_per_sample:.3g} s solver, "
-               f"{rep.surrogate_s_per_sample:.3g} s surrogate per sample)")  # fmt: skip
+    click.echo(
+        f"speed-up {rep.speedup:.3g}x ({rep.solver_s_per_sample:.3g} s solver, "
+        f"{rep.surrogate_s_per_sample:.3g} s surrogate per sample)"
+    )
     if json_file:
         write_json(json_file, rep.to_json())
 
 
 @cli.command("optimise")
 @click.option("--model", "model_dir", required=True, type=click.Path(file_okay=False))
-@click.option("--objective", "objectives", multiple=True, default=("uniformity",),
-              show_default=True, type=click.Choice(["uniformity", "throughput", "pressure_drop",
-                                                    "rtd_cv"]),
-              help="Repeat for a multi-objective study (Pareto front).")  # fmt: skip
+@click.option(
+    "--objective",
+    "objectives",
+    multiple=True,
+    default=("uniformity",),
+    show_default=True,
+    type=click.Choice(["uniformity", "throughput", "pressure_drop", "rtd_cv"]),
+    help="Repeat for a multi-objective study (Pareto front).",
+)
 @click.option("--level", default="level_1", show_default=True, help="Level for uniformity.")
-@click.option("--target-throughput-dm3-s", type=float, default=None,
-              help="Target discharge [dm3/s] (throughput becomes |Q - Q*| / Q*).")  # fmt: skip
+@click.option(
+    "--target-throughput-dm3-s",
+    type=float,
+    default=None,
+    help="Target discharge [dm3/s] (throughput becomes |Q - Q*| / Q*).",
+)
 @click.option("--dp-max-pa", type=float, default=None, help="Pressure-drop limit [Pa].")
 @click.option("--vary", multiple=True, help="Input to optimise (repeat; default all numeric).")
 @click.option("--fix", "fixes", multiple=True, help="NAME=VALUE (SI) for an input held fixed.")
@@ -236,10 +286,21 @@ def check_cmd(model_dir: str, n: int, out: str | None, json_file: str | None, wo
 @click.option("--rounds", default=3, show_default=True, type=click.IntRange(min=1))
 @click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0))
 @click.option("--out", required=True, type=click.Path(file_okay=False))
-def optimise_cmd(model_dir: str, objectives: tuple[str, ...], level: str,
-                 target_throughput_dm3_s: float | None, dp_max_pa: float | None,
-                 vary: tuple[str, ...], fixes: tuple[str, ...], trials: int, storage: str | None,
-                 dataset_file: str | None, rounds: int, seed: int, out: str) -> None:  # fmt: skip
+def optimise_cmd(
+    model_dir: str,
+    objectives: tuple[str, ...],
+    level: str,
+    target_throughput_dm3_s: float | None,
+    dp_max_pa: float | None,
+    vary: tuple[str, ...],
+    fixes: tuple[str, ...],
+    trials: int,
+    storage: str | None,
+    dataset_file: str | None,
+    rounds: int,
+    seed: int,
+    out: str,
+) -> None:
     """Optimise on the surrogate; verify each optimum with the full solver."""
     from rom.optimise.study import Goal, optimise
     from rom.reporting.tables import table
@@ -256,18 +317,39 @@ def optimise_cmd(model_dir: str, objectives: tuple[str, ...], level: str,
         if not sep:
             raise click.BadParameter(f"{item!r}: expected NAME=NUMBER", param_hint="--fix")
     goal = Goal(
-        objectives=objectives, level=level, dp_max_Pa=dp_max_pa, vary=vary, fixed=tuple(fixed),
-        target_throughput_m3_s=None if target_throughput_dm3_s is None
+        objectives=objectives,
+        level=level,
+        dp_max_Pa=dp_max_pa,
+        vary=vary,
+        fixed=tuple(fixed),
+        target_throughput_m3_s=None
+        if target_throughput_dm3_s is None
         else target_throughput_dm3_s * 1e-3,
-    )  # fmt: skip
-    res = optimise(model_dir, goal, out, trials=trials, storage=storage, seed=seed, rounds=rounds,
-                   dataset=dataset_file, log=click.echo)  # fmt: skip
+    )
+    res = optimise(
+        model_dir,
+        goal,
+        out,
+        trials=trials,
+        storage=storage,
+        seed=seed,
+        rounds=rounds,
+        dataset=dataset_file,
+        log=click.echo,
+    )
     rows = []
     for o in res.optima:
         for k, name in enumerate(goal.objectives):
-            rows.append((", ".join(f"{p}={v:.4g}" for p, v in o.params.items()), name,
-                         o.surrogate[k], f"[{o.interval[k][0]:.4g}, {o.interval[k][1]:.4g}]",
-                         (o.solver or [float("nan")])[k], "yes" if o.agrees else "NO"))  # fmt: skip
+            rows.append(
+                (
+                    ", ".join(f"{p}={v:.4g}" for p, v in o.params.items()),
+                    name,
+                    o.surrogate[k],
+                    f"[{o.interval[k][0]:.4g}, {o.interval[k][1]:.4g}]",
+                    (o.solver or [float("nan")])[k],
+                    "yes" if o.agrees else "NO",
+                )
+            )
     click.echo(table(("optimum", "objective", "surrogate", "interval", "solver", "agree"), rows))
     click.echo(f"wrote {Path(out) / 'optimise.json'}")
 
@@ -275,19 +357,34 @@ def optimise_cmd(model_dir: str, objectives: tuple[str, ...], level: str,
 # -- main job --------------------------------------------------------------------------------
 @cli.command("demo")
 @click.option(
-    "--out", default="runs", show_default=True, type=click.Path(file_okay=False),
+    "--out",
+    default="runs",
+    show_default=True,
+    type=click.Path(file_okay=False),
     help="Parent folder of the run folder runs/<timestamp>/.",
-)  # fmt: skip
+)
 @click.option(
-    "--measured", "measured_dir", default=None, type=click.Path(file_okay=False),
+    "--measured",
+    "measured_dir",
+    default=None,
+    type=click.Path(file_okay=False),
     help="Measured-data folder (default: the repository's datasets/measured).",
-)  # fmt: skip
+)
 @click.option("--case", "case_file", default=None, type=click.Path(dir_okay=False))
-@click.option("--spec", default=None, type=click.Path(dir_okay=False),
-              help="FEM sweep spec (default: datasets/specs/default_fem.toml).")  # fmt: skip
+@click.option(
+    "--spec",
+    default=None,
+    type=click.Path(dir_okay=False),
+    help="FEM sweep spec (default: datasets/specs/default_fem.toml).",
+)
 @click.option("--workers", default=2, show_default=True, type=click.IntRange(min=0))
-@click.option("--check-n", default=8, show_default=True, type=click.IntRange(min=2),
-              help="Fresh FEM points for the held-out check.")  # fmt: skip
+@click.option(
+    "--check-n",
+    default=8,
+    show_default=True,
+    type=click.IntRange(min=2),
+    help="Fresh FEM points for the held-out check.",
+)
 @click.option("--trials", default=120, show_default=True, type=click.IntRange(min=2))
 @click.option(
     "--max-epochs",
@@ -296,21 +393,38 @@ def optimise_cmd(model_dir: str, objectives: tuple[str, ...], level: str,
     type=click.IntRange(min=10),
     help="Adam warm-up epochs before the L-BFGS refinement.",
 )
-@click.option("--rounds", default=2, show_default=True, type=click.IntRange(min=1),
-              help="Verify-and-retrain rounds of the optimisation.")  # fmt: skip
+@click.option(
+    "--rounds",
+    default=2,
+    show_default=True,
+    type=click.IntRange(min=1),
+    help="Verify-and-retrain rounds of the optimisation.",
+)
 def demo(
-    out: str, measured_dir: str | None, case_file: str | None, spec: str | None, workers: int,
-    check_n: int, trials: int, max_epochs: int, rounds: int,
-) -> None:  # fmt: skip
+    out: str,
+    measured_dir: str | None,
+    case_file: str | None,
+    spec: str | None,
+    workers: int,
+    check_n: int,
+    trials: int,
+    max_epochs: int,
+    rounds: int,
+) -> None:
     """Main job: case, FEM dataset, surrogate, verified optimum, measured loop, report."""
     from rom.pipeline import DEFAULT_SPEC, MainJobSettings, run_main_job
 
     settings = MainJobSettings(
-        spec=Path(spec) if spec else DEFAULT_SPEC, workers=workers, check_n=check_n,
-        trials=trials, max_epochs=max_epochs, rounds=rounds,
-    )  # fmt: skip
-    run_main_job(out=out, measured_dir=measured_dir, case_file=case_file, echo=click.echo,
-                 settings=settings)  # fmt: skip
+        spec=Path(spec) if spec else DEFAULT_SPEC,
+        workers=workers,
+        check_n=check_n,
+        trials=trials,
+        max_epochs=max_epochs,
+        rounds=rounds,
+    )
+    run_main_job(
+        out=out, measured_dir=measured_dir, case_file=case_file, echo=click.echo, settings=settings
+    )
 
 
 def _register_engine_commands() -> None:

@@ -42,32 +42,82 @@ def _pairs(items: tuple[str, ...]) -> dict[str, str]:
 
 
 @click.command("train-mf")
-@click.option("--low", "low_dir", required=True, type=click.Path(file_okay=False),
-              help="Saved low-fidelity surrogate folder.")  # fmt: skip
-@click.option("--high", "high_file", required=True, type=click.Path(dir_okay=False),
-              help="High-fidelity dataset file (HDF5).")  # fmt: skip
+@click.option(
+    "--low",
+    "low_dir",
+    required=True,
+    type=click.Path(file_okay=False),
+    help="Saved low-fidelity surrogate folder.",
+)
+@click.option(
+    "--high",
+    "high_file",
+    required=True,
+    type=click.Path(dir_okay=False),
+    help="High-fidelity dataset file (HDF5).",
+)
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="Model folder.")
-@click.option("--json", "json_file", type=click.Path(dir_okay=False),
-              help="Also write the scores as JSON here.")  # fmt: skip
-@click.option("--output", "outputs", multiple=True,
-              help="Output to model (repeat; default: all shared outputs).")  # fmt: skip
-@click.option("--fixed", "fixes", multiple=True,
-              help="NAME=VALUE (SI): a low-fidelity input not in the high data.")  # fmt: skip
-@click.option("--from-output", "from_outputs", multiple=True,
-              help="LOW=HIGH: low-fidelity input LOW from high-fidelity output HIGH.")  # fmt: skip
+@click.option(
+    "--json",
+    "json_file",
+    type=click.Path(dir_okay=False),
+    help="Also write the scores as JSON here.",
+)
+@click.option(
+    "--output",
+    "outputs",
+    multiple=True,
+    help="Output to model (repeat; default: all shared outputs).",
+)
+@click.option(
+    "--fixed",
+    "fixes",
+    multiple=True,
+    help="NAME=VALUE (SI): a low-fidelity input not in the high data.",
+)
+@click.option(
+    "--from-output",
+    "from_outputs",
+    multiple=True,
+    help="LOW=HIGH: low-fidelity input LOW from high-fidelity output HIGH.",
+)
 @click.option("--no-network", is_flag=True, help="hi_only by the ridge route only (fast).")
-@click.option("--margin", default=0.05, show_default=True, type=click.FloatRange(0.0, 0.99),
-              help="Relative gain the correction needs over the best single fidelity.")  # fmt: skip
-@click.option("--folds", default=5, show_default=True, type=click.IntRange(min=2),
-              help="Cross-validation folds (leave-one-out up to 20 samples).")  # fmt: skip
-@click.option("--cv-members", default=5, show_default=True, type=click.IntRange(min=1),
-              help="Networks per cross-validation fold (1 is faster).")  # fmt: skip
+@click.option(
+    "--margin",
+    default=0.05,
+    show_default=True,
+    type=click.FloatRange(0.0, 0.99),
+    help="Relative gain the correction needs over the best single fidelity.",
+)
+@click.option(
+    "--folds",
+    default=5,
+    show_default=True,
+    type=click.IntRange(min=2),
+    help="Cross-validation folds (leave-one-out up to 20 samples).",
+)
+@click.option(
+    "--cv-members",
+    default=5,
+    show_default=True,
+    type=click.IntRange(min=1),
+    help="Networks per cross-validation fold (1 is faster).",
+)
 @click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0))
 def train_mf(
-    low_dir: str, high_file: str, out: str, json_file: str | None, outputs: tuple[str, ...],
-    fixes: tuple[str, ...], from_outputs: tuple[str, ...], no_network: bool, margin: float,
-    folds: int, cv_members: int, seed: int,
-) -> None:  # fmt: skip
+    low_dir: str,
+    high_file: str,
+    out: str,
+    json_file: str | None,
+    outputs: tuple[str, ...],
+    fixes: tuple[str, ...],
+    from_outputs: tuple[str, ...],
+    no_network: bool,
+    margin: float,
+    folds: int,
+    cv_members: int,
+    seed: int,
+) -> None:
     """Correct the low-fidelity surrogate --low with the samples of --high; print the table."""
     from rom.provenance import file_sha256, write_json
     from rom.surrogate.multifidelity import (
@@ -84,17 +134,25 @@ def train_mf(
     links = link_inputs(low, hi, fixed=_fixed(fixes), from_outputs=_pairs(from_outputs))
     default = MFConfig()
     cfg = MFConfig(
-        folds=folds, margin=margin, seed=seed, cv_members=cv_members,
+        folds=folds,
+        margin=margin,
+        seed=seed,
+        cv_members=cv_members,
         network=None if no_network else default.network,
         routes=("ridge",) if no_network else default.routes,
-    )  # fmt: skip
+    )
     model = fit_multifidelity(
-        low, hi, outputs=outputs or None, links=links, config=cfg,
-        dataset_hash=file_sha256(high_file), progress=click.echo,
-    )  # fmt: skip
+        low,
+        hi,
+        outputs=outputs or None,
+        links=links,
+        config=cfg,
+        dataset_hash=file_sha256(high_file),
+        progress=click.echo,
+    )
     model.save(out)
     click.echo(score_table(model))
-    for name, sc in model.meta["scores"].items():  # type: ignore[union-attr]
+    for name, sc in model.meta["scores"].items():
         click.echo(f"{name}: {sc['note']}")
     click.echo(f"wrote {out}")
     if json_file:

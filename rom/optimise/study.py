@@ -120,12 +120,16 @@ class OptimiseResult:
 
     def to_json(self) -> dict[str, object]:
         return {
-            "objectives": list(self.goal.objectives), "directions": self.goal.directions(),
-            "level": self.goal.level, "dp_max_Pa": self.goal.dp_max_Pa,
+            "objectives": list(self.goal.objectives),
+            "directions": self.goal.directions(),
+            "level": self.goal.level,
+            "dp_max_Pa": self.goal.dp_max_Pa,
             "target_throughput_m3_s": self.goal.target_throughput_m3_s,
-            "verified_and_agreeing": self.converged, "rounds": self.rounds,
-            "optima": [o.__dict__ for o in self.optima], "model_dir": self.model_dir,
-        }  # fmt: skip
+            "verified_and_agreeing": self.converged,
+            "rounds": self.rounds,
+            "optima": [o.__dict__ for o in self.optima],
+            "model_dir": self.model_dir,
+        }
 
 
 class _Problem:
@@ -146,8 +150,11 @@ class _Problem:
             if n not in sp.names:
                 raise OptimiseError(f"parameter {n!r} is not a model input ({', '.join(sp.names)})")
         self.bounds = {n: bounds[n] for n in vary}
-        self.fixed = {n: dict(goal.fixed).get(n, 0.5 * (bounds[n][0] + bounds[n][1]))
-                      for n in sp.numeric if n not in self.bounds}  # fmt: skip
+        self.fixed = {
+            n: dict(goal.fixed).get(n, 0.5 * (bounds[n][0] + bounds[n][1]))
+            for n in sp.numeric
+            if n not in self.bounds
+        }
         self.names = {"profile": primary_output(model)}
         for o in goal.objectives:
             if o not in OBJECTIVES:
@@ -162,7 +169,7 @@ class _Problem:
         if "uniformity" not in self.goal.objectives:
             return 0
         spec = training_spec(self.model)
-        names = [lv.name for lv in spec.case.geometry.evaluation_levels]  # type: ignore[union-attr]
+        names = [lv.name for lv in spec.case.geometry.evaluation_levels]
         if self.goal.level not in names:
             raise OptimiseError(f"level {self.goal.level!r} is not one of {', '.join(names)}")
         return names.index(self.goal.level)
@@ -175,11 +182,14 @@ class _Problem:
         x, _ = self.model.space.encode(self.inputs(params))
         members = member_outputs(self.model, x)  # output -> (members, 1, ...)
         n_members = next(iter(members.values())).shape[0]
-        per_member = np.stack([
-            objective_values(self.goal, {k: v[m] for k, v in members.items()},
-                             self.level_index, self.names)[0]
-            for m in range(n_members)
-        ])  # fmt: skip
+        per_member = np.stack(
+            [
+                objective_values(
+                    self.goal, {k: v[m] for k, v in members.items()}, self.level_index, self.names
+                )[0]
+                for m in range(n_members)
+            ]
+        )
         mean = per_member.mean(axis=0)
         qs = np.array([self.model.heads[self._output_of(o)].q for o in self.goal.objectives])
         half = qs * per_member.std(axis=0, ddof=1)
@@ -192,7 +202,7 @@ class _Problem:
         return self.names["profile"] if objective == "uniformity" else self.names[objective]
 
 
-def _study(model: Surrogate, goal: Goal, rnd: int, storage: str, seed: int, trials: int):  # type: ignore[no-untyped-def]
+def _study(model: Surrogate, goal: Goal, rnd: int, storage: str, seed: int, trials: int):
     """Run one optuna study on the surrogate; return the study and the problem."""
     import optuna
 
@@ -203,10 +213,15 @@ def _study(model: Surrogate, goal: Goal, rnd: int, storage: str, seed: int, tria
         sampler = optuna.samplers.NSGAIISampler(seed=seed + rnd)
     else:
         sampler = optuna.samplers.TPESampler(seed=seed + rnd)
-    tag = model.meta.get("training", {}).get("dataset_hash", "")  # type: ignore[union-attr]
+    tag = model.meta.get("training", {}).get("dataset_hash", "")
     name = f"shaftrom-{'-'.join(goal.objectives)}-{str(tag)[:12]}-round{rnd}"
-    study = optuna.create_study(study_name=name, storage=storage, directions=directions,
-                                sampler=sampler, load_if_exists=True)  # fmt: skip
+    study = optuna.create_study(
+        study_name=name,
+        storage=storage,
+        directions=directions,
+        sampler=sampler,
+        load_if_exists=True,
+    )
 
     def objective(trial: optuna.Trial) -> float | tuple[float, ...]:
         params = {n: trial.suggest_float(n, lo, hi) for n, (lo, hi) in prob.bounds.items()}
@@ -264,10 +279,15 @@ def optimise(
         ]
         new_points = _verify(model, prob, optima)
         agree = all(o.agrees for o in optima)
-        result.rounds.append({
-            "round": rnd, "trials": len(study.trials), "study": study.study_name,
-            "optima": [o.__dict__ for o in optima], "all_agree": agree,
-        })  # fmt: skip
+        result.rounds.append(
+            {
+                "round": rnd,
+                "trials": len(study.trials),
+                "study": study.study_name,
+                "optima": [o.__dict__ for o in optima],
+                "all_agree": agree,
+            }
+        )
         _plots(study, goal, out, rnd)
         verdict = "agrees with" if agree else "disagrees with"
         log(f"round {rnd}: {len(optima)} optimum/optima verified; solver {verdict} the surrogate")
@@ -279,9 +299,12 @@ def optimise(
             log("no --dataset given: cannot add the disagreeing points and retrain; stopping")
             break
         data = _augment(data, new_points)
-        base_hash = model.meta["training"]["dataset_hash"]  # type: ignore[index]
-        model = train(data, config=TrainConfig(**model.meta["config"]),  # type: ignore[arg-type]
-                      dataset_hash=f"{base_hash}+verified{rnd}")  # fmt: skip
+        base_hash = model.meta["training"]["dataset_hash"]
+        model = train(
+            data,
+            config=TrainConfig(**model.meta["config"]),
+            dataset_hash=f"{base_hash}+verified{rnd}",
+        )
         model_dir = out / f"model_round{rnd + 1}"
         model.save(model_dir)
         result.model_dir = str(model_dir)
@@ -291,7 +314,7 @@ def optimise(
     return result
 
 
-def _best_feasible(study, goal: Goal, n_verify: int) -> list:  # type: ignore[no-untyped-def,type-arg]
+def _best_feasible(study, goal: Goal, n_verify: int) -> list:
     """Best feasible trial (one objective) or up to n_verify of the feasible Pareto front."""
     done = [t for t in study.trials if t.values is not None]
     feasible = [t for t in done if max(t.user_attrs["eval"]["constraint"]) <= 0.0]
@@ -302,13 +325,14 @@ def _best_feasible(study, goal: Goal, n_verify: int) -> list:  # type: ignore[no
     if len(sign) == 1:
         return [feasible[int(np.argmin(vals[:, 0]))]]
     front = [
-        t for i, t in enumerate(feasible)
+        t
+        for i, t in enumerate(feasible)
         if not np.any(np.all(vals <= vals[i], axis=1) & np.any(vals < vals[i], axis=1))
-    ]  # fmt: skip
+    ]
     return _spread(front, n_verify)
 
 
-def _spread(trials: list, n: int) -> list:  # type: ignore[type-arg]
+def _spread(trials: list, n: int) -> list:
     """Up to n Pareto trials spread along the first objective (repeated parameters once)."""
     unique = {tuple(sorted(t.params.items())): t for t in trials}
     trials = sorted(unique.values(), key=lambda t: t.values[0])
@@ -318,7 +342,7 @@ def _spread(trials: list, n: int) -> list:  # type: ignore[type-arg]
     return [trials[i] for i in idx]
 
 
-def _verify(model: Surrogate, prob: _Problem, optima: list[Optimum]) -> list[tuple[dict, dict]]:  # type: ignore[type-arg]  # noqa: E501
+def _verify(model: Surrogate, prob: _Problem, optima: list[Optimum]) -> list[tuple[dict, dict]]:  # noqa: E501
     """Solve each optimum with the full solver; return (inputs, outputs) of the disagreeing ones."""
     spec = training_spec(model)
     solver = get_solver(spec.solver)
@@ -350,23 +374,33 @@ def _augment(ds: Dataset, points: list[tuple[dict, dict]]) -> Dataset:
     if not points:
         return ds
     k = len(points)
-    inputs = {n: np.concatenate([v, np.array([p[n] for p, _ in points], dtype=v.dtype)])
-              for n, v in ds.inputs.items()}  # fmt: skip
-    outputs = {n: np.concatenate([v, np.stack([np.asarray(o[n], dtype=float) for _, o in points])])
-               for n, v in ds.outputs.items()}  # fmt: skip
+    inputs = {
+        n: np.concatenate([v, np.array([p[n] for p, _ in points], dtype=v.dtype)])
+        for n, v in ds.inputs.items()
+    }
+    outputs = {
+        n: np.concatenate([v, np.stack([np.asarray(o[n], dtype=float) for _, o in points])])
+        for n, v in ds.outputs.items()
+    }
 
     def grow(a: np.ndarray, fill: object) -> np.ndarray:
         return np.concatenate([a, np.array([fill] * k, dtype=a.dtype)])
 
     return replace(
-        ds, inputs=inputs, outputs=outputs, status=grow(ds.status, OK),
-        error=grow(ds.error, ""), wall_s=grow(ds.wall_s, math.nan), host=grow(ds.host, ""),
-        case_hash=grow(ds.case_hash, ""), seed=grow(ds.seed, 0),
+        ds,
+        inputs=inputs,
+        outputs=outputs,
+        status=grow(ds.status, OK),
+        error=grow(ds.error, ""),
+        wall_s=grow(ds.wall_s, math.nan),
+        host=grow(ds.host, ""),
+        case_hash=grow(ds.case_hash, ""),
+        seed=grow(ds.seed, 0),
         provenance=grow(ds.provenance, '{"verified": true}'),
-    )  # fmt: skip
+    )
 
 
-def _plots(study, goal: Goal, out: Path, rnd: int) -> None:  # type: ignore[no-untyped-def]
+def _plots(study, goal: Goal, out: Path, rnd: int) -> None:
     import matplotlib
 
     matplotlib.use("Agg")

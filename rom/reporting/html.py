@@ -36,20 +36,27 @@ def _cell(v: object) -> str:
 
 def render(title: str, sections: Sequence[Section]) -> str:
     """The HTML text of a report; figures are embedded as base64 PNG."""
-    out = [f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}"
-           f"</title><style>{_CSS}</style></head><body><h1>{html.escape(title)}</h1>"]  # fmt: skip
+    out = [
+        f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}"
+        f"</title><style>{_CSS}</style></head><body><h1>{html.escape(title)}</h1>"
+    ]
     for s in sections:
         out.append(f"<h2>{html.escape(s.title)}</h2>")
         out += [f"<p>{html.escape(p)}</p>" for p in s.paragraphs]
         for headers, rows in s.tables:
-            out.append("<table><tr>" + "".join(f"<th>{html.escape(str(h))}</th>" for h in headers)
-                       + "</tr>")  # fmt: skip
+            out.append(
+                "<table><tr>"
+                + "".join(f"<th>{html.escape(str(h))}</th>" for h in headers)
+                + "</tr>"
+            )
             out += ["<tr>" + "".join(f"<td>{_cell(v)}</td>" for v in r) + "</tr>" for r in rows]
             out.append("</table>")
         for fig in s.figures:
             if fig.is_file():
                 data = base64.b64encode(fig.read_bytes()).decode("ascii")
-                out.append(f"<div><img alt='{html.escape(fig.name)}' "
-                           f"src='data:image/png;base64,{data}'></div>")  # fmt: skip
+                out.append(
+                    f"<div><img alt='{html.escape(fig.name)}' "
+                    f"src='data:image/png;base64,{data}'></div>"
+                )
     out.append("</body></html>")
     return "\n".join(out)

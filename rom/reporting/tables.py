@@ -121,9 +121,17 @@ def baseline_table(report: BaselineReport) -> str:
     for c in report.comparisons:
         k, unit = scale[c.unit]
         rows.append(
-            (c.case_id, c.material, c.quantity, c.model, c.measured * k, c.predicted * k, unit,
-             f"{c.rel_error:+.1%}")
-        )  # fmt: skip
+            (
+                c.case_id,
+                c.material,
+                c.quantity,
+                c.model,
+                c.measured * k,
+                c.predicted * k,
+                unit,
+                f"{c.rel_error:+.1%}",
+            )
+        )
     out = table(
         ("case", "material", "quantity", "model", "measured", "predicted", "unit", "error"), rows
     )
@@ -166,8 +174,14 @@ def dataset_summary(ds: Dataset) -> str:
         unit = ds.output_attrs[name].get("unit", "")
         if ok.any():
             sel = arr[ok]
-            rows.append((f"{name} [{unit}]", f"output {arr.shape[1:] or 'scalar'}",
-                         float(np.nanmin(sel)), float(np.nanmax(sel))))  # fmt: skip
+            rows.append(
+                (
+                    f"{name} [{unit}]",
+                    f"output {arr.shape[1:] or 'scalar'}",
+                    float(np.nanmin(sel)),
+                    float(np.nanmax(sel)),
+                )
+            )
         else:
             rows.append((f"{name} [{unit}]", "output", "-", "-"))
     lines.append(table(("name", "kind", "min", "max"), rows))
@@ -178,10 +192,20 @@ def dataset_summary(ds: Dataset) -> str:
         if failed.size > 20:
             lines.append(f"  ... and {failed.size - 20} more")
     if ok.any():
-        lines += ["", f"wall time per ok sample: median {float(np.median(ds.wall_s[ok])):.3g} s, "
-                  f"total {float(np.sum(ds.wall_s[ok])):.4g} s"]  # fmt: skip
+        lines += [
+            "",
+            f"wall time per ok sample: median {float(np.median(ds.wall_s[ok])):.3g} s, "
+            f"total {float(np.sum(ds.wall_s[ok])):.4g} s",
+        ]
     lines += ["", "provenance:"]
-    for k in ("spec_hash", "base_case_hash", "numerics_json", "code_version", "git_commit",
-              "created_utc", "host"):  # fmt: skip
+    for k in (
+        "spec_hash",
+        "base_case_hash",
+        "numerics_json",
+        "code_version",
+        "git_commit",
+        "created_utc",
+        "host",
+    ):
         lines.append(f"  {k}: {a.get(k)}")
     return "\n".join(lines)

@@ -102,24 +102,30 @@ def fem_profiles(
     run = run_fem(case, mesh_size_m=mesh_size_m, yield_pressure=yield_pressure)
     solid = run.solid
     return ProfileSet(
-        solver="fem", level_names=tuple(n for n, _ in run.levels),
-        level_z_m=np.array([z for _, z in run.levels]), x_m=np.asarray(run.x_m),
-        profiles_m_s=np.asarray(run.profiles_m_s), discharge_m3_s=float(run.discharge_m3_s),
-        rtd_mean_s=float(run.rtd_mean_s), rtd_cv=float(run.rtd_cv),
+        solver="fem",
+        level_names=tuple(n for n, _ in run.levels),
+        level_z_m=np.array([z for _, z in run.levels]),
+        x_m=np.asarray(run.x_m),
+        profiles_m_s=np.asarray(run.profiles_m_s),
+        discharge_m3_s=float(run.discharge_m3_s),
+        rtd_mean_s=float(run.rtd_mean_s),
+        rtd_cv=float(run.rtd_cv),
         rtd_quantiles_s=(float(run.rtd_p10_s), float(run.rtd_p50_s), float(run.rtd_p90_s)),
-        half_width_m=0.5 * case.geometry.width_m,  # type: ignore[union-attr]
+        half_width_m=0.5 * case.geometry.width_m,
         provenance={
-            "case_hash": case.hash, "mesh_size_m": mesh_size_m,
+            "case_hash": case.hash,
+            "mesh_size_m": mesh_size_m,
             "yield_pressure": yield_pressure,
             "dofs": int(getattr(solid, "dofs", 0) or 0),
             "iterations": int(getattr(solid, "iterations", 0) or 0),
-            "discharge_source": run.discharge_source, "wall_s": round(run.wall_s, 3),
+            "discharge_source": run.discharge_source,
+            "wall_s": round(run.wall_s, 3),
             "rheology": dataclasses.asdict(case.material.rheology),
         },
-    )  # fmt: skip
+    )
 
 
-def dem_profiles(case: Case, reduction=None, **run_kwargs) -> ProfileSet:  # type: ignore[no-untyped-def]
+def dem_profiles(case: Case, reduction=None, **run_kwargs) -> ProfileSet:
     """Run the DEM shaft (:func:`rom.engines.dem_shaft.run_shaft`) and return its
     :class:`ProfileSet`.
 
@@ -134,16 +140,25 @@ def dem_profiles(case: Case, reduction=None, **run_kwargs) -> ProfileSet:  # typ
             "mm: use a larger opening or a smaller coarse factor"
         )
     return ProfileSet(
-        solver="dem", level_names=tuple(n for n, _ in run.levels),
-        level_z_m=np.array([z for _, z in run.levels]), x_m=np.asarray(run.x_m),
-        profiles_m_s=np.asarray(run.profiles_m_s), discharge_m3_s=float(run.discharge_m3_s),
-        rtd_mean_s=float(run.rtd_mean_s), rtd_cv=float(run.rtd_cv),
+        solver="dem",
+        level_names=tuple(n for n, _ in run.levels),
+        level_z_m=np.array([z for _, z in run.levels]),
+        x_m=np.asarray(run.x_m),
+        profiles_m_s=np.asarray(run.profiles_m_s),
+        discharge_m3_s=float(run.discharge_m3_s),
+        rtd_mean_s=float(run.rtd_mean_s),
+        rtd_cv=float(run.rtd_cv),
         rtd_quantiles_s=(float(run.rtd_p10_s), float(run.rtd_p50_s), float(run.rtd_p90_s)),
         half_width_m=0.5 * case.geometry.width_m,
-        provenance={**run.provenance, "n_particles": run.n_particles, "wall_s": run.wall_s,
-                    "steady": run.steady, "steady_time_s": run.steady_time_s,
-                    "continuity_error": run.continuity_error},
-    )  # fmt: skip
+        provenance={
+            **run.provenance,
+            "n_particles": run.n_particles,
+            "wall_s": run.wall_s,
+            "steady": run.steady,
+            "steady_time_s": run.steady_time_s,
+            "continuity_error": run.continuity_error,
+        },
+    )
 
 
 def with_discharge(case: Case, discharge_m3_s: float) -> Case:
@@ -237,9 +252,12 @@ def profile_rel_l2(model: ProfileSet, reference: ProfileSet) -> float:
 
 
 def compare(
-    reference: ProfileSet, model: ProfileSet, *, wall_band_m: float,
+    reference: ProfileSet,
+    model: ProfileSet,
+    *,
+    wall_band_m: float,
     discharge_model_m3_s: float | None = None,
-) -> Comparison:  # fmt: skip
+) -> Comparison:
     """Differences of ``model`` against ``reference`` per level, centre and near-wall bands.
 
     Parameters
@@ -267,12 +285,19 @@ def compare(
             d = m[ok] - r[ok]
             rms = float(np.sqrt(np.mean(d * d)))
             mean_ref = float(np.mean(np.abs(r[ok])))
-            bands.append(BandError(
-                level=name, z_m=float(z), band=band, n_points=int(ok.sum()), rms_m_s=rms,
-                max_abs_m_s=float(np.max(np.abs(d))),
-                rel_rms=rms / mean_ref if mean_ref > 0 else math.nan,
-                mean_reference_m_s=float(np.mean(r[ok])), mean_model_m_s=float(np.mean(m[ok])),
-            ))  # fmt: skip
+            bands.append(
+                BandError(
+                    level=name,
+                    z_m=float(z),
+                    band=band,
+                    n_points=int(ok.sum()),
+                    rms_m_s=rms,
+                    max_abs_m_s=float(np.max(np.abs(d))),
+                    rel_rms=rms / mean_ref if mean_ref > 0 else math.nan,
+                    mean_reference_m_s=float(np.mean(r[ok])),
+                    mean_model_m_s=float(np.mean(m[ok])),
+                )
+            )
     q_mod = model.discharge_m3_s if discharge_model_m3_s is None else discharge_model_m3_s
     rtd = {
         f"{reference.solver}_mean_s": reference.rtd_mean_s,
@@ -280,16 +305,21 @@ def compare(
         f"{reference.solver}_cv": reference.rtd_cv,
         f"{model.solver}_cv": model.rtd_cv,
     }
-    for p, t_ref, t_mod in zip((10, 50, 90), reference.rtd_quantiles_s, model.rtd_quantiles_s,
-                               strict=True):  # fmt: skip
+    for p, t_ref, t_mod in zip(
+        (10, 50, 90), reference.rtd_quantiles_s, model.rtd_quantiles_s, strict=True
+    ):
         rtd[f"{reference.solver}_p{p}_s"] = float(t_ref)
         rtd[f"{model.solver}_p{p}_s"] = float(t_mod)
     return Comparison(
-        reference=reference, model=model, wall_band_m=float(wall_band_m), bands=tuple(bands),
+        reference=reference,
+        model=model,
+        wall_band_m=float(wall_band_m),
+        bands=tuple(bands),
         rel_l2=profile_rel_l2(model, reference),
         discharge_reference_m3_s=float(reference.discharge_m3_s),
-        discharge_model_m3_s=float(q_mod), rtd=rtd,
-    )  # fmt: skip
+        discharge_model_m3_s=float(q_mod),
+        rtd=rtd,
+    )
 
 
 def default_wall_band_m(case: Case) -> float:
@@ -304,12 +334,15 @@ def default_wall_band_m(case: Case) -> float:
 #: Calibratable rheology parameters: Rheology field, bounds and whether fitted in log space.
 CALIBRATION_PARAMETERS: dict[str, tuple[str, float, float, bool]] = {
     "friction_angle": (
-        "internal_friction_angle_rad", math.radians(15.0), math.radians(55.0), False
+        "internal_friction_angle_rad",
+        math.radians(15.0),
+        math.radians(55.0),
+        False,
     ),
     "plastic_viscosity": ("plastic_viscosity_Pa_s", 0.1, 1.0e3, True),
     "papanastasiou": ("papanastasiou_m_s", 10.0, 1.0e4, True),
     "wall_slip": ("wall_slip_length_m", 1.0e-4, 1.0, True),
-}  # fmt: skip
+}
 
 
 #: Change of the relative profile misfit across a parameter's whole range below which the
@@ -392,18 +425,24 @@ def calibrate_fem(
     specs = [CALIBRATION_PARAMETERS[n] for n in parameters]
 
     def to_u(values: Sequence[float]) -> np.ndarray:
-        return np.array([
-            (math.log(v) - math.log(lo)) / (math.log(hi) - math.log(lo)) if log
-            else (v - lo) / (hi - lo)
-            for v, (_, lo, hi, log) in zip(values, specs, strict=True)
-        ])  # fmt: skip
+        return np.array(
+            [
+                (math.log(v) - math.log(lo)) / (math.log(hi) - math.log(lo))
+                if log
+                else (v - lo) / (hi - lo)
+                for v, (_, lo, hi, log) in zip(values, specs, strict=True)
+            ]
+        )
 
     def from_u(u: np.ndarray) -> dict[str, float]:
         out = {}
         for name, ui, (_, lo, hi, log) in zip(parameters, u, specs, strict=True):
             ui = float(np.clip(ui, 0.0, 1.0))
-            out[name] = (math.exp(math.log(lo) + ui * (math.log(hi) - math.log(lo))) if log
-                         else lo + ui * (hi - lo))  # fmt: skip
+            out[name] = (
+                math.exp(math.log(lo) + ui * (math.log(hi) - math.log(lo)))
+                if log
+                else lo + ui * (hi - lo)
+            )
         return out
 
     start_vals = [float(np.clip(getattr(rh, f), lo, hi)) for f, lo, hi, _ in specs]
@@ -467,8 +506,13 @@ def calibrate_fem(
     left = max_solves - len(history) - k  # k solves kept for the local sensitivity at the end
     if left >= k + 1:
         try:
-            least_squares(budgeted, to_u(list(best_vals.values())), bounds=(0.0, 1.0),
-                          method="trf", diff_step=0.02)  # fmt: skip
+            least_squares(
+                budgeted,
+                to_u(list(best_vals.values())),
+                bounds=(0.0, 1.0),
+                method="trf",
+                diff_step=0.02,
+            )
         except _BudgetSpent:
             pass
     i_best = int(np.argmin([e for _, e in history]))
@@ -490,11 +534,17 @@ def calibrate_fem(
     finite = [(v, e) for v, e in history if math.isfinite(e)]
     best_vals, best_err = min(finite, key=lambda ve: ve[1])
     return Calibration(
-        parameters=best_vals, start=from_u(u0), error_before=float(np.linalg.norm(r0)),
-        error_after=float(best_err), n_solves=len(history), failed_solves=failed[0],
-        wall_s=time.perf_counter() - t0, history=tuple(history), sensitivity=sens,
+        parameters=best_vals,
+        start=from_u(u0),
+        error_before=float(np.linalg.norm(r0)),
+        error_after=float(best_err),
+        n_solves=len(history),
+        failed_solves=failed[0],
+        wall_s=time.perf_counter() - t0,
+        history=tuple(history),
+        sensitivity=sens,
         not_identifiable=tuple(n for n, v in sens.items() if v < IDENTIFIABLE_SENSITIVITY),
-    )  # fmt: skip
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -555,8 +605,10 @@ def plot_comparison(path: Path, comparison: Comparison) -> None:
     axes[0, 0].set_ylabel("descent velocity [mm/s]")
     axes[1, 0].set_ylabel(f"{mod.solver} - {ref.solver} [mm/s]")
     axes[0, 0].legend(fontsize=8)
-    fig.suptitle(f"{mod.solver} against {ref.solver}: rel. L2 {comparison.rel_l2:.3f}; "
-                 "grey: near-wall band", fontsize=10)  # fmt: skip
+    fig.suptitle(
+        f"{mod.solver} against {ref.solver}: rel. L2 {comparison.rel_l2:.3f}; grey: near-wall band",
+        fontsize=10,
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -640,7 +692,7 @@ def run_comparison(
     extra: dict[str, object] = {
         "case": case.name,
         "case_hash": case.hash,
-        "reduction": dataclasses.asdict(reduction),  # type: ignore[arg-type]
+        "reduction": dataclasses.asdict(reduction),
         "fem_discharge_source": fem_own.provenance.get("discharge_source"),
     }
     if calibrate:

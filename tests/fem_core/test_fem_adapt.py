@@ -180,11 +180,19 @@ def test_bingham_adaptation_refines_the_yield_surface_and_beats_uniform(tmp_path
     surface |y| = tau_y / G; at the same number of unknowns the adapted mesh has a smaller L2
     error against the analytic Bingham profile than a uniform one. m_p = 1e5 s keeps the
     regularisation error below the discretisation error (at 1e3 s it is 7e-5 m^2/s, the
-    error of either mesh). Measured: 1.6e-6 against 5.4e-6 m^2/s (4735 and 4813 unknowns)."""
+    error of either mesh). Picard tolerance 1e-8: at m_p = 1e5 s the change per iteration
+    jumps by up to 100x from one iteration to the next, so at 1e-6 a single low change can
+    stop the solve with a relative velocity error of 2e-4, above the discretisation error
+    that the test compares."""
     domain = _channel()
     m_p = 1e5
-    numerics = SolidNumerics(mesh=MeshOptions(0.2), tolerance=1e-6, stage_tolerance=1e-3,
-                             max_iterations=400, cache_dir=str(tmp_path))  # fmt: skip
+    numerics = SolidNumerics(
+        mesh=MeshOptions(0.2),
+        tolerance=1e-8,
+        stage_tolerance=1e-3,
+        max_iterations=400,
+        cache_dir=str(tmp_path),
+    )
     first = []
 
     def record(index, result, cycle):

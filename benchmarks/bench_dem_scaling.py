@@ -32,7 +32,7 @@ sys.path.insert(0, str(HERE.parent))
 import numpy as np  # noqa: E402
 
 import dem_core as dc  # noqa: E402
-from dem_core import slab_silo  # noqa: E402
+from rom.validation import slab_silo  # noqa: E402
 
 WORK = HERE / "_work"
 BASE_N = 5000

@@ -23,7 +23,7 @@ HERE = Path(__file__).resolve().parent
 # run as a script, sys.path[0] is benchmarks/: make the repository's packages importable
 sys.path.insert(0, str(HERE.parent))
 import dem_core as dc  # noqa: E402
-from dem_core import slab_silo  # noqa: E402
+from rom.validation import slab_silo  # noqa: E402
 
 SPEC_DIR = HERE.parent.parent / "shared" / "bench" / "slab_silo"
 WORK = HERE / "_work"

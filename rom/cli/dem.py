@@ -122,7 +122,8 @@ def dem() -> None:
 )
 def bench(case: str, n: int, steps: int, threads: int, cache_dir: Path, json_path: Path) -> None:
     """Time the slab_silo benchmark (SPEC v2): settle once, then a timed discharge."""
-    from dem_core import Simulation, slab_silo
+    from dem_core import Simulation
+    from rom.validation import slab_silo
 
     cache_dir.mkdir(parents=True, exist_ok=True)
     settled = cache_dir / f"slab_silo_N{n}_settled.h5"

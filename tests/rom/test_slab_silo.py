@@ -1,4 +1,4 @@
-"""The slab_silo benchmark case as built by dem_core.slab_silo (SPEC.md v2)."""
+"""The slab_silo benchmark case as built by rom.validation.slab_silo (SPEC.md v2)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dem_core import slab_silo
+from rom.validation import slab_silo
 
 SPEC_DIR = Path(__file__).resolve().parents[3] / "shared" / "bench" / "slab_silo"
 

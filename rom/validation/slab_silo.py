@@ -1,4 +1,4 @@
-"""The slab_silo benchmark case (shared/bench/slab_silo/SPEC.md v2) built with dem_core.
+"""Benchmark case slab_silo (SPEC v2 of the shared DEM benchmark) built with dem_core.
 
 Dense discharge of monodisperse 6 mm spheres through a floor slot of a quasi-2D slab silo:
 lattice initial state (SPEC section 3), linear spring-dashpot with tangential history
@@ -15,9 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .params import ContactParameters, Numerics
-from .simulation import Simulation
-from .walls import Box, Plane, slide_gate
+from dem_core import Box, ContactParameters, Numerics, Plane, Simulation, slide_gate
 
 D = 0.006  #: particle diameter [m]
 RADIUS = D / 2

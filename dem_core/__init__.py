@@ -6,6 +6,7 @@ the walls of :mod:`dem_core.walls`; numerical settings are :class:`Numerics`; th
 derived (:func:`time_step`).
 """
 
+from . import layout
 from .params import (
     MIN_STEPS_PER_COLLISION,
     ContactParameters,
@@ -29,6 +30,7 @@ __all__ = [
     "TimeStepError",
     "cone",
     "cylinder",
+    "layout",
     "rectangle",
     "slide_gate",
     "time_step",

@@ -42,19 +42,16 @@ sys.path.insert(0, str(HERE.parent / "tests" / "rom"))
 import rom.engines.lammps as dl  # noqa: E402
 from dem_core.observables import run_discharge  # noqa: E402
 from rom.case.defaults import tube_case  # noqa: E402
-from rom.engines.dem_tube import SETTLED_KE_FRACTION, tube_discharge, tube_simulation  # noqa: E402
+from rom.engines.dem_tube import settle_bed, tube_discharge, tube_simulation  # noqa: E402
 
 WORK = HERE / "_work"
 
 
 def dem_core_epsd(case, fill: float, transient: float, measure: float, seed: int) -> dict:
-    """dem_bridge.tube_discharge's protocol on the bed with every law's rolling model 'epsd'."""
+    """rom.engines.dem_tube.tube_discharge's protocol on the bed with every law's rolling model 'epsd'."""
     setup = tube_simulation(case, fill_height_m=fill, seed=seed)
     sim = dl.with_rolling_model(setup.simulation, "epsd")
-    ke = SETTLED_KE_FRACTION * float(np.mean(sim.array("mass"))) * 9.81 * case.material.d50_m
-    check = max(1, round(0.05 / sim.dt))
-    sim.run(round(0.3 / sim.dt))
-    sim.run_until_settled(ke, check, round(3.0 / sim.dt))
+    settle_bed(sim, case.material.d50_m)
     t_open = sim.time_s
     sim.set_wall_window(setup.gate_index, 0.0, t_open)
     bed = float(np.percentile(sim.array("x")[:, 2], 99.0))

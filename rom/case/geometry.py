@@ -14,6 +14,7 @@ import math
 from dataclasses import dataclass, field
 from typing import ClassVar
 
+from rom.case.polygon import inside_polygon, segment_distance, segments_intersect
 from rom.case.validate import CaseError, require
 
 
@@ -267,9 +268,9 @@ class ShaftGeometry:
             where = (
                 f"ShaftGeometry.cylinders[{i}] (x={c.x_m:g} m, z={c.z_m:g} m, d={c.diameter_m:g} m)"
             )
-            if not _point_in_polygon((c.x_m, c.z_m), poly):
+            if not inside_polygon(c.x_m, c.z_m, poly):
                 raise CaseError(f"{where}: centre lies outside the shaft")
-            gap = min(_point_segment_distance((c.x_m, c.z_m), a, b) for a, b in segs) - c.radius_m
+            gap = min(segment_distance(c.x_m, c.z_m, a, b) for a, b in segs) - c.radius_m
             if gap <= 0.0:
                 raise CaseError(f"{where} overlaps a wall (gap {gap:.4g} m); it must lie inside")
             if c.z_m + c.radius_m >= self.fill_height_m:
@@ -287,59 +288,23 @@ class ShaftGeometry:
         where = "ShaftGeometry.christmas_tree"
         for v in tri:
             if (
-                not _point_in_polygon(v, poly)
-                or min(_point_segment_distance(v, a, b) for a, b in segs) <= 0.0
+                not inside_polygon(*v, poly)
+                or min(segment_distance(*v, a, b) for a, b in segs) <= 0.0
             ):
                 raise CaseError(f"{where}: vertex {v} touches or crosses a wall")
         # A convex triangle inside a polygon whose edges it does not cross: check edge crossings.
         tri_segs = list(zip(tri, tri[1:] + tri[:1], strict=False))
         for a, b in tri_segs:
             for p, q in segs:
-                if _segments_intersect(a, b, p, q):
+                if segments_intersect(a, b, p, q):
                     raise CaseError(f"{where} crosses a wall")
         if tree.top_z_m >= self.fill_height_m:
             raise CaseError(f"{where} reaches above the bed surface at {self.fill_height_m:g} m")
         for i, c in enumerate(self.cylinders):
-            inside = _point_in_polygon((c.x_m, c.z_m), tri)
-            dist = min(_point_segment_distance((c.x_m, c.z_m), a, b) for a, b in tri_segs)
+            inside = inside_polygon(c.x_m, c.z_m, tri)
+            dist = min(segment_distance(c.x_m, c.z_m, a, b) for a, b in tri_segs)
             if inside or dist <= c.radius_m:
                 raise CaseError(f"{where} overlaps ShaftGeometry.cylinders[{i}]")
-
-
-def _point_segment_distance(
-    p: tuple[float, float], a: tuple[float, float], b: tuple[float, float]
-) -> float:
-    ax, az = a
-    bx, bz = b
-    px, pz = p
-    dx, dz = bx - ax, bz - az
-    L2 = dx * dx + dz * dz
-    t = 0.0 if L2 == 0.0 else max(0.0, min(1.0, ((px - ax) * dx + (pz - az) * dz) / L2))
-    return math.hypot(px - (ax + t * dx), pz - (az + t * dz))
-
-
-def _point_in_polygon(p: tuple[float, float], poly: tuple[tuple[float, float], ...]) -> bool:
-    """Even-odd ray casting; points on the boundary may go either way (callers add a gap test)."""
-    x, z = p
-    inside = False
-    n = len(poly)
-    for i in range(n):
-        x1, z1 = poly[i]
-        x2, z2 = poly[(i + 1) % n]
-        if (z1 > z) != (z2 > z):
-            x_cross = x1 + (z - z1) * (x2 - x1) / (z2 - z1)
-            if x < x_cross:
-                inside = not inside
-    return inside
-
-
-def _segments_intersect(a, b, c, d) -> bool:  # type: ignore[no-untyped-def]
-    def orient(p, q, r):  # type: ignore[no-untyped-def]
-        return (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])
-
-    o1, o2 = orient(a, b, c), orient(a, b, d)
-    o3, o4 = orient(c, d, a), orient(c, d, b)
-    return (o1 * o2 < 0.0) and (o3 * o4 < 0.0)
 
 
 @dataclass(frozen=True)

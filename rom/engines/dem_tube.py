@@ -26,10 +26,11 @@ import dem_core as dc
 from dem_core.insertion import lattice_in_cylinder
 from dem_core.observables import MassFlow, run_discharge
 from rom.case import Case, CaseError, QuantilePSD, TablePSD, TubeGeometry
+from rom.engines.settle import SettleProtocol, settle
+from rom.engines.types import TubeDischarge
 
-#: mean kinetic energy per particle below which a bed counts as settled, in units of the
-#: potential energy of lifting the particle by 1e-4 of its diameter (scale-free criterion)
-SETTLED_KE_FRACTION = 1e-4
+#: Longest settling of the tube bed before the gate opens [s].
+TUBE_SETTLE_MAX_S = 3.0
 
 #: steady-flow detection on the sampled discharge rate (:func:`fit_start_s`): two consecutive
 #: windows of this length [s] whose mean rates differ by less than the relative tolerance
@@ -68,6 +69,17 @@ def sample_diameters(material, n: int, rng: np.random.Generator) -> np.ndarray:
     raise CaseError(f"unsupported size distribution {type(psd).__name__}")
 
 
+def tube_settle_protocol(sim: dc.Simulation, d50_m: float) -> SettleProtocol:
+    """The tube bed's settling: the kinetic-energy limit on the median diameter ``d50_m`` [m],
+    at most :data:`TUBE_SETTLE_MAX_S`."""
+    return SettleProtocol.for_bed(sim.array("mass"), d50_m, sim.dt, max_s=TUBE_SETTLE_MAX_S)
+
+
+def settle_bed(sim: dc.Simulation, d50_m: float) -> bool:
+    """Settle a tube bed with :func:`tube_settle_protocol`; whether it came to rest."""
+    return settle(sim, tube_settle_protocol(sim, d50_m))
+
+
 @dataclass(frozen=True)
 class TubeSetup:
     """A tube-rig simulation ready to settle, and the wall index of its slide gate."""
@@ -101,8 +113,8 @@ def tube_simulation(
     density_kg_m3 : float, optional
         Particle density [kg/m^3]; required if the material has none (wood_15).
     contact_from : rom.case.Material, optional
-        Take the DEM contact parameters from this material (wood_15 has none: the issue uses
-        the wood row, i.e. wood_12's).
+        Take the DEM contact parameters from this material (wood_15 has none: the measured
+        table's wood row, i.e. wood_12's, serves for it).
     numerics : dem_core.Numerics, optional
     seed : int
         Random seed for sizes, jitter and initial velocities.
@@ -128,50 +140,53 @@ def tube_simulation(
     r_o = 0.5 * case.operating.slide_opening_m
     top = h + 2.0 * d_max
     walls = [
-        dc.RevolvedSegment(axis_point_m=(0, 0, 0), axis=(0, 0, 1), s0_m=0.0, rho0_m=r_tube,
-                           s1_m=top, rho1_m=r_tube, name="tube"),
-        dc.RevolvedSegment(axis_point_m=(0, 0, 0), axis=(0, 0, 1), s0_m=0.0, rho0_m=r_o,
-                           s1_m=0.0, rho1_m=r_tube + d_max, name="bottom plate"),
-        dc.RevolvedSegment(axis_point_m=(0, 0, 0), axis=(0, 0, 1), s0_m=0.0, rho0_m=0.0,
-                           s1_m=0.0, rho1_m=r_o, name="slide gate"),
-    ]  # fmt: skip
+        dc.RevolvedSegment(
+            axis_point_m=(0, 0, 0),
+            axis=(0, 0, 1),
+            s0_m=0.0,
+            rho0_m=r_tube,
+            s1_m=top,
+            rho1_m=r_tube,
+            name="tube",
+        ),
+        dc.RevolvedSegment(
+            axis_point_m=(0, 0, 0),
+            axis=(0, 0, 1),
+            s0_m=0.0,
+            rho0_m=r_o,
+            s1_m=0.0,
+            rho1_m=r_tube + d_max,
+            name="bottom plate",
+        ),
+        dc.RevolvedSegment(
+            axis_point_m=(0, 0, 0),
+            axis=(0, 0, 1),
+            s0_m=0.0,
+            rho0_m=0.0,
+            s1_m=0.0,
+            rho1_m=r_o,
+            name="slide gate",
+        ),
+    ]
     base = numerics or dc.Numerics()
     num = dc.Numerics(
-        steps_per_collision=base.steps_per_collision, skin_fraction=base.skin_fraction,
-        threads=threads, time_step_s=base.time_step_s,
-    )  # fmt: skip
+        steps_per_collision=base.steps_per_collision,
+        skin_fraction=base.skin_fraction,
+        threads=threads,
+        time_step_s=base.time_step_s,
+    )
     sim = dc.Simulation(
-        radius_m=0.5 * d, density_kg_m3=rho, positions_m=x,
-        velocities_m_s=rng.uniform(-0.1, 0.1, x.shape), contact_pp=contact_law(src.contact_pp),
-        contact_pw=contact_law(src.contact_pw), walls=walls, numerics=num,
+        radius_m=0.5 * d,
+        density_kg_m3=rho,
+        positions_m=x,
+        velocities_m_s=rng.uniform(-0.1, 0.1, x.shape),
+        contact_pp=contact_law(src.contact_pp),
+        contact_pw=contact_law(src.contact_pw),
+        walls=walls,
+        numerics=num,
         removal_box_m=((-1e3, -1e3, -0.3), (1e3, 1e3, 1e3)),
-    )  # fmt: skip
+    )
     return TubeSetup(sim, 2, 2.0 * r_o, h)
-
-
-@dataclass(frozen=True)
-class TubeDischarge:
-    """Result of a DEM tube discharge.
-
-    Times are from the gate opening [s]: the mass flow is fitted over ``averaged_from_s`` to
-    ``averaged_to_s``; ``steady_from_s`` is where the rate signal became steady (None if it did
-    not, or if the protocol had no steady-state detection); the fit starts at the later of it
-    and the minimum transient.
-    """
-
-    mass_flow_kg_s: float
-    averaged_from_s: float
-    averaged_to_s: float
-    n_particles: int
-    bed_height_m: float
-    bed_mass_kg: float
-    settle_time_s: float
-    steady_from_s: float | None = None
-
-    @property
-    def averaged_over_s(self) -> float:
-        """Simulated time the mass flow was fitted over [s]."""
-        return self.averaged_to_s - self.averaged_from_s
 
 
 def fit_start_s(
@@ -229,20 +244,21 @@ def tube_discharge(
 
     The fit starts where the sampled rate becomes steady (:func:`fit_start_s`), at least
     ``transient_s`` after the opening; a later start extends the run so that the fit still
-    covers ``measure_s`` (the start-up lasts 1-1.5 s for the wood rows, benchmarks/results/
-    dem.md). The default fill (0.6 m of lattice, about 0.36 m of settled bed, 12 mm spheres)
-    keeps the outlet flow independent of the bed height (Beverloo regime: bed above about one
-    container diameter while measuring) and lasts longer than ``transient_s + measure_s``.
+    covers ``measure_s``. The default fill (0.6 m of lattice, about 0.36 m of settled bed,
+    12 mm spheres) keeps the outlet flow independent of the bed height (Beverloo regime: bed
+    above about one container diameter while measuring) and lasts longer than
+    ``transient_s + measure_s``.
     """
-    setup = tube_simulation(case, fill_height_m=fill_height_m, density_kg_m3=density_kg_m3,
-                            contact_from=contact_from, seed=seed, threads=threads)  # fmt: skip
+    setup = tube_simulation(
+        case,
+        fill_height_m=fill_height_m,
+        density_kg_m3=density_kg_m3,
+        contact_from=contact_from,
+        seed=seed,
+        threads=threads,
+    )
     sim = setup.simulation
-    d50 = case.material.d50_m
-    m_mean = float(np.mean(sim.array("mass")))
-    ke_limit = SETTLED_KE_FRACTION * m_mean * 9.81 * d50
-    check = max(1, round(0.05 / sim.dt))
-    sim.run(round(0.3 / sim.dt))  # let the lattice collapse before testing for rest
-    sim.run_until_settled(ke_limit, check, round(3.0 / sim.dt))
+    settle_bed(sim, case.material.d50_m)
     t_open = sim.time_s
     sim.set_wall_window(setup.gate_index, 0.0, t_open)
     x = sim.array("x")
@@ -256,11 +272,17 @@ def tube_discharge(
     )
     if extra > 0:  # the fit starts later: keep measure_s of data after it
         more = run_discharge(sim, extra, steps, outlet_z_m=0.0)
-        flow = MassFlow(np.concatenate([flow.time_s, more.time_s[1:]]),
-                        np.concatenate([flow.mass_kg, more.mass_kg[1:]]))  # fmt: skip
+        flow = MassFlow(
+            np.concatenate([flow.time_s, more.time_s[1:]]),
+            np.concatenate([flow.mass_kg, more.mass_kg[1:]]),
+        )
     return TubeDischarge(
-        mass_flow_kg_s=flow.rate_kg_s(t_from), averaged_from_s=t_from - t_open,
-        averaged_to_s=float(flow.time_s[-1]) - t_open, n_particles=len(x), bed_height_m=bed,
-        bed_mass_kg=float(np.sum(sim.array("mass"))), settle_time_s=t_open,
+        mass_flow_kg_s=flow.rate_kg_s(t_from),
+        averaged_from_s=t_from - t_open,
+        averaged_to_s=float(flow.time_s[-1]) - t_open,
+        n_particles=len(x),
+        bed_height_m=bed,
+        bed_mass_kg=float(np.sum(sim.array("mass"))),
+        settle_time_s=t_open,
         steady_from_s=None if t_steady is None else t_steady - t_open,
-    )  # fmt: skip
+    )

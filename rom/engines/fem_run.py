@@ -121,8 +121,8 @@ def run_fem(
         Mesh cache folder.
     yield_pressure : {"lithostatic", "solved"}
         Pressure in the yield stress ``tau_y = p sin(phi)``: the solved mean pressure, clipped
-        at zero and filtered (default, issue 3's model, ``fem_core.SolidNumerics.
-        pressure_feedback``), or the lithostatic ``rho_b g`` depth (about 2.3x cheaper).
+        at zero and filtered (default, ``fem_core.SolidNumerics.pressure_feedback``), or the
+        lithostatic ``rho_b g`` depth (about 2.3x cheaper).
     adapt : fem_core.adapt.AdaptSettings, optional
         Solution-adaptive meshing of the solid solve (:func:`fem_core.adapt.solve_solid_adaptive`,
         starting from the ``mesh_size_m`` mesh); the outputs come from the last mesh. The gas
@@ -177,25 +177,47 @@ def run_fem(
     holdup_s = inputs.domain.area_m2 / q2d
     descent = q2d / (2.0 * hw)
     rtd = residence_times(
-        solid, inputs.fill_height_m, -hw, hw, n_paths=RTD_PATHS,
-        max_time_s=RTD_MAX_TIME_HOLDUP * holdup_s, wall_margin_m=0.5 * case.material.d50_m,
+        solid,
+        inputs.fill_height_m,
+        -hw,
+        hw,
+        n_paths=RTD_PATHS,
+        max_time_s=RTD_MAX_TIME_HOLDUP * holdup_s,
+        wall_margin_m=0.5 * case.material.d50_m,
         stagnant_speed_m_s=STAGNANT_FRACTION_OF_DESCENT * descent,
-    )  # fmt: skip
+    )
     run = FemRun(
-        levels=inputs.levels, x_m=x_grid, profiles_m_s=profiles,
-        discharge_m3_s=inputs.discharge_m3_s, discharge_source=inputs.discharge_source,
-        level_flux_m3_s=fluxes, continuity_error=continuity, rtd_mean_s=rtd.mean_s,
-        rtd_cv=rtd.cv, rtd_arrived_fraction=rtd.arrived_fraction, rtd_p10_s=rtd.p10_s,
-        rtd_p50_s=rtd.p50_s, rtd_p90_s=rtd.p90_s, rtd_wall_margin_m=rtd.wall_margin_m,
-        rtd_times_s=np.asarray(rtd.times_s), rtd_weights=np.asarray(rtd.weights),
+        levels=inputs.levels,
+        x_m=x_grid,
+        profiles_m_s=profiles,
+        discharge_m3_s=inputs.discharge_m3_s,
+        discharge_source=inputs.discharge_source,
+        level_flux_m3_s=fluxes,
+        continuity_error=continuity,
+        rtd_mean_s=rtd.mean_s,
+        rtd_cv=rtd.cv,
+        rtd_arrived_fraction=rtd.arrived_fraction,
+        rtd_p10_s=rtd.p10_s,
+        rtd_p50_s=rtd.p50_s,
+        rtd_p90_s=rtd.p90_s,
+        rtd_wall_margin_m=rtd.wall_margin_m,
+        rtd_times_s=np.asarray(rtd.times_s),
+        rtd_weights=np.asarray(rtd.weights),
         stagnant_fraction=stagnant_fraction(solid, STAGNANT_FRACTION_OF_DESCENT * descent),
-        solid=solid, adaptation=adaptation, yield_pressure=yield_pressure,
-    )  # fmt: skip
+        solid=solid,
+        adaptation=adaptation,
+        yield_pressure=yield_pressure,
+    )
     if case.operating.gas_flow_m3_s > 0.0:
         if inputs.bed is None:
             raise ValueError(f"material {case.material.name!r} has no porosity: no gas solve")
-        gas = solve_gas(inputs.domain, inputs.bed, inputs.gas, inputs.gas_inflow_m2_s,
-                        GasNumerics(mesh=numerics.mesh, cache_dir=cache_dir))  # fmt: skip
+        gas = solve_gas(
+            inputs.domain,
+            inputs.bed,
+            inputs.gas,
+            inputs.gas_inflow_m2_s,
+            GasNumerics(mesh=numerics.mesh, cache_dir=cache_dir),
+        )
         # taps on the axis at the evaluation levels; the bed surface is the 0 Pa reference
         run.tap_pressure_Pa = gas.taps({name: (0.0, z) for name, z in inputs.levels})
         run.gas = gas

@@ -1,4 +1,4 @@
-"""rom/engines/dem_tube.py: case -> dem_core inputs, and the tube-rig discharge."""
+"""rom/engines/dem_tube.py and settle.py: case -> dem_core inputs, settling, the tube discharge."""
 
 from __future__ import annotations
 
@@ -16,8 +16,10 @@ from rom.engines.dem_tube import (
     fit_start_s,
     sample_diameters,
     tube_discharge,
+    tube_settle_protocol,
     tube_simulation,
 )
+from rom.engines.settle import SettleProtocol, settle
 from rom.measured import builtin_material
 
 
@@ -103,3 +105,23 @@ def test_tube_discharge_wood_12_matches_measurement():
     assert res.averaged_over_s > 1.0
     assert res.averaged_from_s >= 0.5
     assert res.steady_from_s is None or res.averaged_from_s >= res.steady_from_s
+
+
+def test_settle_protocol_is_the_runs_description_in_steps():
+    setup = tube_simulation(tube_case(), fill_height_m=0.05)
+    sim = setup.simulation
+    p = tube_settle_protocol(sim, 0.012)
+    mass = sim.array("mass")
+    assert p.kinetic_energy_per_particle_J == pytest.approx(1e-4 * np.mean(mass) * 9.81 * 0.012)
+    assert p.collapse_steps == round(0.3 / sim.dt) and p.check_steps == round(0.05 / sim.dt)
+    assert p.max_steps == round(3.0 / sim.dt)
+    assert p.max_checks == math.ceil(p.max_steps / p.check_steps)
+    # the runner: the collapse, then whole checks until at rest or max_checks of them
+    short = SettleProtocol(0.0, collapse_steps=7, check_steps=5, max_steps=12)
+    assert short.max_checks == 3
+    step0 = sim.step
+    assert settle(sim, short) is False  # a limit of 0 J is never reached
+    assert sim.step - step0 == 7 + 3 * 5
+    loose = SettleProtocol(math.inf, collapse_steps=3, check_steps=4, max_steps=40)
+    step0 = sim.step
+    assert settle(sim, loose) is True and sim.step - step0 == 3 + 4

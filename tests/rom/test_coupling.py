@@ -1,4 +1,4 @@
-"""rom/engines/coupling.py: kernel porosity, Darcy-Forchheimer gas solve, drag, two-way coupling."""
+"""rom/engines/coupling/: kernel porosity, Darcy-Forchheimer gas solve, drag, two-way coupling."""
 
 from __future__ import annotations
 

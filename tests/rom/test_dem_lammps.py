@@ -1,4 +1,4 @@
-"""rom/engines/lammps.py: export of dem_core cases to LAMMPS, and (slow, with lammps) the runs.
+"""rom/engines/lammps/: export of dem_core cases to LAMMPS, and (slow, with lammps) the runs.
 
 The default tests need no LAMMPS: they check the deck (laws, walls, regions, timeline) and the
 reader. Tests marked ``lammps`` run LAMMPS through the ``lammps`` package and are skipped
@@ -16,10 +16,13 @@ import pytest
 
 import dem_core as dc
 import rom.engines.lammps as dl
+import rom.engines.lammps.rigs as rigs
 from dem_core.observables import DescentProfile
 from dem_core.walls import wall_table
 from rom.case.defaults import tube_case
 from rom.engines.dem_tube import contact_law, tube_simulation
+from rom.engines.lammps.deck import _law_from_array
+from rom.engines.settle import SettleProtocol
 
 HAVE_LAMMPS = dl.lammps_available()
 needs_lammps = pytest.mark.skipif(not HAVE_LAMMPS, reason='needs lammps: pip install "lammps[mpi]"')
@@ -96,7 +99,7 @@ def test_walls_and_laws_round_trip(tube):
     np.testing.assert_array_equal(tab.kind, sim.array("wall_kind"))
     np.testing.assert_array_equal(tab.floats, sim.array("wall_f"))
     for law in (LAW, dc.ContactParameters(0.6, 4e-3, 0.45, 0.3, 0.2, "epsd", 0.25)):
-        back = dl._law_from_array(law.as_array())
+        back = _law_from_array(law.as_array())
         np.testing.assert_allclose(back.as_array(), law.as_array(), rtol=1e-12)
     epsd = dl.with_rolling_model(sim, "epsd")
     assert epsd.array("pp_law")[5] == 1.0 and np.all(epsd.array("wall_law")[:, 5] == 1.0)
@@ -109,8 +112,10 @@ def test_walls_and_laws_round_trip(tube):
 def test_deck_carries_the_engine_law_step_and_skin(tube, tmp_path):
     case, setup = tube
     sim = setup.simulation
-    settle = dl.Settle(setup.gate_index, 1e-6, 100, 50, 4)
-    deck = dl.export_simulation(sim, tmp_path, n_samples=3, sample_steps=20, settle=settle)
+    settle = SettleProtocol(1e-6, collapse_steps=100, check_steps=50, max_steps=200)
+    deck = dl.export_simulation(
+        sim, tmp_path, n_samples=3, sample_steps=20, settle=settle, gate_index=setup.gate_index
+    )
     text = deck.input_path.read_text()
     pp, pw = contact_law(case.material.contact_pp), contact_law(case.material.contact_pw)
     m = float(sim.array("mass")[0])
@@ -142,6 +147,7 @@ def test_deck_carries_the_engine_law_step_and_skin(tube, tmp_path):
     assert lines.index("label settled") < k_open < first_dump
     runs = [ln for ln in lines if ln.startswith("run ")]
     assert runs == ["run 100 post no"] + ["run 50 pre no post no"] + ["run 20 pre no post no"] * 3
+    assert "variable kcheck loop 4" in lines  # max_steps / check_steps checks, as dem_core
     assert any("rolling" in n for n in deck.notes)
     data = (tmp_path / dl.DATA_NAME).read_text()
     assert f"{sim.n_particles} atoms" in data
@@ -162,7 +168,7 @@ def test_gate_window_becomes_an_unfix_at_its_step(tmp_path):
     assert f'variable dw0 equal "{dl.WALL_AWAY_M!r}*((step>=105))"' in lines
     with pytest.raises(dl.LammpsError, match="not a wall index"):
         dl.export_simulation(sim, tmp_path, n_samples=1, sample_steps=1,
-                             settle=dl.Settle(1, 1e-6, 1, 1, 1))  # fmt: skip
+                             settle=SettleProtocol(1e-6, 1, 1, 1), gate_index=1)  # fmt: skip
     sim.set_external_force([[0.0, 0.0, 1e-3]])
     with pytest.raises(dl.LammpsError, match="external forces"):
         dl.export_simulation(sim, tmp_path, n_samples=1, sample_steps=1)
@@ -277,8 +283,9 @@ def test_shaft_read_back_gives_the_dem_core_run(tmp_path, monkeypatch):
     case = tiny_case()
     crit = ds.SteadyCriterion(window_s=0.1, windows=2, tolerance=0.5)
     ref = ds.run_shaft(case, TINY, sim_time_s=0.2, steady=crit, seed=2)
-    monkeypatch.setattr(dl, "run_deck", _fake_lammps(case, TINY, 2))
-    monkeypatch.setattr(dl, "lammps_version", lambda: {"lammps": 20250722, "package": "fake"})
+    # the shaft rig looks both up in its own module
+    monkeypatch.setattr(rigs, "run_deck", _fake_lammps(case, TINY, 2))
+    monkeypatch.setattr(rigs, "lammps_version", lambda: {"lammps": 20250722, "package": "fake"})
     got = ds.run_shaft(case, TINY, sim_time_s=0.2, steady=crit, seed=2, backend="lammps",
                        lammps_dir=tmp_path, ranks=2)  # fmt: skip
     assert isinstance(got, ds.DemShaftRun)

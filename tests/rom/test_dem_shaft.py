@@ -1,4 +1,4 @@
-"""rom/engines/dem_shaft.py: the shaft demonstrator in dem_core (walls, reductions, run, solver)."""
+"""rom/engines/dem_shaft.py, shaft_setup.py, shaft_post.py: the shaft demonstrator in dem_core (walls, reductions, run, solver)."""
 
 from __future__ import annotations
 
@@ -15,7 +15,6 @@ from rom.engines.dem_shaft import (
     ReductionError,
     ShaftReduction,
     SteadyCriterion,
-    _first_steady,
     beverloo_size_factor,
     default_reduced_case,
     internals_clearance,
@@ -24,6 +23,7 @@ from rom.engines.dem_shaft import (
 )
 from rom.engines.dem_tube import contact_law
 from rom.engines.fem_run import profile_grid
+from rom.engines.shaft_post import _first_steady
 from rom.measured import builtin_material
 from rom.sweeps.solvers import get_solver
 

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import click
 
-from rom.loop.models import QUANTITIES, LoopError
+from rom.loop.base import LoopError
+from rom.loop.models import QUANTITIES
 
 
 @click.command("loop")

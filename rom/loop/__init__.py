@@ -1,7 +1,8 @@
-"""The measured-data loop (issue 8): baseline, residual structure, effects, refit, held-out check.
+"""The measured-data loop: baseline, residual structure, effects, refit, held-out check.
 
 ``run_measured(data)`` runs the loop for every quantity with rows in a measured-data folder:
 
+- :mod:`rom.loop.base`: the data types (observations, parameters, terms, model protocol);
 - :mod:`rom.loop.models`: observations and baseline models per quantity (Ergun for the tube
   pressure drop, Beverloo for the tube discharge);
 - :mod:`rom.loop.profiles`: the kinematic (Nedderman-Tuzun) baseline of descent profiles;
@@ -16,15 +17,10 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+from rom.loop.base import LoopError
 from rom.loop.effects import CATEGORIES, Effect, effects_for, library
 from rom.loop.engine import LoopResult, LoopSettings, run_loop
-from rom.loop.models import (
-    QUANTITIES,
-    LoopError,
-    available_quantities,
-    baseline_model,
-    observations,
-)
+from rom.loop.models import QUANTITIES, available_quantities, baseline_model, observations
 from rom.measured.schema import MeasuredData
 
 

@@ -18,8 +18,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from rom.loop.models import BedTerms, Observations, OrificeTerms, Parameter, Terms
-from rom.loop.profiles import JANSSEN_LENGTH_M, ProfileTerms
+from rom.loop.base import BedTerms, Observations, OrificeTerms, Parameter, ProfileTerms, Terms
+from rom.loop.profiles import JANSSEN_LENGTH_M
 
 #: Effect categories (issue 8).
 CATEGORIES = (

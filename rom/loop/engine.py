@@ -31,8 +31,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import optimize, stats
 
+from rom.loop.base import Observations, Parameter, QuantityModel
 from rom.loop.effects import Effect
-from rom.loop.models import Observations, Parameter, QuantityModel
 
 #: Error metrics by residual kind: name and definition.
 ERROR_METRICS = {

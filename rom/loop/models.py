@@ -1,16 +1,20 @@
-"""Baseline models of the measured-data loop: observations, calibration parameters, terms.
+"""Baseline models of the measured-data loop: tube pressure drop, tube discharge, and the dispatch.
 
-A quantity of the loop (``pressure_drop``, ``discharge``) is three things:
+A quantity of the loop (``pressure_drop``, ``discharge``, ``descent_profile``) is three things
+(types in :mod:`rom.loop.base`):
 
-- :class:`Observations`: the measured points of one kind as arrays in SI units, the inputs a model
-  needs per point, the candidate descriptors of the residual structure, the measurement noise
-  where the file gives it, and condition groups for the held-out check;
-- a baseline :class:`QuantityModel`: the toolkit's closed form with only those parameters free that
-  were not measured or are known to be uncertain (reference README section 7: a measured
-  property is used as given);
+- :class:`~rom.loop.base.Observations`: the measured points of one kind as arrays in SI units,
+  the inputs a model needs per point, the candidate descriptors of the residual structure, the
+  measurement noise where the file gives it, and condition groups for the held-out check;
+- a baseline :class:`~rom.loop.base.QuantityModel`: the toolkit's closed form with only those
+  parameters free that were not measured or are known to be uncertain (a measured property is
+  used as given);
 - *terms*: the intermediate physical quantities of the model (equivalent diameter, porosity,
   Beverloo constants, ...). Effects (:mod:`rom.loop.effects`) act on the terms, never on the
   observations, so an effect is a model extension and not a correction of the data.
+
+This module holds the two closed-form baselines (Ergun, Beverloo) and :func:`observations` /
+:func:`baseline_model`, which dispatch to :mod:`rom.loop.profiles` for descent profiles.
 
 Inside, everything is SI; the loop fits the logarithm of the measured value, since the
 measurement errors of pressure drops and mass flows are relative.
@@ -20,18 +24,28 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
 
-from rom.case import G, Material
+from rom.case import Material
+from rom.loop.base import (
+    BedTerms,
+    LoopError,
+    Observations,
+    OrificeTerms,
+    Parameter,
+    QuantityModel,
+    Terms,
+)
+from rom.loop.profiles import ProfileModel, profile_observations
 from rom.measured.baselines import bed_porosity
 from rom.measured.schema import MeasuredData
+from rom.physics.constants import G
 from rom.physics.correlations import (
-    ERGUN_A,
-    ERGUN_B,
     bed_reynolds_bfi,
+    beverloo_circular,
     ergun_pressure_gradient,
+    ergun_superficial_velocity,
 )
 from rom.physics.gas import air_density, air_viscosity
 
@@ -51,198 +65,6 @@ BEVERLOO_K0, BEVERLOO_K_BOUNDS = 1.5, (0.0, 4.0)
 #: Smallest free orifice width kept in Beverloo's law, as a fraction of the orifice [-]: keeps
 #: the law defined while a fit explores large k (the point then carries a large residual).
 MIN_FREE_ORIFICE_FRACTION = 1e-3
-
-
-class LoopError(ValueError):
-    """The loop cannot run on the given data (no rows for a quantity, unknown quantity)."""
-
-
-@dataclass(frozen=True)
-class Parameter:
-    """A free parameter: calibration parameter of a baseline or parameter of an effect.
-
-    Attributes
-    ----------
-    name : str
-        Identifier, unique within a model (``porosity[wood_15]``, ``beverloo_c``).
-    initial : float
-        Start value of the fit; for an effect, the value that switches the effect off.
-    lower, upper : float
-        Bounds of the fit (``lower <= initial <= upper``).
-    unit : str
-        SI unit (``"-"`` for dimensionless).
-    owner : str or None
-        The material (or case) this parameter belongs to; a held-out point whose owner has no
-        training point cannot be predicted by such a parameter.
-    """
-
-    name: str
-    initial: float
-    lower: float
-    upper: float
-    unit: str = "-"
-    owner: str | None = None
-
-    def __post_init__(self) -> None:
-        if not self.lower <= self.initial <= self.upper:
-            raise ValueError(
-                f"parameter {self.name}: initial {self.initial} outside [{self.lower}, "
-                f"{self.upper}]"
-            )
-
-
-@dataclass(frozen=True)
-class Observations:
-    """Measured points of one quantity as arrays (SI).
-
-    Attributes
-    ----------
-    quantity : str
-        ``pressure_drop`` or ``discharge``.
-    case_ids, materials, groups : tuple of str, length n
-        Row identifiers, material names and condition groups (points of one group are held out
-        together).
-    measured : numpy.ndarray, shape (n,)
-        Measured values in ``unit``.
-    unit : str
-        SI unit of ``measured``.
-    noise : numpy.ndarray or None, shape (n,)
-        Standard deviation of each measured value in the units of the residual: relative [-]
-        for ``residual == "log"``, absolute [unit] for ``"linear"``; None when not given.
-    inputs : dict of str to numpy.ndarray, shape (n,) each
-        Model inputs per point (SI; NaN where not measured).
-    descriptors : dict of str to numpy.ndarray, shape (n,) each
-        Candidate descriptors of the residual structure (NaN where not known).
-    skipped : tuple of (case_id, reason)
-        Rows of the file that the model cannot address.
-    notes : tuple of str
-        How missing inputs were obtained (estimates, assumptions).
-    residual : {"log", "linear"}
-        ``log``: the loop fits ``ln(pred / meas)`` (relative errors: pressure drop, mass flow);
-        ``linear``: ``pred - meas`` (velocities that reach zero near walls).
-    owners : tuple of str
-        Owner of each point's calibration parameters (the material, or the case of a profile);
-        empty: the material.
-    """
-
-    quantity: str
-    case_ids: tuple[str, ...]
-    materials: tuple[str, ...]
-    groups: tuple[str, ...]
-    measured: np.ndarray
-    unit: str
-    noise: np.ndarray | None
-    inputs: dict[str, np.ndarray]
-    descriptors: dict[str, np.ndarray]
-    skipped: tuple[tuple[str, str], ...] = ()
-    notes: tuple[str, ...] = ()
-    residual: str = "log"
-    owners: tuple[str, ...] = ()
-
-    @property
-    def owner_of(self) -> tuple[str, ...]:
-        """Owner of each point's calibration parameters (``owners`` or the materials)."""
-        return self.owners or self.materials
-
-    @property
-    def n(self) -> int:
-        """Number of points."""
-        return len(self.case_ids)
-
-    def subset(self, index: np.ndarray) -> Observations:
-        """The points ``index`` (integer array) as new observations."""
-        idx = np.asarray(index, dtype=int)
-        pick = lambda t: tuple(t[i] for i in idx)  # noqa: E731
-        return Observations(
-            quantity=self.quantity,
-            case_ids=pick(self.case_ids),
-            materials=pick(self.materials),
-            groups=pick(self.groups),
-            measured=self.measured[idx],
-            unit=self.unit,
-            noise=None if self.noise is None else self.noise[idx],
-            inputs={k: v[idx] for k, v in self.inputs.items()},
-            descriptors={k: v[idx] for k, v in self.descriptors.items()},
-            skipped=self.skipped,
-            notes=self.notes,
-            residual=self.residual,
-            owners=pick(self.owners) if self.owners else (),
-        )
-
-
-# --------------------------------------------------------------------------------------------
-# Terms
-# --------------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class BedTerms:
-    """Intermediate quantities of the packed-bed pressure drop, per point (arrays, SI).
-
-    Attributes
-    ----------
-    d_eff : numpy.ndarray
-        Equivalent particle diameter in Ergun's law [m].
-    eps : numpy.ndarray
-        Bed (core) porosity [-].
-    wall_excess : numpy.ndarray
-        Porosity excess of a wall layer over the core [-] (0: no wall layer).
-    wall_thickness : numpy.ndarray
-        Thickness of the wall layer in equivalent particle diameters [-].
-    factor : numpy.ndarray
-        Multiplier of the pressure gradient [-].
-    """
-
-    d_eff: np.ndarray
-    eps: np.ndarray
-    wall_excess: np.ndarray
-    wall_thickness: np.ndarray
-    factor: np.ndarray
-
-
-@dataclass(frozen=True)
-class OrificeTerms:
-    """Intermediate quantities of Beverloo's discharge law, per point (arrays, SI).
-
-    Attributes
-    ----------
-    d : numpy.ndarray
-        Particle diameter in the empty annulus ``k d`` [m].
-    c, k : numpy.ndarray
-        Discharge and empty-annulus constants [-].
-    rho_b : numpy.ndarray
-        Flowing bulk density [kg/m^3].
-    factor : numpy.ndarray
-        Multiplier of the mass flow [-] (e.g. the gas counterflow correction).
-    """
-
-    d: np.ndarray
-    c: np.ndarray
-    k: np.ndarray
-    rho_b: np.ndarray
-    factor: np.ndarray
-
-
-#: Terms of the closed forms; descent profiles use :class:`rom.loop.profiles.ProfileTerms`.
-Terms = BedTerms | OrificeTerms
-
-
-class QuantityModel(Protocol):
-    """A baseline model of one quantity: calibration parameters, terms and evaluation."""
-
-    quantity: str
-
-    def parameters(self, obs: Observations) -> tuple[Parameter, ...]:
-        """Free calibration parameters for these observations."""
-        ...
-
-    def terms(self, obs: Observations, theta: np.ndarray) -> Terms:
-        """The model's terms at calibration parameters ``theta``."""
-        ...
-
-    def evaluate(self, obs: Observations, terms: Terms) -> np.ndarray:
-        """Predicted values, shape (n,), in ``obs.unit``."""
-        ...
 
 
 # --------------------------------------------------------------------------------------------
@@ -298,12 +120,12 @@ def wall_layer_pressure_gradient(
     f_w = 1.0 - (1.0 - np.clip(2.0 * thickness * d / container_diameter, 0.0, 1.0)) ** 2
 
     def flow(g: np.ndarray) -> np.ndarray:
-        u_c = _ergun_velocity(g, d, eps_core, rho, mu)
-        u_w = _ergun_velocity(g, d, eps_wall, rho, mu)
+        u_c = ergun_superficial_velocity(g, d, eps_core, rho, mu)
+        u_w = ergun_superficial_velocity(g, d, eps_wall, rho, mu)
         return (1.0 - f_w) * u_c + f_w * u_w
 
-    g_a = _ergun_gradient(u0, d, eps_core, rho, mu)
-    g_b = _ergun_gradient(u0, d, eps_wall, rho, mu)
+    g_a = ergun_pressure_gradient(u0, d, eps_core, rho, mu)
+    g_b = ergun_pressure_gradient(u0, d, eps_wall, rho, mu)
     lo = np.log(np.maximum(np.minimum(g_a, g_b), 1e-300))
     hi = np.log(np.maximum(np.maximum(g_a, g_b), 1e-300))
     for _ in range(iterations):
@@ -312,20 +134,6 @@ def wall_layer_pressure_gradient(
         hi = np.where(too_much, mid, hi)
         lo = np.where(too_much, lo, mid)
     return np.exp(0.5 * (lo + hi))
-
-
-def _ergun_gradient(u0, d, eps, rho, mu):  # type: ignore[no-untyped-def]
-    """Elementwise Ergun law (arrays for every argument); see ergun_pressure_gradient."""
-    viscous = ERGUN_A * mu * (1.0 - eps) ** 2 / (d**2 * eps**3)
-    inertial = ERGUN_B * rho * (1.0 - eps) / (d * eps**3)
-    return viscous * u0 + inertial * u0 * np.abs(u0)
-
-
-def _ergun_velocity(g, d, eps, rho, mu):  # type: ignore[no-untyped-def]
-    """Elementwise inverse of the Ergun law; see ergun_superficial_velocity."""
-    a = ERGUN_B * rho * (1.0 - eps) / (d * eps**3)
-    b = ERGUN_A * mu * (1.0 - eps) ** 2 / (d**2 * eps**3)
-    return 2.0 * g / (b + np.sqrt(b * b + 4.0 * a * g))
 
 
 @dataclass(frozen=True)
@@ -380,7 +188,7 @@ class PressureDropModel:
         """Pressure gradient [Pa/m]: Ergun, or the wall-layer model where a layer is set."""
         assert isinstance(terms, BedTerms)
         u0, rho, mu = obs.inputs["u0"], obs.inputs["rho_gas"], obs.inputs["mu_gas"]
-        base = _ergun_gradient(u0, terms.d_eff, terms.eps, rho, mu)
+        base = ergun_pressure_gradient(u0, terms.d_eff, terms.eps, rho, mu)
         if np.any(terms.wall_excess != 0.0):
             eps_wall = np.clip(terms.eps + terms.wall_excess, 0.2, 0.95)
             base = wall_layer_pressure_gradient(
@@ -527,8 +335,15 @@ class DischargeModel:
         """Mass flow [kg/s]."""
         assert isinstance(terms, OrificeTerms)
         d0 = obs.inputs["orifice_diameter"]
-        free = np.maximum(d0 - terms.k * terms.d, MIN_FREE_ORIFICE_FRACTION * d0)
-        return terms.factor * terms.c * terms.rho_b * math.sqrt(G) * free**2.5
+        # the flow multiplier (e.g. the gas counterflow) scales the discharge constant C
+        return beverloo_circular(
+            d0,
+            terms.d,
+            terms.rho_b,
+            c=terms.factor * terms.c,
+            k=terms.k,
+            min_free_fraction=MIN_FREE_ORIFICE_FRACTION,
+        )
 
 
 def _implied_bulk_density(data: MeasuredData, material: str) -> float | None:
@@ -637,8 +452,6 @@ def observations(data: MeasuredData, quantity: str) -> Observations:
     if quantity == "discharge":
         return discharge_observations(data)
     if quantity == "descent_profile":
-        from rom.loop.profiles import profile_observations
-
         return profile_observations(data)
     raise LoopError(f"unknown quantity {quantity!r}; known: {', '.join(QUANTITIES)}")
 
@@ -650,8 +463,6 @@ def baseline_model(quantity: str) -> QuantityModel:
     if quantity == "discharge":
         return DischargeModel()
     if quantity == "descent_profile":
-        from rom.loop.profiles import ProfileModel
-
         return ProfileModel()
     raise LoopError(f"unknown quantity {quantity!r}; known: {', '.join(QUANTITIES)}")
 
@@ -669,16 +480,9 @@ def available_quantities(data: MeasuredData) -> tuple[str, ...]:
 
 
 __all__ = [
-    "BedTerms",
     "DischargeModel",
-    "LoopError",
-    "Observations",
-    "OrificeTerms",
-    "Parameter",
     "PressureDropModel",
     "QUANTITIES",
-    "QuantityModel",
-    "Terms",
     "available_quantities",
     "baseline_model",
     "discharge_observations",

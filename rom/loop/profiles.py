@@ -6,10 +6,10 @@ physical baseline: the downward velocity ``v`` satisfies ``dv/dz = B d2v/dx2`` w
 height above the outlet and ``B`` a diffusion length of a few particle diameters (B = 2-3 d).
 For a flat-bottomed quasi-2D bin of half-width ``W`` with a central outlet of half-width ``a``,
 no flux through the side walls and the symmetry axis, the solution is a cosine series
-(:func:`kinematic_shape`). The mean velocity over the width is the same at every level
-(continuity), so each profile case has one mean velocity; the diffusion length is ``b d50``
-with ``b`` shared by all materials. Hopper and internals are not in this baseline (it sees the
-shaft as a box of the case's width; the level height counts from the outlet plane).
+(:func:`rom.physics.kinematic.kinematic_shape`). The mean velocity over the width is the same
+at every level (continuity), so each profile case has one mean velocity; the diffusion length
+is ``b d50`` with ``b`` shared by all materials. Hopper and internals are not in this baseline
+(it sees the shaft as a box of the case's width; the level height counts from the outlet plane).
 """
 
 from __future__ import annotations
@@ -19,82 +19,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rom.loop.models import LoopError, Observations, Parameter, Terms
+from rom.loop.base import LoopError, Observations, Parameter, ProfileTerms, Terms
 from rom.measured.schema import MeasuredData
+from rom.physics.kinematic import kinematic_shape, mode_count
 
-#: Largest number of cosine modes of the kinematic series.
-N_MODES = 400
-#: Modes are kept while ``B k^2 z`` is below this (exp(-40) ~ 4e-18 of the first term).
-MODE_CUTOFF = 40.0
 #: Bounds of the diffusion length in particle diameters and its start value [-]
 #: (Nedderman & Tuzun 1979: B about 2-3 d).
 DIFFUSION_RATIO_BOUNDS, DIFFUSION_RATIO0 = (0.3, 20.0), 2.5
 #: Bounds of a case's mean descent velocity [m/s].
 MEAN_VELOCITY_BOUNDS = (1e-6, 0.5)
-
-
-def kinematic_shape(
-    x: np.ndarray, z: np.ndarray, half_width: np.ndarray, outlet_half_width: np.ndarray,
-    diffusion_length: np.ndarray, n_modes: int | None = None,
-) -> np.ndarray:  # fmt: skip
-    """Kinematic descent velocity over its width mean, ``v(x, z) / V``.
-
-    ``v / V = 1 + sum_n 2 sinc(k_n a) cos(k_n x) exp(-B k_n^2 z)``, ``k_n = n pi / W``,
-    ``sinc(u) = sin(u) / u``: the solution of ``dv/dz = B d2v/dx2`` on ``0 <= x <= W`` with zero
-    flux at the axis and the wall and a uniform outflow ``V W / a`` through ``|x| < a`` at
-    ``z = 0`` (Nedderman & Tuzun, Powder Technol. 22 (1979) 243,
-    doi:10.1016/0032-5910(79)80030-3).
-
-    Parameters
-    ----------
-    x : numpy.ndarray, shape (n,)
-        Distance from the symmetry axis [m].
-    z : numpy.ndarray, shape (n,)
-        Height above the outlet [m], > 0.
-    half_width, outlet_half_width, diffusion_length : numpy.ndarray, shape (n,)
-        W, a and B [m].
-    n_modes : int, optional
-        Number of cosine modes (default: those with ``B k^2 z`` below :data:`MODE_CUTOFF`,
-        at most :data:`N_MODES`).
-
-    Returns
-    -------
-    numpy.ndarray, shape (n,)
-        ``v / V`` [-].
-    """
-    if n_modes is None:
-        n_modes = _modes(z, half_width, diffusion_length)
-    n = np.arange(1, n_modes + 1)[None, :]
-    k = n * math.pi / half_width[:, None]
-    ka = k * outlet_half_width[:, None]
-    series = 2.0 * (np.sin(ka) / ka) * np.cos(k * x[:, None])
-    series *= np.exp(-diffusion_length[:, None] * k**2 * z[:, None])
-    return 1.0 + series.sum(axis=1)
-
-
-@dataclass(frozen=True)
-class ProfileTerms:
-    """Intermediate quantities of the kinematic profile, per point (arrays, SI).
-
-    Attributes
-    ----------
-    diffusion_length : numpy.ndarray
-        B [m].
-    mean_velocity : numpy.ndarray
-        Width-mean descent velocity V of the point's case [m/s].
-    wall_retardation : numpy.ndarray
-        Fraction ``f`` by which the velocity at the side wall is slowed [-] (0: none).
-    wall_layer : numpy.ndarray
-        Decay length of the retardation away from the wall [m].
-    plate_factor : numpy.ndarray
-        Ratio of the velocity seen at the front plate to the depth mean [-] (1: none).
-    """
-
-    diffusion_length: np.ndarray
-    mean_velocity: np.ndarray
-    wall_retardation: np.ndarray
-    wall_layer: np.ndarray
-    plate_factor: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -161,7 +94,7 @@ def _mean_retardation(obs: Observations, t: ProfileTerms) -> np.ndarray:
     """
     w, a = obs.inputs["half_width"], obs.inputs["outlet_half_width"]
     z, b, lay = obs.inputs["z"], t.diffusion_length, t.wall_layer
-    n_modes = _modes(z, w, b)
+    n_modes = mode_count(z, w, b)
     n = np.arange(1, n_modes + 1)[None, :]
     k = n * math.pi / w[:, None]
     ka = k * a[:, None]
@@ -171,13 +104,6 @@ def _mean_retardation(obs: Observations, t: ProfileTerms) -> np.ndarray:
     terms *= alpha * ((-1.0) ** n - decay) / (alpha**2 + k**2)
     integral = lay * (1.0 - decay[:, 0]) + terms.sum(axis=1)
     return 1.0 - t.wall_retardation * integral / w
-
-
-def _modes(z: np.ndarray, half_width: np.ndarray, diffusion_length: np.ndarray) -> int:
-    """Cosine modes with ``B k^2 z`` below :data:`MODE_CUTOFF` (at most :data:`N_MODES`)."""
-    bz = float(np.min(diffusion_length * z))
-    k_max = math.sqrt(MODE_CUTOFF / max(bz, 1e-300))
-    return int(min(N_MODES, math.ceil(k_max * float(np.max(half_width)) / math.pi) + 1))
 
 
 #: Janssen length of the plate normal stress, ``D_h / (4 mu_w K)`` [m]: hydraulic diameter
@@ -269,4 +195,4 @@ def profile_observations(data: MeasuredData, half_width_m: float | None = None) 
     )
 
 
-__all__ = ["ProfileModel", "ProfileTerms", "kinematic_shape", "profile_observations"]
+__all__ = ["ProfileModel", "ProfileTerms", "profile_observations"]

@@ -17,6 +17,7 @@ from click.testing import CliRunner
 
 from rom.cli.loop import loop
 from rom.loop import CATEGORIES, LoopSettings, library, run_measured
+from rom.loop.base import ProfileTerms
 from rom.loop.engine import aicc, cross_validate, fit, make_folds, predict
 from rom.loop.models import (
     PressureDropModel,
@@ -24,7 +25,7 @@ from rom.loop.models import (
     observations,
     wall_layer_pressure_gradient,
 )
-from rom.loop.profiles import ProfileTerms, _mean_retardation, kinematic_shape
+from rom.loop.profiles import _mean_retardation
 from rom.loop.synthetic import (
     kinematic_fd,
     write_discharge_folder,
@@ -33,6 +34,7 @@ from rom.loop.synthetic import (
 )
 from rom.measured import load_measured
 from rom.physics.correlations import ergun_pressure_gradient
+from rom.physics.kinematic import kinematic_shape
 
 # ---------------------------------------------------------------------------------------------
 # Library contract

@@ -1,6 +1,6 @@
 #!/bin/bash
 # 2-thread slab_silo phase B (N = 20 000) for several OpenMP barrier wait settings, quiet and
-# beside one busy process; results in BENCHMARKS.md ("second session", DEM speed).
+# beside one busy process; current figures in docs/validation.md (DEM speed).
 cd "$(dirname "$0")/.."
 P=benchmarks/_work/slab_silo_N20000_settled.h5
 one() { # label env...

@@ -5,7 +5,7 @@ Times the default BFI demonstrator case (DR pellets, 106 mm opening, imposed dis
 accelerated Picard) with the lithostatic and, with ``--feedback``, the solved yield pressure,
 and the gas solve at 1200 m3/h. Prints a markdown section (machine, load, DOFs, iterations,
 LU factorisations, seconds); ``--out FILE`` appends it to a results file (the project's
-convention: ``benchmarks/results/fem.md``; the lead merges figures into BENCHMARKS.md).
+convention: ``benchmarks/results/fem.md``; current figures go to docs/validation.md through benchmarks/results/*.json).
 
     .venv/bin/python benchmarks/bench_fem.py --sizes 0.1 0.07 0.05 [--feedback] [--out FILE]
 

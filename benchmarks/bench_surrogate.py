@@ -14,7 +14,8 @@ Usage::
 4. Speed: batched profile evaluations per second (1e5 points) and the speed-up per evaluation
    over the FEM solve.
 
-Results are printed and appended to BENCHMARKS.md with machine, cores and date.
+Results are printed and appended to benchmarks/results/surrogate.md (raw log) with machine, cores
+and date; the current figures are recorded in benchmarks/results/surrogate-accuracy.json.
 """
 
 from __future__ import annotations
@@ -141,7 +142,7 @@ def _append_throughput(t: dict[str, float]) -> None:
         f"1 worker {t['samples_per_min_1w']:.3g} samples/min, 2 workers "
         f"{t['samples_per_min_2w']:.3g} samples/min: ratio {t['ratio_2w_1w']:.2f}.",
     ]
-    with (REPO_ROOT / "BENCHMARKS.md").open("a", encoding="utf-8") as fh:
+    with (REPO_ROOT / "benchmarks" / "results" / "surrogate.md").open("a", encoding="utf-8") as fh:
         fh.write("\n".join(lines) + "\n")
 
 
@@ -191,7 +192,7 @@ def _append(res: dict[str, object]) -> None:
         lines += ["", f"Dataset throughput ({t['samples']} default-FEM samples): 1 worker "
                   f"{t['samples_per_min_1w']:.3g} samples/min, 2 workers {t['samples_per_min_2w']:.3g} "
                   f"samples/min, ratio {t['ratio_2w_1w']:.2f}."]  # type: ignore[index]  # fmt: skip
-    with (REPO_ROOT / "BENCHMARKS.md").open("a", encoding="utf-8") as fh:
+    with (REPO_ROOT / "benchmarks" / "results" / "surrogate.md").open("a", encoding="utf-8") as fh:
         fh.write("\n".join(lines) + "\n")
 
 

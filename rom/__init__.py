@@ -47,7 +47,6 @@ _API = {
     "run_check": "rom.surrogate.check",
     "fit_multifidelity": "rom.surrogate.multifidelity",
     "Goal": "rom.optimise.study",
-    "optimise": "rom.optimise.study",
     "compare": "rom.validation.compare",
     "calibrate_fem": "rom.validation.compare",
     "run_measured": "rom.loop",

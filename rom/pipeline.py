@@ -483,7 +483,7 @@ def _sections(
             "Case",
             [
                 f"{case.name}, hash {case.hash[:16]}; geometry dimensions not "
-                "given by the reports are documented assumptions (README)."
+                "given by the reports are documented assumptions (docs/models.md)."
             ],
             tables=[(("line",), [(ln,) for ln in case_summary(case).splitlines() if ln])],
         )

@@ -13,10 +13,10 @@ exists, so the loop has to recognise an effect, not re-fit its own formula:
   many annular rings at a common pressure gradient (the loop's effect has a single wall layer);
 - ``size_distribution``: Ergun with the Sauter diameter of the log-normal distribution through
   d10, d50, d90 written to materials.csv;
-- ``particle_shape``: shape-dependent Ergun constants ``A = 150 psi^-1.5``, ``B = 1.75
-  psi^-4/3`` (after the trend reported by Nemec & Levec, Chem. Eng. Sci. 60 (2005) 6947,
-  doi:10.1016/j.ces.2005.05.068; the loop's effect is a single power of the sphericity); for
-  discharge, a wider empty annulus ``k (1 + 3 (1 - psi))``;
+- ``particle_shape``: shape-dependent Ergun constants, ``150 psi^-1.5`` for the viscous and
+  ``1.75 psi^-4/3`` for the inertial term (after the trend reported by Nemec & Levec, Chem.
+  Eng. Sci. 60 (2005) 6947, doi:10.1016/j.ces.2005.05.068; the loop's effect is a single power
+  of the sphericity); for discharge, a wider empty annulus ``k (1 + 3 (1 - psi))``;
 - ``particle_wear``: the diameter shrinks linearly with the trial index;
 - ``gas_counterflow``: Beverloo times ``sqrt(1 - 1.5 G / (rho_b g))`` with the Ergun gradient
   ``G`` of the counter-flowing air in the bed (Crewdson et al., Powder Technol. 16 (1977) 197,
@@ -32,8 +32,16 @@ from pathlib import Path
 
 import numpy as np
 
-from rom.case import G, QuantilePSD
+from rom.case import QuantilePSD
 from rom.loop.models import DISCHARGE_AIR_PRESSURE_PA, DISCHARGE_AIR_TEMPERATURE_K
+from rom.physics.constants import G
+from rom.physics.correlations import (
+    ERGUN_INERTIAL,
+    ERGUN_VISCOUS,
+    de_klerk_wall_porosity,
+    ergun_pressure_gradient,
+    ergun_superficial_velocity,
+)
 from rom.physics.gas import air_density, air_viscosity
 
 PRESSURE_DROP_EFFECTS = ("wall_channelling", "size_distribution", "particle_shape", "particle_wear")
@@ -129,68 +137,64 @@ def random_materials(
 def write_materials(folder: Path, materials: tuple[SyntheticMaterial, ...]) -> None:
     """materials.csv with d50, d10, d90, sphericity, particle density and porosity."""
     header = [
-        "material", "d50_m", "d10_m", "d90_m", "sphericity", "particle_density_kg_m3",
-        "bulk_porosity", "size_distribution", "source",
-    ]  # fmt: skip
+        "material",
+        "d50_m",
+        "d10_m",
+        "d90_m",
+        "sphericity",
+        "particle_density_kg_m3",
+        "bulk_porosity",
+        "size_distribution",
+        "source",
+    ]
     with (folder / "materials.csv").open("w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)
         w.writerow(header)
         for m in materials:
             w.writerow(
                 [
-                    m.name, f"{m.d50_m:.6g}",
+                    m.name,
+                    f"{m.d50_m:.6g}",
                     "" if m.d10_m is None else f"{m.d10_m:.6g}",
                     "" if m.d90_m is None else f"{m.d90_m:.6g}",
-                    f"{m.sphericity:.4f}", f"{m.particle_density_kg_m3:.1f}",
+                    f"{m.sphericity:.4f}",
+                    f"{m.particle_density_kg_m3:.1f}",
                     f"{m.porosity:.4f}" if m.porosity_reported else "",
-                    "monodisperse" if m.d10_m is None else "log-normal", "synthetic",
+                    "monodisperse" if m.d10_m is None else "log-normal",
+                    "synthetic",
                 ]
-            )  # fmt: skip
-
-
-def _ergun(u0: float, d: float, eps: np.ndarray, rho: float, mu: float, a: float, b: float):  # type: ignore[no-untyped-def]
-    return (
-        a * mu * (1 - eps) ** 2 / (d**2 * eps**3) * u0 + b * rho * (1 - eps) / (d * eps**3) * u0**2
-    )
-
-
-def wall_porosity_profile(z: np.ndarray, eps_bulk: float) -> np.ndarray:
-    """Porosity at ``z`` particle diameters from the wall: 1 at the wall, damped oscillation.
-
-    A quadratic rise to the wall within 0.637 d and a damped cosine beyond, relaxing to
-    ``eps_bulk`` (the form of de Klerk, AIChE J. 49 (2003) 2022), clipped at
-    :data:`MAX_LOCAL_POROSITY`.
-    """
-    inner = 2.14 * z**2 - 2.53 * z + 1.0
-    outer = (
-        eps_bulk
-        + 0.29 * np.exp(-0.6 * z) * np.cos(2.3 * math.pi * (z - 0.16))
-        + 0.15 * (np.exp(-0.9 * z))
-    )
-    eps = np.where(z <= 0.637, inner, outer)
-    return np.clip(eps, 0.2, MAX_LOCAL_POROSITY)
+            )
 
 
 def _ring_gradient(
-    u0: float, d: float, eps_bulk: float, container: float, rho: float, mu: float, a: float,
-    b: float,
-) -> float:  # fmt: skip
-    """Common gradient of many annular rings with the wall profile, parallel flow."""
+    u0: float,
+    d: float,
+    eps_bulk: float,
+    container: float,
+    rho: float,
+    mu: float,
+    viscous: float,
+    inertial: float,
+) -> float:
+    """Common gradient of many annular rings with the wall profile, parallel flow.
+
+    The porosity of each ring is de Klerk's profile at its mid wall distance, clipped to
+    [0.2, :data:`MAX_LOCAL_POROSITY`]; ``viscous`` and ``inertial`` are Ergun's constants.
+    """
     radius = 0.5 * container
     # rings uniform in wall distance, fine near the wall where the porosity varies
     edges = np.concatenate([np.linspace(0.0, min(5.0 * d, radius), 201), [radius]])
     edges = np.unique(edges)
     mid = 0.5 * (edges[:-1] + edges[1:])
     area = math.pi * ((radius - edges[:-1]) ** 2 - (radius - edges[1:]) ** 2)
-    eps = wall_porosity_profile(mid / d, eps_bulk)
-    av = a * mu * (1 - eps) ** 2 / (d**2 * eps**3)
-    bi = b * rho * (1 - eps) / (d * eps**3)
+    eps = np.clip(de_klerk_wall_porosity(mid / d, eps_bulk), 0.2, MAX_LOCAL_POROSITY)
+    coefficients = {"viscous": viscous, "inertial": inertial}
 
     def flow(g: float) -> float:
-        u = 2.0 * g / (av + np.sqrt(av * av + 4.0 * bi * g))
+        u = ergun_superficial_velocity(g, d, eps, rho, mu, **coefficients)
         return float(np.sum(u * area) / (math.pi * radius**2))
 
-    lo, hi = 1e-6, float(_ergun(u0, d, np.array(eps_bulk), rho, mu, a, b)) * 2.0
+    lo, hi = 1e-6, float(ergun_pressure_gradient(u0, d, eps_bulk, rho, mu, **coefficients)) * 2.0
     for _ in range(80):
         mid_g = math.sqrt(lo * hi)
         lo, hi = (mid_g, hi) if flow(mid_g) < u0 else (lo, mid_g)
@@ -207,12 +211,15 @@ def true_pressure_gradient(
     d *= m.sphericity
     if "particle_wear" in effects:
         d *= 1.0 - WEAR_PER_TRIAL * trial
-    a, b = 150.0, 1.75
+    viscous, inertial = ERGUN_VISCOUS, ERGUN_INERTIAL
     if "particle_shape" in effects:
-        a, b = a * m.sphericity**-1.5, b * m.sphericity ** (-4.0 / 3.0)
+        viscous *= m.sphericity**-1.5
+        inertial *= m.sphericity ** (-4.0 / 3.0)
     if "wall_channelling" in effects:
-        return _ring_gradient(u0, d, m.porosity, container, rho, mu, a, b)
-    return float(_ergun(u0, d, np.array(m.porosity), rho, mu, a, b))
+        return _ring_gradient(u0, d, m.porosity, container, rho, mu, viscous, inertial)
+    return float(
+        ergun_pressure_gradient(u0, d, m.porosity, rho, mu, viscous=viscous, inertial=inertial)
+    )
 
 
 def write_pressure_drop_folder(
@@ -266,17 +273,37 @@ def write_pressure_drop_folder(
                 q_m3_h = u0 * 0.25 * math.pi * tube**2 * 3600.0
                 rows.append(
                     [
-                        f"S{k:03d}", m.name, "tube", f"{tube:.4f}", "1.0", "air",
-                        f"{GAS_TEMPERATURE_K:.2f}", f"{GAS_PRESSURE_PA:.0f}", f"{q_m3_h:.4f}",
-                        f"{meas:.6g}", f"{noise * meas:.4g}", str(t), "synthetic",
+                        f"S{k:03d}",
+                        m.name,
+                        "tube",
+                        f"{tube:.4f}",
+                        "1.0",
+                        "air",
+                        f"{GAS_TEMPERATURE_K:.2f}",
+                        f"{GAS_PRESSURE_PA:.0f}",
+                        f"{q_m3_h:.4f}",
+                        f"{meas:.6g}",
+                        f"{noise * meas:.4g}",
+                        str(t),
+                        "synthetic",
                     ]
-                )  # fmt: skip
+                )
                 k += 1
     header = [
-        "case_id", "material", "container", "container_diameter_m", "bed_height_m", "gas",
-        "gas_temperature_K", "gas_pressure_Pa", "gas_flow_m3_h", "dp_per_m_Pa_m", "dp_std_Pa_m",
-        "trial_index", "source",
-    ]  # fmt: skip
+        "case_id",
+        "material",
+        "container",
+        "container_diameter_m",
+        "bed_height_m",
+        "gas",
+        "gas_temperature_K",
+        "gas_pressure_Pa",
+        "gas_flow_m3_h",
+        "dp_per_m_Pa_m",
+        "dp_std_Pa_m",
+        "trial_index",
+        "source",
+    ]
     _write(folder / "tube_pressure_drop.csv", header, rows)
     return Truth("pressure_drop", tuple(effects), mats, len(rows), noise)
 
@@ -358,24 +385,36 @@ def write_discharge_folder(
     for k, (m, orifice, load) in enumerate(combos):
         d_eff = m.sphericity * m.d32_m
         grad = load * m.bulk_density_kg_m3 * G
-        # invert Ergun for the superficial velocity giving this gradient
-        e = m.porosity
-        a = 1.75 * rho_g * (1 - e) / (d_eff * e**3)
-        b = 150.0 * mu_g * (1 - e) ** 2 / (d_eff**2 * e**3)
-        u0 = 2.0 * grad / (b + math.sqrt(b * b + 4.0 * a * grad)) if grad > 0 else 0.0
+        u0 = float(ergun_superficial_velocity(grad, d_eff, m.porosity, rho_g, mu_g))
         t = int(trials[k] * 40 // len(combos))
         w = true_mass_flow(m, orifice, load, t, effects)
         meas = w * math.exp(noise * rng.standard_normal())
         rows.append(
             [
-                f"Q{k:03d}", m.name, "tube", f"{container_m:.4f}", "circle", f"{orifice:.6g}",
-                f"{u0 * area * 3600.0:.6g}", f"{meas:.6g}", str(t), "synthetic",
+                f"Q{k:03d}",
+                m.name,
+                "tube",
+                f"{container_m:.4f}",
+                "circle",
+                f"{orifice:.6g}",
+                f"{u0 * area * 3600.0:.6g}",
+                f"{meas:.6g}",
+                str(t),
+                "synthetic",
             ]
-        )  # fmt: skip
+        )
     header = [
-        "case_id", "material", "container", "container_diameter_m", "orifice_shape",
-        "orifice_diameter_m", "gas_flow_m3_h", "mass_flow_kg_s", "trial_index", "source",
-    ]  # fmt: skip
+        "case_id",
+        "material",
+        "container",
+        "container_diameter_m",
+        "orifice_shape",
+        "orifice_diameter_m",
+        "gas_flow_m3_h",
+        "mass_flow_kg_s",
+        "trial_index",
+        "source",
+    ]
     _write(folder / "tube_discharge.csv", header, rows)
     return Truth("discharge", tuple(effects), mats, len(rows), noise)
 
@@ -419,29 +458,56 @@ TRUE_JANSSEN_LENGTH_M = 0.48 / (4.0 * 0.25 * 0.5)
 
 #: Columns of descent_profile.csv as the generators write them.
 PROFILE_HEADER = [
-    "case_id", "material", "slide_opening_m", "gas_flow_m3_h", "level", "level_height_m",
-    "x_m", "v_m_s", "v_std_m_s",
-]  # fmt: skip
+    "case_id",
+    "material",
+    "slide_opening_m",
+    "gas_flow_m3_h",
+    "level",
+    "level_height_m",
+    "x_m",
+    "v_m_s",
+    "v_std_m_s",
+]
 
 
 def _profile_rows(
-    case: str, material: str, opening: float, level: float, x: np.ndarray, v_true: np.ndarray,
-    sigma: float, rng: np.random.Generator,
-) -> list[list[str]]:  # fmt: skip
+    case: str,
+    material: str,
+    opening: float,
+    level: float,
+    x: np.ndarray,
+    v_true: np.ndarray,
+    sigma: float,
+    rng: np.random.Generator,
+) -> list[list[str]]:
     """Rows of one profile: ``v_true`` at ``x`` plus normal noise of standard deviation
     ``sigma`` [m/s] (written as ``v_std_m_s``), no gas."""
     v = np.asarray(v_true) + sigma * rng.standard_normal(len(x))
     return [
-        [case, material, f"{opening:.4f}", "0", f"level_{level:g}", f"{level:.4f}",
-         f"{xi:.4f}", f"{vi:.6g}", f"{sigma:.4g}"]
+        [
+            case,
+            material,
+            f"{opening:.4f}",
+            "0",
+            f"level_{level:g}",
+            f"{level:.4f}",
+            f"{xi:.4f}",
+            f"{vi:.6g}",
+            f"{sigma:.4g}",
+        ]
         for xi, vi in zip(x, v, strict=True)
-    ]  # fmt: skip
+    ]
 
 
 def kinematic_fd(
-    x: np.ndarray, z: float | np.ndarray, half_width: float, outlet_half_width: float, b: float,
-    n_nodes: int = 301, dz: float = 1e-3,
-) -> np.ndarray:  # fmt: skip
+    x: np.ndarray,
+    z: float | np.ndarray,
+    half_width: float,
+    outlet_half_width: float,
+    b: float,
+    n_nodes: int = 301,
+    dz: float = 1e-3,
+) -> np.ndarray:
     """``v / V`` of the kinematic model by finite differences, independent of the cosine series.
 
     Solves ``dv/dz = B d2v/dx2`` on ``[0, W]`` with zero flux at both ends (mirror nodes),
@@ -547,8 +613,9 @@ def write_profile_folder(
             case = f"P{k:02d}"
             k += 1
             mean_v = float(rng.uniform(0.002, 0.008))
-            both = kinematic_fd(np.concatenate([x, grid]), np.array(levels_m), half_width_m,
-                                0.5 * opening, b)  # fmt: skip
+            both = kinematic_fd(
+                np.concatenate([x, grid]), np.array(levels_m), half_width_m, 0.5 * opening, b
+            )
             for level, row in zip(levels_m, both, strict=True):
                 shape, shape_g = row[: x.size], row[x.size :]
                 if "wall_friction" in effects:
@@ -564,8 +631,9 @@ def write_profile_folder(
                     depth = max(FILL_HEIGHT_M - level, 0.0)
                     stress = 1.0 - math.exp(-depth / TRUE_JANSSEN_LENGTH_M)
                     shape = shape * (1.0 - TRUE_PLATE_LOSS * stress)
-                rows += _profile_rows(case, m.name, opening, level, x, mean_v * shape,
-                                      noise * mean_v, rng)  # fmt: skip
+                rows += _profile_rows(
+                    case, m.name, opening, level, x, mean_v * shape, noise * mean_v, rng
+                )
     _write(folder / "descent_profile.csv", PROFILE_HEADER, rows)
     return Truth("descent_profile", tuple(effects), mats, len(rows), noise)
 
@@ -602,8 +670,8 @@ def write_fem_profile_folder(
     freely (:data:`FEM_FREE_SLIP_M`). The FEM knows nothing about the loop's kinematic baseline:
     the loop has to explain a continuum field. ``yield_pressure``: ``"lithostatic"`` (the
     default here: the stored fixtures in tests/data/loop_fem_profiles were made with it) or
-    ``"solved"`` (the FEM's default since 2026-12-15: a field with arching, further from the
-    loop's kinematic baseline).
+    ``"solved"`` (the FEM's default: a field with arching, further from the loop's kinematic
+    baseline).
 
     Returns
     -------
@@ -639,12 +707,14 @@ def write_fem_profile_folder(
         mat, rheology=dataclasses.replace(mat.rheology, wall_slip_length_m=slip)
     )
     syn = SyntheticMaterial(
-        name=mat.name, d50_m=mat.d50_m,
+        name=mat.name,
+        d50_m=mat.d50_m,
         d10_m=getattr(mat.size_distribution, "d10_m", None),
-        d90_m=getattr(mat.size_distribution, "d90_m", None), sphericity=mat.sphericity,
+        d90_m=getattr(mat.size_distribution, "d90_m", None),
+        sphericity=mat.sphericity,
         particle_density_kg_m3=float(mat.particle_density_kg_m3 or 0.0),
         porosity=float(mat.bulk_porosity or 0.4),
-    )  # fmt: skip
+    )
     write_materials(folder, (syn,))
     mesh = MeshOptions() if mesh_size_m is None else MeshOptions(mesh_size_m)
     numerics = SolidNumerics(mesh, pressure_feedback=yield_pressure == "solved")
@@ -658,15 +728,21 @@ def write_fem_profile_folder(
         mean_v = base.operating.discharge_rate_m3_s / (geo.width_m * geo.depth_m)
         for level in levels_m:
             v_fem = descent_profile(field, f"level_{level:g}", float(level), x).v_m_s
-            rows += _profile_rows(f"F{k:02d}", mat.name, opening, level, x, v_fem,
-                                  noise * mean_v, rng)  # fmt: skip
+            rows += _profile_rows(
+                f"F{k:02d}", mat.name, opening, level, x, v_fem, noise * mean_v, rng
+            )
     _write(folder / "descent_profile.csv", PROFILE_HEADER, rows)
     provenance = {
         "generator": "rom.loop.synthetic.write_fem_profile_folder",
         "solver": "fem_core.solve_solid (Bingham-Papanastasiou, Taylor-Hood, Navier slip)",
-        "geometry": "demonstrator shaft without internals", "material": mat.name,
-        "wall_slip_length_m": slip, "effects": list(effects), "seed": seed, "noise": noise,
+        "geometry": "demonstrator shaft without internals",
+        "material": mat.name,
+        "wall_slip_length_m": slip,
+        "effects": list(effects),
+        "seed": seed,
+        "noise": noise,
         "yield_pressure": yield_pressure,
-        "solid_numerics": repr(numerics), "wall_s": round(time.perf_counter() - t0, 2),
-    }  # fmt: skip
+        "solid_numerics": repr(numerics),
+        "wall_s": round(time.perf_counter() - t0, 2),
+    }
     return Truth("descent_profile", tuple(effects), (syn,), len(rows), noise), provenance

@@ -34,8 +34,8 @@ def test_ergun_hand_value():
     assert float(cr.ergun_superficial_velocity(got, 0.01, 0.4, 1.2, 1.8e-5)) == pytest.approx(1.0)
 
 
-def test_pressure_drop_against_fem_notes_table():
-    # FEM_NOTES: DR pellets, eps = 0.42, d_eff = 13.4 mm, air: Ergun 343 / 1301 Pa/m and
+def test_pressure_drop_dr_pellet_hand_values():
+    # DR pellets, eps = 0.42, d_eff = 13.4 mm, air: Ergun 343 / 1301 Pa/m and
     # Eisfeld-Schnitzlein (D_h = 0.48 m) 277 / 1034 Pa/m at u0 = 0.5 / 1.0 m/s.
     rho, mu = 1.204, 1.81e-5
     ergun = cr.ergun_pressure_gradient(np.array([0.5, 1.0]), 0.0134, 0.42, rho, mu)
@@ -101,3 +101,70 @@ def test_beverloo_hand_values():
     assert b / a == pytest.approx(2**2.5)
     with pytest.raises(ValueError, match="must exceed"):
         cr.beverloo_circular(0.015, 0.012, 424.0)
+
+
+def test_ergun_coefficients_are_named_by_their_term_and_work_elementwise():
+    # viscous term linear in u0 with 150, inertial term quadratic with 1.75
+    a, b = cr.ergun_coefficients(0.01, 0.4, 1.2, 1.8e-5)
+    assert float(a) == pytest.approx(cr.ERGUN_VISCOUS * 1.8e-5 * 0.36 / (1e-4 * 0.064), rel=1e-14)
+    assert float(b) == pytest.approx(cr.ERGUN_INERTIAL * 1.2 * 0.6 / (0.01 * 0.064), rel=1e-14)
+    # other constants (the generator's shape-dependent ones) scale each term alone
+    u = np.array([0.2, 1.0])
+    twice_viscous = cr.ergun_pressure_gradient(u, 0.01, 0.4, 1.2, 1.8e-5, viscous=300.0)
+    np.testing.assert_allclose(
+        twice_viscous - cr.ergun_pressure_gradient(u, 0.01, 0.4, 1.2, 1.8e-5), float(a) * u
+    )
+    # every argument may be an array: one value per point
+    d = np.array([0.005, 0.01, 0.02])
+    eps = np.array([0.36, 0.4, 0.45])
+    rho = np.array([1.0, 1.2, 1.4])
+    got = cr.ergun_pressure_gradient(0.7, d, eps, rho, 1.8e-5, inertial=np.array([1.75, 2.0, 3.0]))
+    each = [
+        float(cr.ergun_pressure_gradient(0.7, d[i], eps[i], rho[i], 1.8e-5, inertial=x))
+        for i, x in enumerate((1.75, 2.0, 3.0))
+    ]
+    np.testing.assert_array_equal(got, each)
+    back = cr.ergun_superficial_velocity(got, d, eps, rho, 1.8e-5, inertial=np.array([1.75, 2, 3]))
+    np.testing.assert_allclose(back, 0.7, rtol=1e-13)
+    with pytest.raises(ValueError, match="porosity"):
+        cr.ergun_coefficients(0.01, np.array([0.4, 1.0]), 1.2, 1.8e-5)
+
+
+def test_ergun_inverse_holds_in_the_viscous_limit():
+    # b G / a^2 ~ 1e-10: (-a + sqrt(a^2 + 4 b G)) / (2 b) would keep 6 digits, this form all
+    g = 1e-9
+    a, b = (float(x) for x in cr.ergun_coefficients(0.01, 0.4, 1.2, 1.8e-5))
+    u = float(cr.ergun_superficial_velocity(g, 0.01, 0.4, 1.2, 1.8e-5))
+    small = b * g / a**2
+    assert u == pytest.approx(g / a * (1.0 - small + 2.0 * small**2), rel=1e-13)
+    assert float(cr.ergun_superficial_velocity(0.0, 0.01, 0.4, 1.2, 1.8e-5)) == 0.0
+
+
+def test_wall_porosity_laws():
+    d, eps_b = 0.0134, 0.42
+    # Giese: eps_b (1 + 1.36) at the wall, capped at 0.99; 1/e of the excess at y = d / 5
+    assert float(cr.giese_wall_porosity(0.0, d, eps_b)) == pytest.approx(0.99)
+    assert float(cr.giese_wall_porosity(0.0, d, 0.40)) == pytest.approx(0.40 * 2.36)
+    y = d / cr.GIESE_DECAY
+    excess = float(cr.giese_wall_porosity(y, d, eps_b)) - eps_b
+    assert excess == pytest.approx(eps_b * cr.GIESE_AMPLITUDE * math.exp(-1.0), rel=1e-12)
+    assert float(cr.giese_wall_porosity(20 * d, d, eps_b)) == pytest.approx(eps_b, rel=1e-12)
+    # de Klerk: 1 at the wall, minimum near half a diameter, relaxes to eps_b
+    z = np.array([0.0, 0.5, 10.0])
+    prof = cr.de_klerk_wall_porosity(z, eps_b)
+    assert prof[0] == 1.0
+    assert prof[1] == pytest.approx(2.14 * 0.25 - 2.53 * 0.5 + 1.0)
+    assert prof[2] == pytest.approx(eps_b, abs=1e-3)
+
+
+def test_beverloo_keeps_a_free_fraction_when_asked():
+    # k d above the orifice: raises, or keeps 1e-3 of the orifice free
+    with pytest.raises(ValueError, match="must exceed"):
+        cr.beverloo_circular(0.01, 0.012, 424.0)
+    w = float(cr.beverloo_circular(0.01, 0.012, 424.0, min_free_fraction=1e-3))
+    assert w == pytest.approx(0.58 * 424.0 * math.sqrt(9.80665) * 1e-5**2.5, rel=1e-12)
+    # elementwise constants, one per point
+    c = np.array([0.55, 0.65])
+    got = cr.beverloo_circular(0.08, 0.012, 424.0, c=c, k=np.array([1.3, 1.6]))
+    assert got[0] == pytest.approx(float(cr.beverloo_circular(0.08, 0.012, 424.0, c=0.55, k=1.3)))
+    assert got[1] == pytest.approx(float(cr.beverloo_circular(0.08, 0.012, 424.0, c=0.65, k=1.6)))

@@ -7,6 +7,7 @@ derived (:func:`time_step`).
 """
 
 from . import layout
+from .openmp import set_default_wait_policy
 from .params import (
     MIN_STEPS_PER_COLLISION,
     ContactParameters,
@@ -32,6 +33,7 @@ __all__ = [
     "cylinder",
     "layout",
     "rectangle",
+    "set_default_wait_policy",
     "slide_gate",
     "time_step",
 ]

@@ -18,6 +18,7 @@ import numpy as np
 from ._kernels import neighbors as k_nbr
 from ._kernels import step as k_step
 from ._kernels.neighbors import FIXED, MOBILE, REMOVED
+from .openmp import set_default_wait_policy
 from .params import ContactParameters, Numerics, time_step
 from .walls import wall_table
 
@@ -428,6 +429,7 @@ class Simulation:
     def _advance(self, n_steps: int) -> None:
         s = self._s
         if self.threads > 1:
+            set_default_wait_policy()  # before numba starts its OpenMP layer
             numba.set_num_threads(self.threads)
             driver = k_step.run_parallel
         else:

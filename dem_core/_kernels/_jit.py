@@ -15,25 +15,7 @@ not when a jitted callee in another file does. After editing a kernel, delete
 
 from __future__ import annotations
 
-import os
-
-# The prange build runs on numba's OpenMP layer, two parallel regions per step. How a thread
-# waits at a region's end decides the 2-thread speed (slab_silo, N = 20 000, this 2-core VM,
-# M particle-steps/s, BENCHMARKS.md "second session" and "third session"). A thread that
-# sleeps at a barrier needs a futex wake-up for the next region, and on this VM an idle vCPU
-# wakes slowly: with the pair loop 20 % faster (third session) the waits at the barriers grew
-# past a short spin. Measured on the quiet host, 2 threads: passive (sleep at once) 9.4;
-# GOMP_SPINCOUNT=3000 12.3-13.0; 30 000 13.5-17.2; 100 000 16.8-18.2; 300 000 16.5-17.3;
-# 1 000 000 13.9-17.4. Beside one busy process the long spin loses: 3000 7.8, 100 000 4.4,
-# where one thread gives 9.7 (the second session measured 7.4-7.6 / 4.6 for 3000 / 30 000).
-# So: more than one thread is for cores the run has to itself (the default is one thread);
-# there the threads spin at barriers like MPI ranks poll, up to 100 000 spins (a few ms)
-# before sleeping, so an idle team stops burning CPU soon after a run returns. Set before
-# numba starts its threading layer; an explicit user setting of either variable wins.
-if "OMP_WAIT_POLICY" not in os.environ and "GOMP_SPINCOUNT" not in os.environ:
-    os.environ["GOMP_SPINCOUNT"] = "100000"
-
-import numba  # noqa: E402
+import numba
 
 JIT_OPTIONS: dict[str, object] = {
     "cache": True,

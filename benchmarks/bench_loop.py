@@ -17,6 +17,7 @@ import datetime as dt
 import os
 import platform
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -64,7 +65,13 @@ CASES = {
 }
 
 
-def _one(writer, effects, seed, n_materials, quantity):  # type: ignore[no-untyped-def]
+def _one(
+    writer: Callable[..., object],
+    effects: tuple[str, ...],
+    seed: int,
+    n_materials: int | None,
+    quantity: str,
+) -> tuple[set[str], float]:
     with tempfile.TemporaryDirectory() as tmp:
         if n_materials is None:
             writer(tmp, effects, seed=seed)

@@ -26,9 +26,12 @@ SEED = 3
 def _modified() -> list[str]:
     """Tracked files that differ from the commit (the data then come from a dirty tree)."""
     out = subprocess.run(
-        ["git", "diff", "--name-only", "HEAD"], cwd=ROOT.parents[2], capture_output=True,
-        text=True, check=False,
-    )  # fmt: skip
+        ["git", "diff", "--name-only", "HEAD"],
+        cwd=ROOT.parents[2],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     return out.stdout.split()
 
 

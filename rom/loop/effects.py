@@ -21,7 +21,7 @@ import numpy as np
 from rom.loop.base import BedTerms, Observations, OrificeTerms, Parameter, ProfileTerms, Terms
 from rom.loop.profiles import JANSSEN_LENGTH_M
 
-#: Effect categories (issue 8).
+#: Effect categories: the mechanisms an effect may belong to.
 CATEGORIES = (
     "wall_channelling",
     "size_distribution",
@@ -102,8 +102,8 @@ def apply_wall_layer(terms: Terms, obs: Observations, phi: np.ndarray) -> Terms:
 
     Rationale: a random packing is more open within about half a particle diameter of a flat
     wall (porosity 1 at the wall itself), so gas bypasses the core through that layer; the
-    pressure drop of a tube with D/d of 20-25 lies below Ergun's (reference README section 6,
-    the wood spheres). Law: the parallel-flow two-region model of Cohen & Metzner, AIChE J. 27
+    pressure drop of a tube with D/d of 20-25 lies below Ergun's (the wood spheres of the
+    D2.2 tube measurements). Law: the parallel-flow two-region model of Cohen & Metzner, AIChE J. 27
     (1981) 705, doi:10.1002/aic.690270502, evaluated by
     :func:`rom.loop.models.wall_layer_pressure_gradient`; radial porosity profiles, e.g.
     de Klerk, AIChE J. 49 (2003) 2022, doi:10.1002/aic.690490812, place the mean porosity of
@@ -160,7 +160,7 @@ def apply_wear_bed(terms: Terms, obs: Observations, phi: np.ndarray) -> Terms:
     """Particle wear: the diameter drifts with the trial index, ``d exp(-w t)``.
 
     Rationale: abrasion of pellets in repeated trials shifts the size distribution to smaller
-    sizes (DR pellets after about 30 trials: MaxH2DR D2.3 (2024), reference README section 3);
+    sizes (DR pellets after about 30 trials: MaxH2DR D2.3 (2024));
     the size loss per impact or per pass is about constant for a given material and load
     (Ghadiri & Zhang, Chem. Eng. Sci. 57 (2002) 3659, doi:10.1016/S0009-2509(02)00240-3),
     hence an exponential drift with the trial index. Smaller particles raise the pressure drop
@@ -241,7 +241,7 @@ def apply_wear_orifice(terms: Terms, obs: Observations, phi: np.ndarray) -> Term
 # --------------------------------------------------------------------------------------------
 
 #: Thickness of the wall layer in which rough walls retard the descent, in d50 [-]: about five
-#: particle diameters in the PARDEM DEM study (reference README section 6).
+#: particle diameters in the PARDEM DEM study.
 WALL_LAYER_DIAMETERS = 5.0
 
 
@@ -250,8 +250,8 @@ def apply_wall_retardation(terms: Terms, obs: Observations, phi: np.ndarray) -> 
 
     Rationale: DEM and continuum models over-predict the near-wall descent in a layer of about
     five particle diameters; a wall of fixed particles (a rough wall) slows it by 40-60 %, which
-    a kinematic model without wall friction cannot show (PARDEM study and D2.3, reference README
-    section 6; the kinematic model: Nedderman & Tuzun, Powder Technol. 22 (1979) 243,
+    a kinematic model without wall friction cannot show (PARDEM study and D2.3; the kinematic
+    model: Nedderman & Tuzun, Powder Technol. 22 (1979) 243,
     doi:10.1016/0032-5910(79)80030-3). The flux of each level is kept, so the core speeds up.
 
     Parameters
@@ -275,7 +275,7 @@ def apply_plate_friction(terms: Terms, obs: Observations, phi: np.ndarray) -> Te
     quasi-2D rig is 0.3 m deep and its profiles are filmed through the front plate; Coulomb
     friction on the plates, proportional to the plate normal stress, which grows with depth
     below the surface towards its Janssen limit, slows the particles that the camera sees
-    relative to the depth mean (FEM_NOTES pitfall 5; the depth-averaged friction term
+    relative to the depth mean (the depth-averaged friction term
     ``-2 mu_w p u / (W |u|)`` of quasi-2D continuum models). The depth-mean flux is unchanged.
 
     Parameters
@@ -295,8 +295,7 @@ def apply_sauter_diffusion(terms: Terms, obs: Observations, phi: np.ndarray) -> 
     Powder Technol. 22 (1979) 243, doi:10.1016/0032-5910(79)80030-3); in a broad distribution
     the fines fill the voids and segregate, so the bed deforms on the scale of a smaller size
     than d50; using a mean size instead of the distribution biases the predicted descent
-    (PARDEM: an 18 % smaller diameter gave a 50 % higher peak velocity; reference README
-    section 6).
+    (PARDEM: an 18 % smaller diameter gave a 50 % higher peak velocity).
 
     Parameters
     ----------
@@ -343,56 +342,86 @@ def library() -> tuple[Effect, ...]:
     """All effects, for every quantity."""
     return (
         _effect(
-            "wall_layer_porosity", "wall_channelling", "pressure_drop",
+            "wall_layer_porosity",
+            "wall_channelling",
+            "pressure_drop",
             (Parameter("wall_porosity_excess", 0.0, 0.0, 0.45),),
-            apply_wall_layer, "d_over_D",
+            apply_wall_layer,
+            "d_over_D",
         ),
         _effect(
-            "sauter_diameter", "size_distribution", "pressure_drop",
+            "sauter_diameter",
+            "size_distribution",
+            "pressure_drop",
             (Parameter("sauter_exponent", 0.0, 0.0, 3.0),),
-            apply_sauter_diameter, "size_spread",
+            apply_sauter_diameter,
+            "size_spread",
         ),
         _effect(
-            "shape_resistance", "particle_shape", "pressure_drop",
+            "shape_resistance",
+            "particle_shape",
+            "pressure_drop",
             (Parameter("sphericity_exponent", 0.0, 0.0, 10.0),),
-            apply_shape_resistance, "sphericity",
+            apply_shape_resistance,
+            "sphericity",
         ),
         _effect(
-            "wear_size_drift", "particle_wear", "pressure_drop",
+            "wear_size_drift",
+            "particle_wear",
+            "pressure_drop",
             (Parameter("size_loss_per_trial", 0.0, 0.0, 0.05),),
-            apply_wear_bed, "trial_index",
+            apply_wear_bed,
+            "trial_index",
         ),
         _effect(
-            "counterflow_gradient", "gas_counterflow", "discharge",
+            "counterflow_gradient",
+            "gas_counterflow",
+            "discharge",
             (Parameter("orifice_gradient_ratio", 0.0, 0.0, 5.0),),
-            apply_gas_counterflow, "gas_load",
+            apply_gas_counterflow,
+            "gas_load",
         ),
         _effect(
-            "shape_annulus", "particle_shape", "discharge",
+            "shape_annulus",
+            "particle_shape",
+            "discharge",
             (Parameter("annulus_shape_coefficient", 0.0, 0.0, 20.0),),
-            apply_shape_annulus, "sphericity",
+            apply_shape_annulus,
+            "sphericity",
         ),
         _effect(
-            "rough_wall_retardation", "wall_friction", "descent_profile",
+            "rough_wall_retardation",
+            "wall_friction",
+            "descent_profile",
             (Parameter("wall_velocity_loss", 0.0, 0.0, 0.95),),
-            apply_wall_retardation, "wall_distance_over_d",
+            apply_wall_retardation,
+            "wall_distance_over_d",
         ),
         _effect(
-            "plate_friction_lag", "front_back_friction", "descent_profile",
+            "plate_friction_lag",
+            "front_back_friction",
+            "descent_profile",
             (Parameter("plate_velocity_loss", 0.0, 0.0, 0.9),),
-            apply_plate_friction, "level_height_m",
+            apply_plate_friction,
+            "level_height_m",
         ),
         _effect(
-            "sauter_diffusion_length", "size_distribution", "descent_profile",
+            "sauter_diffusion_length",
+            "size_distribution",
+            "descent_profile",
             (Parameter("sauter_exponent", 0.0, 0.0, 3.0),),
-            apply_sauter_diffusion, "size_spread",
+            apply_sauter_diffusion,
+            "size_spread",
         ),
         _effect(
-            "wear_size_drift", "particle_wear", "discharge",
+            "wear_size_drift",
+            "particle_wear",
+            "discharge",
             (Parameter("size_loss_per_trial", 0.0, 0.0, 0.05),),
-            apply_wear_orifice, "trial_index",
+            apply_wear_orifice,
+            "trial_index",
         ),
-    )  # fmt: skip
+    )
 
 
 def effects_for(quantity: str) -> tuple[Effect, ...]:

@@ -25,7 +25,7 @@ All fits are seeded and deterministic.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -181,7 +181,9 @@ def aicc(rss: float, n: int, k: int) -> float:
     return n * math.log(max(rss, 1e-300) / n) + 2 * kk + 2 * kk * (kk + 1) / (n - kk - 1)
 
 
-def _jacobian(fun, x: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:  # type: ignore[no-untyped-def]
+def _jacobian(
+    fun: Callable[[np.ndarray], np.ndarray], x: np.ndarray, lower: np.ndarray, upper: np.ndarray
+) -> np.ndarray:
     """Central differences inside the bounds (one-sided at a bound)."""
     f0 = fun(x)
     jac = np.empty((f0.size, x.size))
@@ -221,9 +223,16 @@ def fit(
 
     if params:
         res = optimize.least_squares(
-            fun, x0, bounds=(lower, upper), method="trf", x_scale="jac", xtol=1e-12,
-            ftol=1e-12, gtol=1e-12, max_nfev=400,
-        )  # fmt: skip
+            fun,
+            x0,
+            bounds=(lower, upper),
+            method="trf",
+            x_scale="jac",
+            xtol=1e-12,
+            ftol=1e-12,
+            gtol=1e-12,
+            max_nfev=400,
+        )
         # the optimiser keeps iterates strictly inside the bounds: snap those at a bound onto it
         span = upper - lower
         theta = np.where(np.abs(res.x - lower) <= 1e-9 * span, lower, res.x)
@@ -450,9 +459,10 @@ def trace_scores(
             coef = np.linalg.lstsq(s_perp[:, cols], r, rcond=None)[0]
             step = -coef  # the parameter change that reduces |r + S dphi|
             wrong = [
-                c for c, st in zip(cols, step, strict=True)
+                c
+                for c, st in zip(cols, step, strict=True)
                 if (null[c] <= lo[c] and st < 0.0) or (null[c] >= hi[c] and st > 0.0)
-            ]  # fmt: skip
+            ]
             if not wrong:
                 break
             cols = [c for c in cols if c not in wrong]
@@ -666,10 +676,19 @@ def run_loop(
                 why = f"{scores[e.name][1]}; {why}"
             trials.append(
                 Trial(
-                    rnd, e.name, e.category, scores[e.name][0],
-                    error(f.predicted, obs), cv_err, d_ic, dz, pars, ok, why,
+                    rnd,
+                    e.name,
+                    e.category,
+                    scores[e.name][0],
+                    error(f.predicted, obs),
+                    cv_err,
+                    d_ic,
+                    dz,
+                    pars,
+                    ok,
+                    why,
                 )
-            )  # fmt: skip
+            )
             if ok:
                 chosen = (e, f, cv)
         if chosen is None:

@@ -223,10 +223,18 @@ def pressure_drop_observations(data: MeasuredData) -> Observations:
     cols: dict[str, list[float]] = {
         k: []
         for k in (
-            "u0", "rho_gas", "mu_gas", "d50", "d32", "sphericity", "container_diameter",
-            "eps_measured", "eps_estimate", "trial_index",
+            "u0",
+            "rho_gas",
+            "mu_gas",
+            "d50",
+            "d32",
+            "sphericity",
+            "container_diameter",
+            "eps_measured",
+            "eps_estimate",
+            "trial_index",
         )
-    }  # fmt: skip
+    }
     noise: list[float] = []
     for p in rows:
         mat = data.materials[p.material]
@@ -253,8 +261,9 @@ def pressure_drop_observations(data: MeasuredData) -> Observations:
         noise_opt = None
     else:
         noise_opt = rel
-    eps_for_re = np.where(np.isnan(inputs["eps_measured"]), inputs["eps_estimate"],
-                          inputs["eps_measured"])  # fmt: skip
+    eps_for_re = np.where(
+        np.isnan(inputs["eps_measured"]), inputs["eps_estimate"], inputs["eps_measured"]
+    )
     descriptors = {
         "d_over_D": inputs["d50"] / inputs["container_diameter"],
         "size_spread": np.log(inputs["d50"] / inputs["d32"]),
@@ -271,7 +280,7 @@ def pressure_drop_observations(data: MeasuredData) -> Observations:
                     strict=True,
                 )
             ]
-        ),  # fmt: skip
+        ),
         "superficial_velocity_m_s": inputs["u0"],
         "trial_index": inputs["trial_index"],
     }

@@ -107,8 +107,8 @@ def _mean_retardation(obs: Observations, t: ProfileTerms) -> np.ndarray:
 
 
 #: Janssen length of the plate normal stress, ``D_h / (4 mu_w K)`` [m]: hydraulic diameter
-#: 0.48 m of the 1.2 m x 0.3 m section, wall friction 0.3 and K = 0.4 (FEM_NOTES, pitfall 5;
-#: assumed values, the same for every material).
+#: 0.48 m of the 1.2 m x 0.3 m section, wall friction 0.3 and K = 0.4 (assumed values, the same
+#: for every material).
 JANSSEN_LENGTH_M = 0.48 / (4.0 * 0.3 * 0.4)
 
 

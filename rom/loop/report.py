@@ -181,26 +181,43 @@ def quantity_markdown(r: LoopResult, plot: str | None) -> list[str]:
     if r.added:
         final = r.parameters()
         for e in r.added:
-            pars = ", ".join(f"{p.name} = {_g(final[p.name][0])} +- {_g(final[p.name][1])}"
-                             for p in e.parameters)  # fmt: skip
+            pars = ", ".join(
+                f"{p.name} = {_g(final[p.name][0])} +- {_g(final[p.name][1])}" for p in e.parameters
+            )
             lines.append(f"- **{e.name}** (`{e.category}`): {pars}. {e.rationale}")
     else:
         lines.append("None.")
     lines += ["", f"Stop: {r.stop_reason}.", "", "### Effects tried", ""]
     if r.trials:
         lines += _table(
-            ["round", "effect", "category", "trace score", "held-out", "dAICc", "paired z",
-             "parameters", "added", "reason"],
+            [
+                "round",
+                "effect",
+                "category",
+                "trace score",
+                "held-out",
+                "dAICc",
+                "paired z",
+                "parameters",
+                "added",
+                "reason",
+            ],
             [
                 [
-                    str(t.round), t.name, t.category, f"{t.score:.3f}", _pct(t.cv_error),
-                    _g(t.delta_aicc), _g(t.paired_z),
+                    str(t.round),
+                    t.name,
+                    t.category,
+                    f"{t.score:.3f}",
+                    _pct(t.cv_error),
+                    _g(t.delta_aicc),
+                    _g(t.paired_z),
                     ", ".join(f"{k} = {_g(v)} +- {_g(s)}" for k, (v, s) in t.parameters.items()),
-                    "yes" if t.accepted else "no", t.reason,
+                    "yes" if t.accepted else "no",
+                    t.reason,
                 ]
                 for t in r.trials
             ],
-        )  # fmt: skip
+        )
     else:
         lines.append("None applicable.")
     if r.not_applicable:
@@ -209,32 +226,50 @@ def quantity_markdown(r: LoopResult, plot: str | None) -> list[str]:
     lines += ["", "### Residual structure (log residual vs descriptor)", ""]
     after = {d.descriptor: d for d in r.structure_after}
     lines += _table(
-        ["descriptor", "correlation before", "partial before", "correlation after",
-         "partial after"],
+        [
+            "descriptor",
+            "correlation before",
+            "partial before",
+            "correlation after",
+            "partial after",
+        ],
         [
             [
-                d.descriptor, _g(d.pearson), _g(d.partial),
+                d.descriptor,
+                _g(d.pearson),
+                _g(d.partial),
                 _g(after[d.descriptor].pearson) if d.descriptor in after else "n/a",
                 _g(after[d.descriptor].partial) if d.descriptor in after else "n/a",
             ]
             for d in r.structure_before
         ],
-    )  # fmt: skip
+    )
     if plot:
         lines += ["", f"![residuals]({plot})"]
     lines += ["", "### Points", ""]
     lines += _table(
-        ["case", "material", f"measured [{r.unit}]", "baseline", "baseline held-out", "final",
-         "final held-out"],
+        [
+            "case",
+            "material",
+            f"measured [{r.unit}]",
+            "baseline",
+            "baseline held-out",
+            "final",
+            "final held-out",
+        ],
         [
             [
-                obs.case_ids[i], obs.materials[i], _g(obs.measured[i]),
-                _g(r.baseline_fit.predicted[i]), _g(r.baseline_cv[i]),
-                _g(r.final_fit.predicted[i]), _g(r.final_cv[i]),
+                obs.case_ids[i],
+                obs.materials[i],
+                _g(obs.measured[i]),
+                _g(r.baseline_fit.predicted[i]),
+                _g(r.baseline_cv[i]),
+                _g(r.final_fit.predicted[i]),
+                _g(r.final_cv[i]),
             ]
             for i in range(obs.n)
         ],
-    )  # fmt: skip
+    )
     if obs.skipped:
         lines += ["", "Rows skipped:", ""] + [f"- {c}: {why}" for c, why in obs.skipped]
     if r.notes:

@@ -31,9 +31,12 @@ def test_every_tube_row_is_compared_and_reported(measured_dir, tmp_path, capsys)
     out = json.loads(json.dumps(report.to_json()))
     assert set(out) == {"rows", "mean_abs_rel_error", "skipped"}
     assert set(out["mean_abs_rel_error"]) == {
-        "pressure_gradient:ergun", "pressure_gradient:eisfeld_schnitzlein",
-        "pressure_gradient:di_felice", "volume_flow:beverloo", "mass_flow:beverloo",
-    }  # fmt: skip
+        "pressure_gradient:ergun",
+        "pressure_gradient:eisfeld_schnitzlein",
+        "pressure_gradient:di_felice",
+        "volume_flow:beverloo",
+        "mass_flow:beverloo",
+    }
 
 
 def test_missing_porosity_is_estimated_and_said(measured_dir):

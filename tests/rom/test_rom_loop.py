@@ -1,4 +1,4 @@
-"""The measured-data loop (issue 8): effects library, held-out check, detection of hidden effects.
+"""The measured-data loop: effects library, held-out check, detection of hidden effects.
 
 Synthetic folders are written in the exchange format into tmp_path and read back with
 load_measured; the loop is never told which effect the generator put in.
@@ -65,9 +65,14 @@ def dis_control(tmp_path_factory):
 def test_every_effect_has_category_parameters_rationale_and_reference():
     effects = library()
     assert {e.category for e in effects} >= {
-        "wall_channelling", "size_distribution", "particle_shape", "gas_counterflow",
-        "particle_wear", "wall_friction", "front_back_friction",
-    }  # fmt: skip
+        "wall_channelling",
+        "size_distribution",
+        "particle_shape",
+        "gas_counterflow",
+        "particle_wear",
+        "wall_friction",
+        "front_back_friction",
+    }
     for e in effects:
         assert e.category in CATEGORIES
         assert 1 <= len(e.parameters) <= 2
@@ -138,17 +143,23 @@ def test_kinematic_series_matches_an_independent_finite_difference_solve():
 def test_wall_retardation_keeps_the_flux_in_closed_form(prof_control):
     obs = observations(prof_control, "descent_profile").subset(np.arange(3))
     t = ProfileTerms(
-        np.array([0.02, 0.03, 0.04]), np.ones(3), np.array([0.5, 0.3, 0.8]),
-        np.array([0.05, 0.07, 0.03]), np.ones(3),
-    )  # fmt: skip
+        np.array([0.02, 0.03, 0.04]),
+        np.ones(3),
+        np.array([0.5, 0.3, 0.8]),
+        np.array([0.05, 0.07, 0.03]),
+        np.ones(3),
+    )
     closed = _mean_retardation(obs, t)
     xg = (np.arange(20000) + 0.5) * 0.6 / 20000
     one = np.ones_like(xg)
     for i in range(3):
         s = kinematic_shape(
-            xg, one * obs.inputs["z"][i], one * 0.6, one * obs.inputs["outlet_half_width"][i],
+            xg,
+            one * obs.inputs["z"][i],
+            one * 0.6,
+            one * obs.inputs["outlet_half_width"][i],
             one * t.diffusion_length[i],
-        )  # fmt: skip
+        )
         g = 1.0 - t.wall_retardation[i] * np.exp(-(0.6 - xg) / t.wall_layer[i])
         assert closed[i] == pytest.approx(np.mean(s * g), rel=1e-6)
 
@@ -289,8 +300,15 @@ def test_cli_writes_report_and_json(tmp_path):
     assert r.exit_code == 0, r.output
     payload = json.loads(js.read_text())
     q = payload["quantities"]["discharge"]
-    for key in ("error_metric", "error_before", "error_after", "cv_error_before",
-                "cv_error_after", "effects_added", "effects_tried"):  # fmt: skip
+    for key in (
+        "error_metric",
+        "error_before",
+        "error_after",
+        "cv_error_before",
+        "cv_error_after",
+        "effects_added",
+        "effects_tried",
+    ):
         assert key in q
     assert q["effects_added"][0]["category"] == "gas_counterflow"
     assert set(q["effects_added"][0]["parameters"]) == {"orifice_gradient_ratio"}
@@ -300,8 +318,9 @@ def test_cli_writes_report_and_json(tmp_path):
 
 def test_cli_quantity_without_rows_is_a_usage_error(tmp_path):
     write_discharge_folder(tmp_path, (), seed=1)
-    r = CliRunner().invoke(loop, [str(tmp_path), "--quantity", "pressure_drop", "--out",
-                                  str(tmp_path / "o")])  # fmt: skip
+    r = CliRunner().invoke(
+        loop, [str(tmp_path), "--quantity", "pressure_drop", "--out", str(tmp_path / "o")]
+    )
     assert r.exit_code == 2
     assert "no usable rows" in r.output
 
@@ -357,8 +376,8 @@ def test_profile_loop_on_fresh_fem_data_finds_wall_friction(tmp_path):
 @pytest.mark.slow
 def test_profile_loop_on_fem_data_with_the_solved_yield_pressure(tmp_path):
     """FEM data with the solved yield pressure (arching): the wall friction is still found and
-    lowers the held-out error, but less than half of it goes (measured 0.215 -> 0.145 at seed 8,
-    BENCHMARKS "third session"): what remains is arching the kinematic baseline cannot form."""
+    lowers the held-out error, but less than half of it goes: what remains is arching the
+    kinematic baseline cannot form."""
     from rom.loop.synthetic import write_fem_profile_folder
 
     write_fem_profile_folder(tmp_path / "w", ("wall_friction",), seed=8, yield_pressure="solved")

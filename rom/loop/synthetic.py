@@ -38,6 +38,7 @@ from rom.physics.constants import G
 from rom.physics.correlations import (
     ERGUN_INERTIAL,
     ERGUN_VISCOUS,
+    beverloo_circular,
     de_klerk_wall_porosity,
     ergun_pressure_gradient,
     ergun_superficial_velocity,
@@ -320,7 +321,7 @@ def true_mass_flow(
         if "particle_shape" in effects
         else (TRUE_K)
     )
-    w = TRUE_C * m.bulk_density_kg_m3 * math.sqrt(G) * (orifice - k * d) ** 2.5
+    w = float(beverloo_circular(orifice, d, m.bulk_density_kg_m3, c=TRUE_C, k=k))
     if "gas_counterflow" in effects:
         w *= math.sqrt(max(1.0 - COUNTERFLOW_BETA * gas_load, 0.0))
     return w

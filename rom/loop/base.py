@@ -224,3 +224,15 @@ class QuantityModel(Protocol):
     def evaluate(self, obs: Observations, terms: Terms) -> np.ndarray:
         """Predicted values, shape (n,), in ``obs.unit``."""
         ...
+
+
+__all__ = [
+    "BedTerms",
+    "LoopError",
+    "Observations",
+    "OrificeTerms",
+    "Parameter",
+    "ProfileTerms",
+    "QuantityModel",
+    "Terms",
+]

@@ -155,3 +155,14 @@ def shaft_profiles(
             b_diff=b,
         )
     return out, tuple(lv.name for lv in levels)
+
+
+__all__ = [
+    "DEFAULT_B_OVER_D",
+    "MODE_CUTOFF",
+    "N_MODES",
+    "descent_velocity",
+    "kinematic_shape",
+    "mode_count",
+    "shaft_profiles",
+]

@@ -35,8 +35,9 @@ def loop(
 ) -> None:
     """Calibrate, trace residual structure, add effects, check held out: FOLDER -> --out."""
     from rom.loop import LoopSettings, run_measured
-    from rom.loop.report import loop_json, summary_lines, write_json, write_report
+    from rom.loop.report import loop_json, summary_lines, write_report
     from rom.measured.reader import load_measured
+    from rom.provenance import write_json
 
     data = load_measured(folder)
     try:

@@ -5,7 +5,6 @@ Units are converted here, at the edge: errors in per cent in the markdown, SI in
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -14,6 +13,7 @@ import numpy as np
 
 from rom.loop.engine import Dependence, LoopResult, error_metric, relative_residual
 from rom.measured.schema import MeasuredData
+from rom.provenance import write_json
 
 
 def _num(x: float) -> float | None:
@@ -342,13 +342,6 @@ def write_report(
     write_json(js, loop_json(data, results))
     files["json"] = js
     return files
-
-
-def write_json(path: str | Path, payload: object) -> Path:
-    """Write ``payload`` as JSON (no NaN)."""
-    path = Path(path)
-    path.write_text(json.dumps(payload, indent=2, allow_nan=False) + "\n", encoding="utf-8")
-    return path
 
 
 def summary_lines(results: Mapping[str, LoopResult]) -> list[str]:

@@ -35,21 +35,27 @@ import platform
 import time
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from rom.provenance import REPO_ROOT, file_sha256, git_commit
-from rom.surrogate import Surrogate, TrainConfig, dataset_inputs, rel_l2, train
-from rom.surrogate.multifidelity import (
+from rom.surrogate import (
     CANDIDATES,
     MFConfig,
+    MultiFidelityModel,
+    Surrogate,
     SurrogateLow,
+    TrainConfig,
+    dataset_inputs,
     fit_multifidelity,
+    rel_l2,
     score_table,
+    train,
 )
 from rom.sweeps.runner import generate
 from rom.sweeps.spec import Parameter, load_spec, parse_spec
-from rom.sweeps.store import OK
+from rom.sweeps.store import OK, Dataset
 
 FEM_SPEC = REPO_ROOT / "datasets" / "specs" / "default_fem.toml"
 LOW_SPEC = """
@@ -83,8 +89,13 @@ def low_model(work: Path, low: str, coarse_mesh_m: float, outputs: tuple[str, ..
         spec = parse_spec(LOW_SPEC)
     else:
         base = load_spec(FEM_SPEC)
-        spec = replace(base, name="bench_mf_fem_coarse", samples=48, seed=17,
-                       numerics=(("mesh_size_m", coarse_mesh_m),))  # fmt: skip
+        spec = replace(
+            base,
+            name="bench_mf_fem_coarse",
+            samples=48,
+            seed=17,
+            numerics=(("mesh_size_m", coarse_mesh_m),),
+        )
         spec = replace(spec, source_text=spec.to_toml())
     path = work / f"{low}.h5"
     ds = generate(spec, path, workers=0, progress=False, log=_log)
@@ -95,12 +106,17 @@ def low_model(work: Path, low: str, coarse_mesh_m: float, outputs: tuple[str, ..
     return folder
 
 
-def fem_sets(work: Path, n_high: int, test_n: int):  # type: ignore[no-untyped-def]
+def fem_sets(work: Path, n_high: int, test_n: int) -> list[Dataset]:
     spec = load_spec(FEM_SPEC)
     train_spec = replace(spec, name="bench_mf_fem", samples=n_high)
-    test_spec = replace(spec, name="bench_mf_fem_test", samples=test_n, sampler="lhs", seed=5151,
-                        parameters=tuple(Parameter(p.name, p.low, p.high, p.log)
-                                         for p in spec.parameters))  # fmt: skip
+    test_spec = replace(
+        spec,
+        name="bench_mf_fem_test",
+        samples=test_n,
+        sampler="lhs",
+        seed=5151,
+        parameters=tuple(Parameter(p.name, p.low, p.high, p.log) for p in spec.parameters),
+    )
     out = []
     for sp, name in ((train_spec, "fem_train.h5"), (test_spec, "fem_test.h5")):
         t0 = time.perf_counter()
@@ -110,7 +126,9 @@ def fem_sets(work: Path, n_high: int, test_n: int):  # type: ignore[no-untyped-d
     return out
 
 
-def held_out(model, hi_net_model: Surrogate, test) -> dict[str, dict[str, object]]:  # type: ignore[no-untyped-def]
+def held_out(
+    model: MultiFidelityModel, hi_net_model: Surrogate, test: Dataset
+) -> dict[str, dict[str, object]]:
     rows = np.flatnonzero(test.status == OK)
     inp = dataset_inputs(test, rows)
     res: dict[str, dict[str, object]] = {}
@@ -141,11 +159,19 @@ def main() -> None:
     ap.add_argument("--n-high", type=int, default=16)
     ap.add_argument("--test-n", type=int, default=8)
     ap.add_argument("--cv-members", type=int, default=5, help="networks per CV fold")
-    ap.add_argument("--low", choices=("kinematic", "fem_coarse"), default="kinematic",
-                    help="low fidelity: the kinematic model, or the FEM on a coarse mesh")  # fmt: skip
+    ap.add_argument(
+        "--low",
+        choices=("kinematic", "fem_coarse"),
+        default="kinematic",
+        help="low fidelity: the kinematic model, or the FEM on a coarse mesh",
+    )
     ap.add_argument("--coarse-mesh", type=float, default=0.14, help="mesh size of fem_coarse [m]")
-    ap.add_argument("--output", dest="outputs", action="append",
-                    help="output to model (repeat; default all shared)")  # fmt: skip
+    ap.add_argument(
+        "--output",
+        dest="outputs",
+        action="append",
+        help="output to model (repeat; default all shared)",
+    )
     ap.add_argument("--results", default=str(RESULTS), help="markdown results file")
     ap.add_argument("--no-results", action="store_true", help="do not write the results file")
     args = ap.parse_args()
@@ -159,8 +185,14 @@ def main() -> None:
     low = SurrogateLow.from_folder(low_dir)
     t0 = time.perf_counter()
     cfg = MFConfig(cv_members=args.cv_members)
-    model = fit_multifidelity(low, train_ds, outputs=outputs, config=cfg, progress=_log,
-                              dataset_hash=file_sha256(work / "fem_train.h5"))  # fmt: skip
+    model = fit_multifidelity(
+        low,
+        train_ds,
+        outputs=outputs,
+        config=cfg,
+        progress=_log,
+        dataset_hash=file_sha256(work / "fem_train.h5"),
+    )
     fit_s = time.perf_counter() - t0
     model.save(work / "mf_model")
     table = score_table(model)
@@ -173,17 +205,24 @@ def main() -> None:
     load1 = os.getloadavg()
     payload = {
         "date_utc": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
-        "host": platform.node(), "cores": os.cpu_count(), "git_commit": git_commit(),
+        "host": platform.node(),
+        "cores": os.cpu_count(),
+        "git_commit": git_commit(),
         "command": f"benchmarks/bench_multifidelity.py --n-high {args.n_high} "
-                   f"--test-n {args.test_n} --cv-members {args.cv_members} --low {args.low}"
-                   + "".join(f" --output {o}" for o in outputs or ()),
-        "low": args.low, "coarse_mesh_m": args.coarse_mesh if args.low == "fem_coarse" else None,
-        "load_average_start": load0, "load_average_end": load1,
-        "n_high": int((train_ds.status == OK).sum()), "fit_s": fit_s,
-        "surrogate_train_s": ref_s, "total_s": time.perf_counter() - t_all,
-        "cv": model.meta["scores"], "held_out": test,
+        f"--test-n {args.test_n} --cv-members {args.cv_members} --low {args.low}"
+        + "".join(f" --output {o}" for o in outputs or ()),
+        "low": args.low,
+        "coarse_mesh_m": args.coarse_mesh if args.low == "fem_coarse" else None,
+        "load_average_start": load0,
+        "load_average_end": load1,
+        "n_high": int((train_ds.status == OK).sum()),
+        "fit_s": fit_s,
+        "surrogate_train_s": ref_s,
+        "total_s": time.perf_counter() - t_all,
+        "cv": model.meta["scores"],
+        "held_out": test,
         "fem_wall_s_per_sample": float(np.nanmean(train_ds.wall_s)),
-    }  # fmt: skip
+    }
     (work / f"bench_multifidelity_{args.low}.json").write_text(json.dumps(payload, indent=2) + "\n")
     lines = [f"{k}: " + ", ".join(f"{c} {v}" for c, v in r.items()) for k, r in test.items()]
     _log("\n".join(lines))
@@ -192,40 +231,58 @@ def main() -> None:
     _log(f"total {payload['total_s']:.0f} s")
 
 
-def write_results(p: dict, table: str, path: Path = RESULTS) -> None:  # type: ignore[type-arg]
+def write_results(p: dict[str, Any], table: str, path: Path = RESULTS) -> None:
     def cell(v: object) -> str:
         return f"{v[0]:.3g} / {v[1]:.3g}" if isinstance(v, list) else "-"
 
     rows = []
     for k, r in p["held_out"].items():
-        rows.append(f"| {k} | " + " | ".join(cell(r.get(c)) for c in CANDIDATES)
-                    + f" | {cell(r['surrogate.train on high'])} | {r['chosen']} "
-                    f"| {r['coverage_90']:.2f} |")  # fmt: skip
+        rows.append(
+            f"| {k} | "
+            + " | ".join(cell(r.get(c)) for c in CANDIDATES)
+            + f" | {cell(r['surrogate.train on high'])} | {r['chosen']} "
+            f"| {r['coverage_90']:.2f} |"
+        )
     notes = [f"- {k}: {sc['note']}" for k, sc in p["cv"].items()]
     notes += [
         f"- {k} by route (CV median): "
-        + "; ".join(f"{c} " + ", ".join(f"{r} {v:.3g}" for r, v in rv.items())
-                    for c, rv in sc["routes"].items())
+        + "; ".join(
+            f"{c} " + ", ".join(f"{r} {v:.3g}" for r, v in rv.items())
+            for c, rv in sc["routes"].items()
+        )
         + f"; rho {sc['rho']:.4g}"
         for k, sc in p["cv"].items()
-    ]  # fmt: skip
-    text = "\n".join([
-        f"# Multi-fidelity correction: {p.get('low', 'kinematic')} (low) -> FEM (high)", "",
-        f"- date {p['date_utc']}, host {p['host']}, {p['cores']} cores, commit {p['git_commit']}",
-        f"- load average at start {p['load_average_start'][0]:.1f}, at end "
-        f"{p['load_average_end'][0]:.1f} (machine shared by several helpers: timings are "
-        f"under load)",
-        f"- command: `.venv/bin/python {p['command']}`",
-        f"- {p['n_high']} FEM samples for the fit ({p['fem_wall_s_per_sample']:.1f} s each), "
-        f"fit {p['fit_s']:.0f} s, total {p['total_s']:.0f} s", "",
-        "## Outer cross-validation on the FEM samples (median / p95 relative L2)", "",
-        "```", table, "```", "", *notes, "",
-        "## Held-out FEM points (median / p95 relative L2; every candidate fitted on all the "
-        "FEM samples)", "",
-        "| output | lo_only | hi_only | correction | surrogate.train on FEM only | chosen "
-        "| 90 % coverage |",
-        "|---|---|---|---|---|---|---|", *rows, "",
-    ])  # fmt: skip
+    ]
+    text = "\n".join(
+        [
+            f"# Multi-fidelity correction: {p.get('low', 'kinematic')} (low) -> FEM (high)",
+            "",
+            f"- date {p['date_utc']}, host {p['host']}, {p['cores']} cores, commit {p['git_commit']}",
+            f"- load average at start {p['load_average_start'][0]:.1f}, at end "
+            f"{p['load_average_end'][0]:.1f} (machine shared by several helpers: timings are "
+            f"under load)",
+            f"- command: `.venv/bin/python {p['command']}`",
+            f"- {p['n_high']} FEM samples for the fit ({p['fem_wall_s_per_sample']:.1f} s each), "
+            f"fit {p['fit_s']:.0f} s, total {p['total_s']:.0f} s",
+            "",
+            "## Outer cross-validation on the FEM samples (median / p95 relative L2)",
+            "",
+            "```",
+            table,
+            "```",
+            "",
+            *notes,
+            "",
+            "## Held-out FEM points (median / p95 relative L2; every candidate fitted on all the "
+            "FEM samples)",
+            "",
+            "| output | lo_only | hi_only | correction | surrogate.train on FEM only | chosen "
+            "| 90 % coverage |",
+            "|---|---|---|---|---|---|---|",
+            *rows,
+            "",
+        ]
+    )
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(text, encoding="utf-8")
     _log(f"wrote {path}")

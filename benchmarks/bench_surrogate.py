@@ -26,6 +26,7 @@ import json
 import os
 import platform
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
@@ -35,7 +36,7 @@ from rom.provenance import REPO_ROOT, git_commit
 from rom.surrogate import Surrogate, TrainConfig, dataset_inputs, train
 from rom.surrogate.check import evaluate
 from rom.sweeps.runner import generate
-from rom.sweeps.spec import Parameter, load_spec
+from rom.sweeps.spec import Parameter, SweepSpec, load_spec
 from rom.sweeps.store import OK
 
 SPEC = REPO_ROOT / "datasets" / "specs" / "default_fem.toml"
@@ -60,10 +61,16 @@ def throughput(work: Path, samples: int | None) -> dict[str, float]:
     return out
 
 
-def held_out_spec(n: int):  # type: ignore[no-untyped-def]
+def held_out_spec(n: int) -> SweepSpec:
     spec = load_spec(SPEC)
-    return replace(spec, name="bench_held_out", samples=n, sampler="lhs", seed=4242,
-                   parameters=tuple(Parameter(p.name, p.low, p.high, p.log) for p in spec.parameters))  # fmt: skip
+    return replace(
+        spec,
+        name="bench_held_out",
+        samples=n,
+        sampler="lhs",
+        seed=4242,
+        parameters=tuple(Parameter(p.name, p.low, p.high, p.log) for p in spec.parameters),
+    )
 
 
 def main() -> None:
@@ -102,13 +109,23 @@ def main() -> None:
     ok = np.flatnonzero(train_ds.status == OK)
     curve = []
     for n in (16, 32, 48, len(ok)):
-        m = train(train_ds, outputs=("profiles_m_s", "dp_total_Pa"), rows=ok[:n], config=TrainConfig(),
-                  dataset_hash="bench")  # fmt: skip
+        m = train(
+            train_ds,
+            outputs=("profiles_m_s", "dp_total_Pa"),
+            rows=ok[:n],
+            config=TrainConfig(),
+            dataset_hash="bench",
+        )
         r = evaluate(m, test_ds).per_output
-        curve.append({"n_train_total": n, "n_fit": m.meta["training"]["n_fit"],
-                      "profiles_median_rel_l2": r["profiles_m_s"]["median_rel_l2"],
-                      "profiles_p95_rel_l2": r["profiles_m_s"]["p95_rel_l2"],
-                      "dp_median_rel_l2": r["dp_total_Pa"]["median_rel_l2"]})  # fmt: skip
+        curve.append(
+            {
+                "n_train_total": n,
+                "n_fit": m.meta["training"]["n_fit"],
+                "profiles_median_rel_l2": r["profiles_m_s"]["median_rel_l2"],
+                "profiles_p95_rel_l2": r["profiles_m_s"]["p95_rel_l2"],
+                "dp_median_rel_l2": r["dp_total_Pa"]["median_rel_l2"],
+            }
+        )
         print(curve[-1])
     res["learning_curve"] = curve
     # speed: 1e5 batched profile evaluations
@@ -146,7 +163,7 @@ def _append_throughput(t: dict[str, float]) -> None:
         fh.write("\n".join(lines) + "\n")
 
 
-def _best_of(k: int, fn) -> float:  # type: ignore[no-untyped-def]
+def _best_of(k: int, fn: Callable[[], object]) -> float:
     """Best wall time of k calls after one warm-up call [s]."""
     fn()
     best = float("inf")
@@ -176,22 +193,34 @@ def _append(res: dict[str, object]) -> None:
         lines.append(
             f"| {k} | {v['median_rel_l2']:.2%} | {v['p95_rel_l2']:.2%} | {v['coverage']:.0%} |"
         )
-    lines += ["", "Learning curve (held-out profiles / pressure drop):", "",
-              "| training samples | fit samples | profiles median | profiles p95 | dp median |",
-              "|---|---|---|---|---|"]  # fmt: skip
+    lines += [
+        "",
+        "Learning curve (held-out profiles / pressure drop):",
+        "",
+        "| training samples | fit samples | profiles median | profiles p95 | dp median |",
+        "|---|---|---|---|---|",
+    ]
     for c in res["learning_curve"]:  # type: ignore[union-attr]
-        lines.append(f"| {c['n_train_total']} | {c['n_fit']} | {c['profiles_median_rel_l2']:.2%} | "
-                     f"{c['profiles_p95_rel_l2']:.2%} | {c['dp_median_rel_l2']:.2%} |")  # fmt: skip
-    lines += ["", f"Speed: {res['profile_evals_per_s']:.3g} batched profile evaluations per second "
-              f"(1e5 points, best of 3, 5-member ensemble, mean, spread and interval; {res['evals_per_s']:.3g}/s "
-              f"with all five outputs); FEM solve {res['fem_s_per_solve']:.3g} s "
-              f"median; speed-up per evaluation {res['speedup_vs_fem']:.3g}x. Training "
-              f"{res['train_s']:.0f} s."]  # fmt: skip
+        lines.append(
+            f"| {c['n_train_total']} | {c['n_fit']} | {c['profiles_median_rel_l2']:.2%} | "
+            f"{c['profiles_p95_rel_l2']:.2%} | {c['dp_median_rel_l2']:.2%} |"
+        )
+    lines += [
+        "",
+        f"Speed: {res['profile_evals_per_s']:.3g} batched profile evaluations per second "
+        f"(1e5 points, best of 3, 5-member ensemble, mean, spread and interval; {res['evals_per_s']:.3g}/s "
+        f"with all five outputs); FEM solve {res['fem_s_per_solve']:.3g} s "
+        f"median; speed-up per evaluation {res['speedup_vs_fem']:.3g}x. Training "
+        f"{res['train_s']:.0f} s.",
+    ]
     if "dataset_throughput" in res:
         t = res["dataset_throughput"]
-        lines += ["", f"Dataset throughput ({t['samples']} default-FEM samples): 1 worker "
-                  f"{t['samples_per_min_1w']:.3g} samples/min, 2 workers {t['samples_per_min_2w']:.3g} "
-                  f"samples/min, ratio {t['ratio_2w_1w']:.2f}."]  # type: ignore[index]  # fmt: skip
+        lines += [
+            "",
+            f"Dataset throughput ({t['samples']} default-FEM samples): 1 worker "
+            f"{t['samples_per_min_1w']:.3g} samples/min, 2 workers {t['samples_per_min_2w']:.3g} "
+            f"samples/min, ratio {t['ratio_2w_1w']:.2f}.",
+        ]  # type: ignore[index]
     with (REPO_ROOT / "benchmarks" / "results" / "surrogate.md").open("a", encoding="utf-8") as fh:
         fh.write("\n".join(lines) + "\n")
 

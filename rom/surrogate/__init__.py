@@ -1,6 +1,7 @@
 """Neural surrogates of dataset outputs, multi-fidelity corrections, and model-vs-solver checks."""
 
 from rom.errors import SurrogateError
+from rom.surrogate.conformal import conformal_quantile
 from rom.surrogate.ensemble import (
     DESIGNS,
     MODEL_FORMAT,
@@ -16,20 +17,57 @@ from rom.surrogate.ensemble import (
     rel_l2,
     train,
 )
+from rom.surrogate.fidelity import (
+    FunctionLow,
+    InputLink,
+    LowFidelity,
+    MultiFidelityError,
+    SurrogateLow,
+    folder_sha256,
+    link_inputs,
+)
+from rom.surrogate.multifidelity import (
+    CANDIDATES,
+    HI_ROUTES,
+    MF_FORMAT,
+    MF_VERSION,
+    MFConfig,
+    MFPrediction,
+    MultiFidelityModel,
+    fit_multifidelity,
+    score_table,
+)
 
 __all__ = [
+    "CANDIDATES",
     "DESIGNS",
+    "FunctionLow",
+    "HI_ROUTES",
+    "InputLink",
     "InputSpace",
+    "LowFidelity",
+    "MFConfig",
+    "MFPrediction",
+    "MF_FORMAT",
+    "MF_VERSION",
     "MODEL_FORMAT",
     "MODEL_VERSION",
+    "MultiFidelityError",
+    "MultiFidelityModel",
     "OutOfDomainWarning",
     "OutputCodec",
     "Prediction",
     "Surrogate",
     "SurrogateError",
+    "SurrogateLow",
     "TrainConfig",
+    "conformal_quantile",
     "dataset_inputs",
+    "fit_multifidelity",
+    "folder_sha256",
+    "link_inputs",
     "member_outputs",
     "rel_l2",
+    "score_table",
     "train",
 ]

@@ -30,12 +30,20 @@ def domain_spec(model: Surrogate, n: int, seed: int, name_suffix: str = "check")
     """A Latin-hypercube spec of ``n`` points inside the model's training domain."""
     base = training_spec(model)
     sp = model.space
-    params = [Parameter(name, low=lo, high=hi) for name, lo, hi in
-              zip(sp.numeric, sp.low, sp.high, strict=True)]  # fmt: skip
+    params = [
+        Parameter(name, low=lo, high=hi)
+        for name, lo, hi in zip(sp.numeric, sp.low, sp.high, strict=True)
+    ]
     params += [Parameter(name, values=levels) for name, levels in sp.categorical]
-    spec = replace(base, name=f"{base.name}_{name_suffix}", parameters=tuple(params), samples=n,
-                   seed=seed, sampler="lhs",
-                   description=f"{n} LHS points in the training box of a surrogate")  # fmt: skip
+    spec = replace(
+        base,
+        name=f"{base.name}_{name_suffix}",
+        parameters=tuple(params),
+        samples=n,
+        seed=seed,
+        sampler="lhs",
+        description=f"{n} LHS points in the training box of a surrogate",
+    )
     spec = replace(spec, source_text=spec.to_toml())
     spec.cases()  # every point must still be a valid case
     return spec
@@ -56,12 +64,15 @@ class CheckReport:
         p = self.per_output[self.primary]
         return {
             "primary_output": self.primary,
-            "median_rel_l2": p["median_rel_l2"], "p95_rel_l2": p["p95_rel_l2"],
-            "coverage_90": p["coverage"], "speedup": self.speedup, "n": self.n_ok,
+            "median_rel_l2": p["median_rel_l2"],
+            "p95_rel_l2": p["p95_rel_l2"],
+            "coverage_90": p["coverage"],
+            "speedup": self.speedup,
+            "n": self.n_ok,
             "solver_s_per_sample": self.solver_s_per_sample,
             "surrogate_s_per_sample": self.surrogate_s_per_sample,
             "outputs": self.per_output,
-        }  # fmt: skip
+        }
 
 
 def primary_output(model: Surrogate) -> str:
@@ -84,12 +95,20 @@ def evaluate(model: Surrogate, ds: Dataset) -> CheckReport:
         ok = np.isfinite(truth)
         inside = (truth >= pred.lower[name]) & (truth <= pred.upper[name])
         per[name] = {
-            "median_rel_l2": float(np.median(err)), "p95_rel_l2": float(np.quantile(err, 0.95)),
-            "max_rel_l2": float(np.max(err)), "coverage": float(inside[ok].mean()),
-        }  # fmt: skip
+            "median_rel_l2": float(np.median(err)),
+            "p95_rel_l2": float(np.quantile(err, 0.95)),
+            "max_rel_l2": float(np.max(err)),
+            "coverage": float(inside[ok].mean()),
+        }
     t_solver = float(np.median(ds.wall_s[rows]))
-    return CheckReport(per, primary_output(model), int(len(rows)), t_solver / max(t_model, 1e-12),
-                       t_solver, t_model)  # fmt: skip
+    return CheckReport(
+        per,
+        primary_output(model),
+        int(len(rows)),
+        t_solver / max(t_model, 1e-12),
+        t_solver,
+        t_model,
+    )
 
 
 def parity_plot(model: Surrogate, ds: Dataset, path: Path) -> Path:

@@ -31,11 +31,13 @@ import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 
 from rom.errors import SurrogateError
+from rom.surrogate.conformal import conformal_quantile
 from rom.sweeps.store import OK, Dataset
 
 MODEL_FORMAT = "shaftrom.surrogate"
@@ -154,13 +156,21 @@ class InputSpace:
         return np.column_stack(cols) if cols else np.zeros((n, 0)), inside
 
     def to_json(self) -> dict[str, object]:
-        return {"numeric": list(self.numeric), "low": list(self.low), "high": list(self.high),
-                "categorical": [[n, list(lv)] for n, lv in self.categorical]}  # fmt: skip
+        return {
+            "numeric": list(self.numeric),
+            "low": list(self.low),
+            "high": list(self.high),
+            "categorical": [[n, list(lv)] for n, lv in self.categorical],
+        }
 
     @classmethod
-    def from_json(cls, d: dict) -> InputSpace:  # type: ignore[type-arg]
-        return cls(tuple(d["numeric"]), tuple(d["low"]), tuple(d["high"]),
-                   tuple((n, tuple(lv)) for n, lv in d["categorical"]))  # fmt: skip
+    def from_json(cls, d: dict[str, Any]) -> InputSpace:
+        return cls(
+            tuple(d["numeric"]),
+            tuple(d["low"]),
+            tuple(d["high"]),
+            tuple((n, tuple(lv)) for n, lv in d["categorical"]),
+        )
 
 
 # --------------------------------------------------------------------------------------------
@@ -275,15 +285,30 @@ class OutputCodec:
         }
 
     def meta(self) -> dict[str, object]:
-        return {"name": self.name, "shape": list(self.shape), "unit": self.unit,
-                "design": self.design, "log": self.log}  # fmt: skip
+        return {
+            "name": self.name,
+            "shape": list(self.shape),
+            "unit": self.unit,
+            "design": self.design,
+            "log": self.log,
+        }
 
     @classmethod
-    def restore(cls, meta: dict, arrays: dict[str, torch.Tensor]) -> OutputCodec:  # type: ignore[type-arg]
+    def restore(cls, meta: dict[str, Any], arrays: dict[str, torch.Tensor]) -> OutputCodec:
         a = {k: v.numpy() for k, v in arrays.items()}
-        return cls(meta["name"], tuple(meta["shape"]), meta["unit"], meta["design"],
-                   a["mask"].astype(bool), bool(meta["log"]), a["mean"], a["scale"],
-                   a.get("basis"), a.get("coef_mean"), a.get("coef_scale"))  # fmt: skip
+        return cls(
+            meta["name"],
+            tuple(meta["shape"]),
+            meta["unit"],
+            meta["design"],
+            a["mask"].astype(bool),
+            bool(meta["log"]),
+            a["mean"],
+            a["scale"],
+            a.get("basis"),
+            a.get("coef_mean"),
+            a.get("coef_scale"),
+        )
 
 
 # --------------------------------------------------------------------------------------------
@@ -343,8 +368,9 @@ def _fit_member(
         loss.backward()
         opt.step()
     keep_if_best()
-    lbfgs = torch.optim.LBFGS(net.parameters(), lr=1.0, max_iter=20, history_size=50,
-                              line_search_fn="strong_wolfe")  # fmt: skip
+    lbfgs = torch.optim.LBFGS(
+        net.parameters(), lr=1.0, max_iter=20, history_size=50, line_search_fn="strong_wolfe"
+    )
 
     def closure() -> torch.Tensor:
         lbfgs.zero_grad()
@@ -437,8 +463,9 @@ class Surrogate:
             warnings.warn(
                 f"{int((~inside).sum())} of {len(inside)} inputs lie outside the training domain "
                 f"(see Prediction.in_domain); their predictions are extrapolations",
-                OutOfDomainWarning, stacklevel=2,
-            )  # fmt: skip
+                OutOfDomainWarning,
+                stacklevel=2,
+            )
         mean, std, lo, hi = {}, {}, {}, {}
         for name, head in self.heads.items():
             m, s = self._member_values(head, x)
@@ -494,13 +521,20 @@ class Surrogate:
             for i, net in enumerate(head.nets):
                 for k, v in net.state_dict().items():
                     tensors[f"{name}/member{i}/{k}"] = v
-            heads_meta[name] = {**head.codec.meta(), "members": len(head.nets), "q": head.q,
-                                "n_targets": head.codec.n_targets}  # fmt: skip
+            heads_meta[name] = {
+                **head.codec.meta(),
+                "members": len(head.nets),
+                "q": head.q,
+                "n_targets": head.codec.n_targets,
+            }
         torch.save(tensors, folder / "weights.pt")
         doc = {
-            "format": MODEL_FORMAT, "version": MODEL_VERSION, "inputs": self.space.to_json(),
-            "outputs": heads_meta, **self.meta,
-        }  # fmt: skip
+            "format": MODEL_FORMAT,
+            "version": MODEL_VERSION,
+            "inputs": self.space.to_json(),
+            "outputs": heads_meta,
+            **self.meta,
+        }
         (folder / "model.json").write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
         return folder
 
@@ -559,8 +593,9 @@ def _split(n: int, frac: float, rng: np.random.Generator) -> tuple[np.ndarray, n
     return np.sort(perm[k:]), np.sort(perm[:k])
 
 
-def _cv_error(x: np.ndarray, y: np.ndarray, name: str, unit: str, design: str,
-              cfg: TrainConfig) -> float:  # fmt: skip
+def _cv_error(
+    x: np.ndarray, y: np.ndarray, name: str, unit: str, design: str, cfg: TrainConfig
+) -> float:
     """K-fold CV median relative L2 error of one design (single networks, for speed)."""
     rng = np.random.default_rng(cfg.seed + 17)
     folds = np.array_split(rng.permutation(len(x)), cfg.cv_folds)
@@ -637,7 +672,19 @@ def train(
         torch.set_num_threads(threads)
 
 
-def _train(ds, names, cfg, design, fit_rows, cal_rows, space, x_fit, x_cal, dataset_hash, say):  # type: ignore[no-untyped-def]
+def _train(
+    ds: Dataset,
+    names: tuple[str, ...],
+    cfg: TrainConfig,
+    design: str,
+    fit_rows: np.ndarray,
+    cal_rows: np.ndarray,
+    space: InputSpace,
+    x_fit: np.ndarray,
+    x_cal: np.ndarray,
+    dataset_hash: str,
+    say: Callable[[str], None],
+) -> Surrogate:
     heads: dict[str, _Head] = {}
     scores: dict[str, dict[str, object]] = {}
     t0 = time.perf_counter()
@@ -664,31 +711,39 @@ def _train(ds, names, cfg, design, fit_rows, cal_rows, space, x_fit, x_cal, data
         y_cal = y[cal_rows]
         score = np.abs(y_cal - mean) / spread
         finite = score[np.isfinite(score)]
-        n = finite.size
-        level = min(1.0, math.ceil((n + 1) * (1.0 - cfg.alpha)) / n)
-        head.q = float(np.quantile(finite, level, method="higher"))
+        head.q = conformal_quantile(finite, cfg.alpha)
         heads[name] = head
         err_cal = rel_l2(mean, y_cal)
         scores[name] = {
-            "design": codec.design, "cv_median_rel_l2": cv,
+            "design": codec.design,
+            "cv_median_rel_l2": cv,
             "cal_median_rel_l2": float(np.median(err_cal)),
-            "cal_p95_rel_l2": float(np.quantile(err_cal, 0.95)), "conformal_q": head.q,
+            "cal_p95_rel_l2": float(np.quantile(err_cal, 0.95)),
+            "conformal_q": head.q,
             "epochs": epochs,
-        }  # fmt: skip
-        say(f"{name}: design {codec.design}" + (f" (CV {cv})" if cv else "")
-            + f", calibration median rel. L2 {scores[name]['cal_median_rel_l2']:.2e}")  # fmt: skip
+        }
+        say(
+            f"{name}: design {codec.design}"
+            + (f" (CV {cv})" if cv else "")
+            + f", calibration median rel. L2 {scores[name]['cal_median_rel_l2']:.2e}"
+        )
     meta = {
         "config": cfg.__dict__,
         "training": {
-            "dataset_hash": dataset_hash, "spec_hash": ds.attrs.get("spec_hash"),
-            "spec_name": ds.attrs.get("spec_name"), "solver": ds.attrs.get("solver"),
+            "dataset_hash": dataset_hash,
+            "spec_hash": ds.attrs.get("spec_hash"),
+            "spec_name": ds.attrs.get("spec_name"),
+            "solver": ds.attrs.get("solver"),
             "spec_toml": ds.attrs.get("spec_toml"),
             "base_case_toml": ds.attrs.get("base_case_toml"),
             "numerics_json": ds.attrs.get("numerics_json"),
-            "n_fit": int(len(fit_rows)), "n_calibration": int(len(cal_rows)),
-            "fit_rows": fit_rows.tolist(), "calibration_rows": cal_rows.tolist(),
-            "wall_s": time.perf_counter() - t0, "torch": torch.__version__,
+            "n_fit": int(len(fit_rows)),
+            "n_calibration": int(len(cal_rows)),
+            "fit_rows": fit_rows.tolist(),
+            "calibration_rows": cal_rows.tolist(),
+            "wall_s": time.perf_counter() - t0,
+            "torch": torch.__version__,
         },
         "scores": scores,
-    }  # fmt: skip
+    }
     return Surrogate(space, heads, meta)

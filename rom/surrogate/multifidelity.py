@@ -38,31 +38,46 @@ network route was chosen.
 
 from __future__ import annotations
 
-import hashlib
 import json
-import math
 import time
 import warnings
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Protocol
+from typing import Any
 
 import numpy as np
 import torch
 
-from rom.errors import SurrogateError
+from rom.surrogate.candidates import (
+    conformal_scale,
+    finite_mask,
+    fit_net,
+    fit_ridge,
+    lo_at,
+    net_mean,
+    place,
+    residual,
+    sample_errors,
+)
 from rom.surrogate.ensemble import (
     InputSpace,
     OutOfDomainWarning,
-    OutputCodec,
     Surrogate,
     TrainConfig,
-    _fit_member,
     _Head,
     dataset_inputs,
-    rel_l2,
 )
+from rom.surrogate.fidelity import (
+    InputLink,
+    LowFidelity,
+    MultiFidelityError,
+    SurrogateLow,
+    apply_maps,
+    axis_maps,
+    link_inputs,
+)
+from rom.surrogate.ridge import RidgePOD
 from rom.sweeps.store import OK, Dataset
 
 MF_FORMAT = "shaftrom.multifidelity"
@@ -74,11 +89,6 @@ HI_ROUTES = ("ridge", "net")
 MIN_HI_SAMPLES = 6
 #: Fewest training samples of a fold for the network route (its member keeps a validation split).
 MIN_NET_SAMPLES = 8
-_LAMBDAS = np.logspace(-10.0, 2.0, 49)  # ridge penalties relative to the largest s^2
-
-
-class MultiFidelityError(SurrogateError):
-    """A multi-fidelity model cannot be built or loaded as asked."""
 
 
 @dataclass(frozen=True)
@@ -106,9 +116,8 @@ class MFConfig:
         ``net``).
     cv_members : int
         Networks per fold in the cross-validation of the network routes (the final model has
-        ``network.members``). The default scores the deployed ensemble size: single networks
-        are noisier than the ensemble and misled the choice on the kinematic -> FEM benchmark
-        (``benchmarks/results/multifidelity.md``); 1 is five times faster.
+        ``network.members``). The default scores the deployed ensemble size, since single
+        networks are noisier than the ensemble and can mislead the choice; 1 is faster.
     seed : int
         Seed of the fold split.
     """
@@ -152,496 +161,10 @@ class MFConfig:
         return d
 
     @classmethod
-    def from_json(cls, d: dict) -> MFConfig:  # type: ignore[type-arg]
+    def from_json(cls, d: dict[str, Any]) -> MFConfig:
         net = d.get("network")
         net_cfg = None if net is None else TrainConfig(**net)
         return cls(**{**d, "network": net_cfg, "routes": tuple(d["routes"])})
-
-
-# --------------------------------------------------------------------------------------------
-# Low-fidelity predictors
-# --------------------------------------------------------------------------------------------
-
-
-class LowFidelity(Protocol):
-    """What the correction needs of a low-fidelity predictor.
-
-    ``input_names`` are the inputs it takes, ``output_shapes`` the per-sample shape of each
-    output, ``grids`` the fixed grids its outputs live on (by name, as in :mod:`rom.sweeps.store`).
-    ``evaluate`` is pure and batched: values by output name, (n, *shape), and the in-domain flag
-    (n,). ``identity`` describes it for a saved model (kind, and where to find it).
-    """
-
-    input_names: tuple[str, ...]
-    output_shapes: dict[str, tuple[int, ...]]
-    grids: dict[str, np.ndarray]
-
-    def evaluate(self, inputs: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], np.ndarray]:
-        """Low-fidelity values and the in-domain flag of a batch of inputs."""
-
-    def identity(self) -> dict[str, str]:
-        """Kind, name/path and content hash, stored with a model built on it."""
-
-
-def folder_sha256(folder: str | Path) -> str:
-    """SHA-256 over the files of a saved surrogate (``model.json`` and ``weights.pt``)."""
-    h = hashlib.sha256()
-    for name in ("model.json", "weights.pt"):
-        path = Path(folder) / name
-        if not path.is_file():
-            raise MultiFidelityError(f"{folder} is not a saved surrogate: {name} missing")
-        h.update(hashlib.sha256(path.read_bytes()).digest())
-    return h.hexdigest()
-
-
-def _training_grids(model: Surrogate) -> dict[str, np.ndarray]:
-    """Grids of a surrogate's training data, rebuilt from its stored spec (empty if unknown)."""
-    from rom.sweeps.solvers import get_solver
-    from rom.sweeps.spec import SpecError, spec_of_dataset
-
-    training = model.meta.get("training")
-    if not isinstance(training, dict) or not training.get("spec_toml"):
-        return {}
-    try:
-        spec = spec_of_dataset(training)
-        return get_solver(spec.solver).grids(spec.case, dict(spec.numerics))
-    except (SpecError, ValueError):
-        return {}
-
-
-@dataclass(frozen=True)
-class SurrogateLow:
-    """A saved :class:`rom.surrogate.Surrogate` as the low-fidelity predictor (ensemble mean).
-
-    Load with :meth:`from_folder`. The grids come from the model's training spec unless given.
-    """
-
-    model: Surrogate
-    grids: dict[str, np.ndarray]
-    folder: str = ""
-    sha256: str = ""
-
-    @classmethod
-    def from_folder(
-        cls, folder: str | Path, grids: dict[str, np.ndarray] | None = None
-    ) -> SurrogateLow:
-        model = Surrogate.load(folder)
-        g = _training_grids(model) if grids is None else grids
-        return cls(model, {k: np.asarray(v, dtype=float) for k, v in g.items()},
-                   str(Path(folder).resolve()), folder_sha256(folder))  # fmt: skip
-
-    @property
-    def input_names(self) -> tuple[str, ...]:
-        return self.model.space.names
-
-    @property
-    def output_shapes(self) -> dict[str, tuple[int, ...]]:
-        return {name: tuple(h.codec.shape) for name, h in self.model.heads.items()}
-
-    def evaluate(self, inputs: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], np.ndarray]:
-        p = self.model.predict(inputs, warn=False)
-        return p.mean, p.in_domain
-
-    def identity(self) -> dict[str, str]:
-        return {"kind": "surrogate", "path": self.folder, "sha256": self.sha256}
-
-
-@dataclass(frozen=True)
-class FunctionLow:
-    """Any pure, batched function as the low-fidelity predictor (e.g. a closed-form model).
-
-    ``fn`` maps inputs (name -> (n,) array) to outputs (name -> (n, *shape)). ``space``, if
-    given, is its validity domain for the guard. A model built on it is reloaded by passing an
-    equal ``FunctionLow`` (same ``name``) to :meth:`MultiFidelityModel.load`.
-    """
-
-    name: str
-    fn: Callable[[dict[str, np.ndarray]], dict[str, np.ndarray]]
-    input_names: tuple[str, ...]
-    output_shapes: dict[str, tuple[int, ...]]
-    grids: dict[str, np.ndarray]
-    space: InputSpace | None = None
-
-    def evaluate(self, inputs: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], np.ndarray]:
-        out = self.fn(inputs)
-        n = len(np.atleast_1d(inputs[self.input_names[0]])) if self.input_names else 0
-        if self.space is not None:
-            _, inside = self.space.encode(inputs)
-        else:
-            inside = np.ones(n, dtype=bool)
-        return {k: np.asarray(out[k], dtype=float) for k in self.output_shapes}, inside
-
-    def identity(self) -> dict[str, str]:
-        return {"kind": "function", "name": self.name}
-
-
-# --------------------------------------------------------------------------------------------
-# Linking the fidelities: inputs and grids
-# --------------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class InputLink:
-    """Where one low-fidelity input comes from.
-
-    ``source`` is ``"input"`` (the high-fidelity input ``name``), ``"output"`` (the scalar
-    high-fidelity output ``name``: true values in training, its ``hi_only`` prediction
-    otherwise) or ``"fixed"`` (the constant ``value``).
-    """
-
-    low: str
-    source: str
-    name: str = ""
-    value: float | str | None = None
-
-    def to_json(self) -> dict[str, object]:
-        return {"low": self.low, "source": self.source, "name": self.name, "value": self.value}
-
-
-def link_inputs(
-    low: LowFidelity,
-    hi: Dataset,
-    *,
-    fixed: dict[str, float | str] | None = None,
-    from_outputs: dict[str, str] | None = None,
-) -> tuple[InputLink, ...]:
-    """Link every low-fidelity input to the high-fidelity data (validated).
-
-    Parameters
-    ----------
-    low : LowFidelity
-        The low-fidelity predictor.
-    hi : Dataset
-        The high-fidelity samples.
-    fixed : dict, optional
-        Constant values of low-fidelity inputs (SI), e.g. a material parameter the
-        high-fidelity sweep holds at the base case.
-    from_outputs : dict, optional
-        Low-fidelity input -> scalar high-fidelity output it is taken from, e.g.
-        ``{"discharge_rate_m3_s": "discharge_m3_s"}`` for a FEM surrogate (which imposes the
-        discharge) corrected by DEM samples (which predict it); wins over a same-name input.
-
-    Otherwise a low-fidelity input takes the high-fidelity input of the same name, else the
-    scalar high-fidelity output of the same name; anything else is an error.
-    """
-    fixed = dict(fixed or {})
-    from_out = dict(from_outputs or {})
-    unknown = sorted((set(fixed) | set(from_out)) - set(low.input_names))
-    if unknown:
-        raise MultiFidelityError(
-            f"{', '.join(unknown)}: not low-fidelity inputs ({', '.join(low.input_names)})"
-        )
-
-    def scalar_out(name: str) -> bool:
-        return name in hi.outputs and hi.outputs[name].ndim == 1
-
-    links = []
-    for name in low.input_names:
-        if name in fixed:
-            links.append(InputLink(name, "fixed", value=fixed[name]))
-        elif name in from_out:
-            if not scalar_out(from_out[name]):
-                raise MultiFidelityError(
-                    f"low-fidelity input {name}: {from_out[name]} is not a scalar high-fidelity "
-                    f"output ({', '.join(k for k in hi.outputs if scalar_out(k))})"
-                )
-            links.append(InputLink(name, "output", from_out[name]))
-        elif name in hi.inputs:
-            links.append(InputLink(name, "input", name))
-        elif scalar_out(name):
-            links.append(InputLink(name, "output", name))
-        else:
-            raise MultiFidelityError(
-                f"low-fidelity input {name} is neither a high-fidelity input "
-                f"({', '.join(hi.input_order)}) nor a scalar high-fidelity output; "
-                f"give it a fixed value (fixed={{{name!r}: ...}}) or an output "
-                f"(from_outputs={{{name!r}: ...}})"
-            )
-    return tuple(links)
-
-
-def _axis_maps(
-    name: str,
-    lo_shape: tuple[int, ...],
-    hi_shape: tuple[int, ...],
-    lo_grids: dict[str, np.ndarray],
-    hi_grids: dict[str, np.ndarray],
-) -> list[list[int] | None]:
-    """Per axis of an output, the low-fidelity indices of the high-fidelity points (or None).
-
-    An axis of equal length is shared as is, provided every grid of that length known on both
-    sides agrees; an axis of different length must carry a grid of the same name on both sides
-    whose high-fidelity points are a subset of the low-fidelity ones (no interpolation).
-    """
-    if len(lo_shape) != len(hi_shape):
-        raise MultiFidelityError(
-            f"output {name}: shape {lo_shape} (low fidelity) and {hi_shape} (high fidelity) "
-            f"have different ranks"
-        )
-    if lo_shape and not lo_grids:
-        raise MultiFidelityError(
-            f"output {name} is an array but the low-fidelity model's grids are unknown "
-            f"(a surrogate trained without a sweep spec): give them, e.g. "
-            f"SurrogateLow.from_folder(folder, grids=...)"
-        )
-    maps: list[list[int] | None] = []
-    shared = sorted(set(lo_grids) & set(hi_grids))
-    for ax, (nl, nh) in enumerate(zip(lo_shape, hi_shape, strict=True)):
-        cands = [g for g in shared if len(lo_grids[g]) == nl and len(hi_grids[g]) == nh]
-        if nl == nh:
-            for g in cands:
-                if not np.allclose(lo_grids[g], hi_grids[g], rtol=1e-9, atol=1e-12):
-                    raise MultiFidelityError(
-                        f"output {name}, axis {ax}: grid {g} differs between the fidelities "
-                        f"(low {lo_grids[g].tolist()}, high {hi_grids[g].tolist()})"
-                    )
-            maps.append(None)
-            continue
-        if not cands:
-            raise MultiFidelityError(
-                f"output {name}, axis {ax}: {nl} low-fidelity and {nh} high-fidelity points, and "
-                f"no grid of those lengths on both sides to match them"
-            )
-        g = cands[0]
-        lo_g, hi_g = lo_grids[g], hi_grids[g]
-        tol = 1e-9 * max(float(np.max(np.abs(lo_g))), 1.0)
-        idx = [int(np.argmin(np.abs(lo_g - v))) for v in hi_g]
-        if any(abs(lo_g[i] - v) > tol for i, v in zip(idx, hi_g, strict=True)):
-            raise MultiFidelityError(
-                f"output {name}, axis {ax}: the high-fidelity grid {g} {hi_g.tolist()} is not "
-                f"a subset of the low-fidelity one {lo_g.tolist()} (no interpolation is done)"
-            )
-        maps.append(idx)
-    return maps
-
-
-def _apply_maps(v: np.ndarray, maps: list[list[int] | None]) -> np.ndarray:
-    for ax, idx in enumerate(maps):
-        if idx is not None:
-            v = np.take(v, idx, axis=ax + 1)
-    return v
-
-
-# --------------------------------------------------------------------------------------------
-# Ridge regression of POD coefficients
-# --------------------------------------------------------------------------------------------
-
-
-def _poly(x: np.ndarray) -> np.ndarray:
-    """Linear then quadratic features (all products x_i x_j, i <= j) of (n, f) features."""
-    f = x.shape[1]
-    quad = [x[:, i] * x[:, j] for i in range(f) for j in range(i, f)]
-    return np.column_stack([x, *quad]) if quad else x
-
-
-@dataclass
-class _RidgePOD:
-    """Targets (n, m) as mean + POD modes whose coefficients are ridge regressions.
-
-    ``coef`` (p, r) acts on the standardised quadratic features; a mode of degree 1 has zero
-    quadratic coefficients.
-    """
-
-    mean: np.ndarray
-    basis: np.ndarray
-    feat_mean: np.ndarray
-    feat_scale: np.ndarray
-    coef: np.ndarray
-    degree: list[int]
-    lam: list[float]
-
-    @classmethod
-    def fit(cls, x: np.ndarray, y: np.ndarray, cfg: MFConfig) -> _RidgePOD:
-        n = len(y)
-        mean = y.mean(axis=0)
-        yc = y - mean
-        _, s, vt = np.linalg.svd(yc, full_matrices=False)
-        total = float(np.sum(s**2))
-        if total <= 1e-30 * max(float(np.sum(mean**2)), 1e-300):
-            r = 0
-        else:
-            energy = np.cumsum(s**2) / total
-            r = int(min(cfg.max_modes, np.searchsorted(energy, cfg.energy) + 1, n - 1, len(s)))
-        basis = vt[:r]
-        c = yc @ basis.T  # (n, r)
-        feats = _poly(x)
-        fm = feats.mean(axis=0)
-        fs = feats.std(axis=0)
-        fs = np.where(fs > 1e-12, fs, 1.0)
-        z = (feats - fm) / fs
-        n_lin = x.shape[1]
-        coef = np.zeros((z.shape[1], r))
-        degree, lam = [], []
-        best_g = np.full(r, np.inf)
-        for deg, zd in ((1, z[:, :n_lin]), (2, z)):
-            if zd.shape[1] == 0 or r == 0:
-                continue
-            g, w, lam_d = _ridge_gcv(zd, c)
-            for k in range(r):
-                # quadratic features only where they improve GCV clearly (a simpler model wins ties)
-                if g[k] < (best_g[k] if deg == 1 else 0.9 * best_g[k]):
-                    best_g[k] = g[k]
-                    coef[:, k] = 0.0
-                    coef[: zd.shape[1], k] = w[:, k]
-                    if len(degree) <= k:
-                        degree.append(deg)
-                        lam.append(lam_d[k])
-                    else:
-                        degree[k], lam[k] = deg, lam_d[k]
-        return cls(mean, basis, fm, fs, coef, degree, lam)
-
-    def predict(self, x: np.ndarray) -> np.ndarray:
-        z = (_poly(x) - self.feat_mean) / self.feat_scale
-        return self.mean + (z @ self.coef) @ self.basis
-
-    def to_json(self) -> dict[str, object]:
-        return {"mean": self.mean.tolist(), "basis": self.basis.tolist(),
-                "feat_mean": self.feat_mean.tolist(), "feat_scale": self.feat_scale.tolist(),
-                "coef": self.coef.tolist(), "degree": self.degree, "lam": self.lam}  # fmt: skip
-
-    @classmethod
-    def from_json(cls, d: dict, m: int) -> _RidgePOD:  # type: ignore[type-arg]
-        basis = np.asarray(d["basis"], dtype=float).reshape(-1, m)
-        p = len(d["feat_mean"])
-        return cls(np.asarray(d["mean"], dtype=float), basis,
-                   np.asarray(d["feat_mean"], dtype=float),
-                   np.asarray(d["feat_scale"], dtype=float),
-                   np.asarray(d["coef"], dtype=float).reshape(p, len(basis)),
-                   list(d["degree"]), list(d["lam"]))  # fmt: skip
-
-
-def _ridge_gcv(z: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[float]]:
-    """Ridge of every column of ``c`` (n, r) on centred ``z`` (n, p), penalty by GCV.
-
-    Returns the GCV score (r,), the coefficients (p, r) and the penalties chosen. With the SVD
-    ``z = U S V^T`` the fit for penalty ``l`` shrinks ``U^T c`` by ``f = s^2 / (s^2 + l)``;
-    GCV = n |c - fit|^2 / (n - sum f)^2.
-    """
-    n = len(z)
-    u, s, vt = np.linalg.svd(z, full_matrices=False)
-    keep = s > 1e-12 * max(float(s[0]) if len(s) else 0.0, 1e-300)
-    u, s, vt = u[:, keep], s[keep], vt[keep]
-    if len(s) == 0:
-        g = n * np.sum(c**2, axis=0) / n**2
-        return g, np.zeros((z.shape[1], c.shape[1])), [math.inf] * c.shape[1]
-    lams = _LAMBDAS * s[0] ** 2
-    utc = u.T @ c  # (q, r)
-    f = s[None, :] ** 2 / (s[None, :] ** 2 + lams[:, None])  # (L, q)
-    fit = np.einsum("iq,lq,qr->lir", u, f, utc)  # (L, n, r)
-    res2 = np.sum((c[None] - fit) ** 2, axis=1)  # (L, r)
-    # fits closer than 1e-10 of the signal are equally good (round-off): ties go to more
-    # shrinkage and, in the caller, to the linear features
-    res2 = np.maximum(res2, 1e-20 * np.sum(c**2, axis=0)[None, :])
-    dof = f.sum(axis=1)  # (L,)
-    gcv = n * res2 / np.maximum(n - dof, 1e-12)[:, None] ** 2
-    # an interpolating fit (no residual degree of freedom left) is not a model
-    gcv[dof > n - 1.0] = np.inf
-    best = len(lams) - 1 - np.argmin(gcv[::-1], axis=0)  # (r,): the largest of tied penalties
-    shrink = s[None, :] / (s[None, :] ** 2 + lams[best][:, None])  # (r, q)
-    coef = vt.T @ (shrink.T * utc)  # (p, r)
-    return gcv[best, np.arange(c.shape[1])], coef, [float(lams[b]) for b in best]
-
-
-# --------------------------------------------------------------------------------------------
-# Candidates of one output
-# --------------------------------------------------------------------------------------------
-
-
-def _finite_mask(y: np.ndarray) -> np.ndarray:
-    return np.all(np.isfinite(y.reshape(len(y), -1)), axis=0)
-
-
-def _place(z: np.ndarray, mask: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
-    out = np.full((len(z), mask.size), np.nan)
-    out[:, mask] = z
-    return out.reshape(len(z), *shape)
-
-
-def _lo_at(f: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """Low-fidelity values at the high-fidelity points ``mask``; 0 where it has none there
-    (the correction is then all ``delta``)."""
-    v = f.reshape(len(f), -1)[:, mask]
-    return np.where(np.isfinite(v), v, 0.0)
-
-
-def _fit_ridge(x: np.ndarray, y: np.ndarray, cfg: MFConfig) -> tuple[np.ndarray, _RidgePOD]:
-    mask = _finite_mask(y)
-    return mask, _RidgePOD.fit(x, y.reshape(len(y), -1)[:, mask], cfg)
-
-
-def _residual(y: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
-    """Mask, ``rho`` (least squares over the centred samples) and the residual
-    ``y - rho f_L`` (n, *shape; NaN off the mask) that ``delta`` is fitted to."""
-    mask = _finite_mask(y)
-    yh = y.reshape(len(y), -1)[:, mask]
-    fl = _lo_at(f, mask)
-    fc = fl - fl.mean(axis=0)
-    den = float(np.sum(fc**2))
-    # a low-fidelity output that does not vary over the samples carries no slope information
-    rho = float(np.sum((yh - yh.mean(axis=0)) * fc) / den) if den > 1e-300 else 1.0
-    return mask, rho, _place(yh - rho * fl, mask, y.shape[1:])
-
-
-def _fit_net(
-    x: np.ndarray,
-    y: np.ndarray,
-    name: str,
-    unit: str,
-    net_cfg: TrainConfig,
-    members: int,
-    *,
-    residual: bool = False,
-) -> _Head:
-    """An ensemble of ``members`` networks of the surrogate machinery for one output.
-
-    POD design for arrays, direct for scalars; a residual (``delta`` of the correction) is never
-    log-scaled, since its sign is not fixed.
-    """
-    if residual and y.ndim == 1:
-        z = y.reshape(len(y), 1)
-        sd = z.std(axis=0)
-        sd = np.where(sd > 1e-300, sd, 1.0)
-        codec = OutputCodec(name, (), unit, "direct", np.ones(1, dtype=bool), False,
-                            z.mean(axis=0), sd)  # fmt: skip
-    else:
-        codec = OutputCodec.fit(name, y, unit, "pod" if y.ndim > 1 else "direct")
-    t = codec.encode(y)
-    nets = [_fit_member(x, t, net_cfg, net_cfg.seed * 1000 + 7 * m + 1)[0] for m in range(members)]
-    return _Head(codec, nets)
-
-
-def _net_mean(head: _Head, x: np.ndarray) -> np.ndarray:
-    """Ensemble mean of a head (n, *shape), NaN off its mask."""
-    if len(head.nets) > 1:
-        return Surrogate._member_values(head, x)[0]
-    return _single(head, x)
-
-
-def _single(head: _Head, x: np.ndarray) -> np.ndarray:
-    with torch.no_grad():
-        t = head.nets[0](torch.as_tensor(np.asarray(x, dtype=np.float32))).double().numpy()
-    return head.codec.decode(t)
-
-
-def _errors(pred: np.ndarray, true: np.ndarray) -> np.ndarray:
-    """Relative L2 error per sample; a missing prediction where the truth exists counts as 0."""
-    p = np.where(np.isfinite(true) & ~np.isfinite(pred), 0.0, pred)
-    return rel_l2(p, true)
-
-
-def _conformal(
-    pred: np.ndarray, true: np.ndarray, mask: np.ndarray, alpha: float
-) -> tuple[float, np.ndarray]:
-    """Quantile ``q`` and per-point scale (mask.sum(),) of the CV residuals of one output."""
-    t = true.reshape(len(true), -1)[:, mask]
-    p = pred.reshape(len(pred), -1)[:, mask]
-    r = np.abs(t - np.where(np.isfinite(p), p, 0.0))
-    floor = 1e-9 * max(float(np.max(np.abs(t))), 1e-300)
-    scale = np.maximum(np.sqrt(np.mean(r**2, axis=0)), floor)
-    scores = (r / scale).ravel()
-    n = scores.size
-    level = min(1.0, math.ceil((n + 1) * (1.0 - alpha)) / n)
-    return float(np.quantile(scores, level, method="higher")), scale
 
 
 # --------------------------------------------------------------------------------------------
@@ -681,25 +204,42 @@ class _OutputModel:
     mask: np.ndarray
     maps: list[list[int] | None] | None  # low -> high grid maps; None without a counterpart
     rho: float = 0.0
-    ridge: _RidgePOD | None = None
+    ridge: RidgePOD | None = None
     q: float = 1.0
     scale: np.ndarray | None = None
 
     def to_json(self) -> dict[str, object]:
         return {
-            "shape": list(self.shape), "unit": self.unit, "candidate": self.candidate,
-            "route": self.route, "mask": self.mask.tolist(), "maps": self.maps, "rho": self.rho,
-            "ridge": None if self.ridge is None else self.ridge.to_json(), "q": self.q,
+            "shape": list(self.shape),
+            "unit": self.unit,
+            "candidate": self.candidate,
+            "route": self.route,
+            "mask": self.mask.tolist(),
+            "maps": self.maps,
+            "rho": self.rho,
+            "ridge": None if self.ridge is None else self.ridge.to_json(),
+            "q": self.q,
             "scale": None if self.scale is None else self.scale.tolist(),
-        }  # fmt: skip
+        }
 
     @classmethod
-    def from_json(cls, name: str, d: dict) -> _OutputModel:  # type: ignore[type-arg]
+    def from_json(cls, name: str, d: dict[str, Any]) -> _OutputModel:
         mask = np.asarray(d["mask"], dtype=bool)
-        ridge = None if d["ridge"] is None else _RidgePOD.from_json(d["ridge"], int(mask.sum()))
+        ridge = None if d["ridge"] is None else RidgePOD.from_json(d["ridge"], int(mask.sum()))
         scale = None if d["scale"] is None else np.asarray(d["scale"], dtype=float)
-        return cls(name, tuple(d["shape"]), d["unit"], d["candidate"], d["route"], mask, d["maps"],
-                   float(d["rho"]), ridge, float(d["q"]), scale)  # fmt: skip
+        return cls(
+            name,
+            tuple(d["shape"]),
+            d["unit"],
+            d["candidate"],
+            d["route"],
+            mask,
+            d["maps"],
+            float(d["rho"]),
+            ridge,
+            float(d["q"]),
+            scale,
+        )
 
 
 @dataclass
@@ -746,9 +286,11 @@ class MultiFidelityModel:
                 f"candidate = {candidate!r} is not one of {', '.join(CANDIDATES)}"
             )
         heads = {
-            k: c.get(candidate, self.candidates[k][self.chosen[k]]) if candidate else
-            self.candidates[k][self.chosen[k]] for k, c in self.candidates.items()
-        }  # fmt: skip
+            k: c.get(candidate, self.candidates[k][self.chosen[k]])
+            if candidate
+            else self.candidates[k][self.chosen[k]]
+            for k, c in self.candidates.items()
+        }
         x, inside = self.space.encode(inputs)
         n = len(x)
         mean: dict[str, np.ndarray] = {}
@@ -764,22 +306,23 @@ class MultiFidelityModel:
                 lo_vals, lo_inside = self.low.evaluate(_lo_inputs(self.links, inputs, mean, n))
                 inside = inside & lo_inside
             assert h.maps is not None
-            f = _apply_maps(lo_vals[name], h.maps)
+            f = apply_maps(lo_vals[name], h.maps)
             if h.candidate == "lo_only":
-                mean[name] = _place(f.reshape(n, -1)[:, h.mask], h.mask, h.shape)
+                mean[name] = place(f.reshape(n, -1)[:, h.mask], h.mask, h.shape)
             else:
-                base = _place(h.rho * _lo_at(f, h.mask), h.mask, h.shape)
+                base = place(h.rho * lo_at(f, h.mask), h.mask, h.shape)
                 mean[name] = base + self._delta(h, x, n)
         if warn and not inside.all():
             warnings.warn(
                 f"{int((~inside).sum())} of {len(inside)} inputs lie outside the training domain "
                 f"(see MFPrediction.in_domain); their predictions are extrapolations",
-                OutOfDomainWarning, stacklevel=2,
-            )  # fmt: skip
+                OutOfDomainWarning,
+                stacklevel=2,
+            )
         lower, upper = {}, {}
         for name, h in heads.items():
             assert h.scale is not None
-            half = _place(np.broadcast_to(h.q * h.scale, (n, h.scale.size)), h.mask, h.shape)
+            half = place(np.broadcast_to(h.q * h.scale, (n, h.scale.size)), h.mask, h.shape)
             lower[name], upper[name] = mean[name] - half, mean[name] + half
         used = {k: h.candidate + (f" ({h.route})" if h.route else "") for k, h in heads.items()}
         return MFPrediction(mean, lower, upper, inside, used)
@@ -793,11 +336,11 @@ class MultiFidelityModel:
         if h.route == "net":
             assert self.hi_net is not None
             tag = h.name if h.candidate == "hi_only" else f"{h.name}@{h.candidate}"
-            v = _net_mean(self.hi_net.heads[tag], x).reshape(n, -1)[:, h.mask]
+            v = net_mean(self.hi_net.heads[tag], x).reshape(n, -1)[:, h.mask]
         else:
             assert h.ridge is not None
             v = h.ridge.predict(x)
-        return _place(v, h.mask, h.shape)
+        return place(v, h.mask, h.shape)
 
     # -- persistence ----------------------------------------------------------------------
     def save(self, folder: str | Path) -> Path:
@@ -807,13 +350,19 @@ class MultiFidelityModel:
         if self.hi_net is not None:
             self.hi_net.save(folder / "hi_net")
         doc = {
-            "format": MF_FORMAT, "version": MF_VERSION, "low": self.low.identity(),
-            "inputs": self.space.to_json(), "links": [lk.to_json() for lk in self.links],
+            "format": MF_FORMAT,
+            "version": MF_VERSION,
+            "low": self.low.identity(),
+            "inputs": self.space.to_json(),
+            "links": [lk.to_json() for lk in self.links],
             "config": self.config.to_json(),
             "chosen": self.chosen,
-            "candidates": {k: {c: h.to_json() for c, h in cands.items()}
-                           for k, cands in self.candidates.items()}, **self.meta,
-        }  # fmt: skip
+            "candidates": {
+                k: {c: h.to_json() for c, h in cands.items()}
+                for k, cands in self.candidates.items()
+            },
+            **self.meta,
+        }
         text = json.dumps(doc, indent=1, allow_nan=False)
         (folder / "mf.json").write_text(text + "\n", encoding="utf-8")
         return folder
@@ -850,14 +399,22 @@ class MultiFidelityModel:
                 f"(stored {ident}, given {low.identity()})"
             )
         hi_net = Surrogate.load(folder / "hi_net") if (folder / "hi_net").is_dir() else None
-        cands = {k: {c: _OutputModel.from_json(k, d) for c, d in cd.items()}
-                 for k, cd in doc["candidates"].items()}  # fmt: skip
+        cands = {
+            k: {c: _OutputModel.from_json(k, d) for c, d in cd.items()}
+            for k, cd in doc["candidates"].items()
+        }
         links = tuple(InputLink(**d) for d in doc["links"])
         skip = ("format", "version", "low", "inputs", "links", "config", "chosen", "candidates")
-        return cls(low, InputSpace.from_json(doc["inputs"]), links, dict(doc["chosen"]), cands,
-                   hi_net,
-                   MFConfig.from_json(doc["config"]),
-                   {k: v for k, v in doc.items() if k not in skip})  # fmt: skip
+        return cls(
+            low,
+            InputSpace.from_json(doc["inputs"]),
+            links,
+            dict(doc["chosen"]),
+            cands,
+            hi_net,
+            MFConfig.from_json(doc["config"]),
+            {k: v for k, v in doc.items() if k not in skip},
+        )
 
 
 def _lo_inputs(
@@ -970,9 +527,10 @@ def fit_multifidelity(
     if not [k for k in names if k not in feeding]:
         raise MultiFidelityError("no output to correct: every chosen output feeds the low fidelity")
     maps = {
-        k: _axis_maps(k, low.output_shapes[k], hi.outputs[k].shape[1:], low.grids, hi.grids)
-        for k in names if k in shared
-    }  # fmt: skip
+        k: axis_maps(k, low.output_shapes[k], hi.outputs[k].shape[1:], low.grids, hi.grids)
+        for k in names
+        if k in shared
+    }
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
@@ -981,7 +539,18 @@ def fit_multifidelity(
         torch.set_num_threads(threads)
 
 
-def _fit(low, hi, ok, links, feeding, names, maps, cfg, dataset_hash, say):  # type: ignore[no-untyped-def]
+def _fit(
+    low: LowFidelity,
+    hi: Dataset,
+    ok: np.ndarray,
+    links: tuple[InputLink, ...],
+    feeding: list[str],
+    names: tuple[str, ...],
+    maps: dict[str, list[list[int] | None]],
+    cfg: MFConfig,
+    dataset_hash: str,
+    say: Callable[[str], None],
+) -> MultiFidelityModel:
     t0 = time.perf_counter()
     n = len(ok)
     space = InputSpace.from_dataset(hi, ok)
@@ -1012,20 +581,29 @@ def _fit(low, hi, ok, links, feeding, names, maps, cfg, dataset_hash, say):  # t
         if cand == "hi_only":
             target, base = y[k][tr], 0.0
         else:
-            mask, rho, target = _residual(y[k][tr], f_true[k][tr])
-            base = _place(rho * _lo_at(f_cv[k][te], mask), mask, shape)
+            mask, rho, target = residual(y[k][tr], f_true[k][tr])
+            base = place(rho * lo_at(f_cv[k][te], mask), mask, shape)
         for route in routes:
             if route == "ridge":
-                mask, rg = _fit_ridge(x[tr], target, cfg)
-                delta = _place(rg.predict(x[te]), mask, shape)
+                mask, rg = fit_ridge(x[tr], target, max_modes=cfg.max_modes, energy=cfg.energy)
+                delta = place(rg.predict(x[te]), mask, shape)
             else:
-                head = _fit_net(x[tr], target, k, units[k], cfg.network, cfg.cv_members,
-                                residual=cand == "correction")  # fmt: skip
-                delta = _net_mean(head, x[te])
+                head = fit_net(
+                    x[tr],
+                    target,
+                    k,
+                    units[k],
+                    cfg.network,
+                    cfg.cv_members,
+                    residual=cand == "correction",
+                )
+                delta = net_mean(head, x[te])
             record(k, f"{cand}:{route}", te, base + delta)
 
     def best_route(k: str, cand: str) -> str:
-        return min(routes, key=lambda r: float(np.median(_errors(cv[k][f"{cand}:{r}"], y[k]))))
+        return min(
+            routes, key=lambda r: float(np.median(sample_errors(cv[k][f"{cand}:{r}"], y[k])))
+        )
 
     # stage 1: outputs that feed the low fidelity, so that held-out samples see predictions
     for te in folds:
@@ -1044,10 +622,11 @@ def _fit(low, hi, ok, links, feeding, names, maps, cfg, dataset_hash, say):  # t
         warnings.warn(
             f"{n_out_lo} of {n} high-fidelity samples lie outside the low-fidelity model's "
             f"domain: its values there are extrapolations",
-            OutOfDomainWarning, stacklevel=3,
-        )  # fmt: skip
-    f_true = {k: _apply_maps(lo_true[k], m) for k, m in maps.items()}
-    f_cv = {k: _apply_maps(lo_cv[k], m) for k, m in maps.items()}
+            OutOfDomainWarning,
+            stacklevel=3,
+        )
+    f_true = {k: apply_maps(lo_true[k], m) for k, m in maps.items()}
+    f_cv = {k: apply_maps(lo_cv[k], m) for k, m in maps.items()}
     for k, f in f_true.items():
         if f.shape != y[k].shape:
             raise MultiFidelityError(
@@ -1071,7 +650,7 @@ def _fit(low, hi, ok, links, feeding, names, maps, cfg, dataset_hash, say):  # t
     scores: dict[str, dict[str, object]] = {}
     for k in names:
         shape = y[k].shape[1:]
-        errs = {c: _errors(p, y[k]) for c, p in cv[k].items()}
+        errs = {c: sample_errors(p, y[k]) for c, p in cv[k].items()}
         cands_here = ("hi_only",) if k in feeding else CANDIDATES
         route = {c: best_route(k, c) for c in cands_here if c != "lo_only"}
         key = {c: "lo_only" if c == "lo_only" else f"{c}:{route[c]}" for c in cands_here}
@@ -1086,35 +665,47 @@ def _fit(low, hi, ok, links, feeding, names, maps, cfg, dataset_hash, say):  # t
             pays = med["correction"] < need
             chosen = "correction" if pays else single
             verdict = "pays" if pays else "does not pay"
-            note = (f"the correction {verdict}: {med['correction']:.3g} against {single} "
-                    f"{med[single]:.3g} (needs below {need:.3g})")  # fmt: skip
+            note = (
+                f"the correction {verdict}: {med['correction']:.3g} against {single} "
+                f"{med[single]:.3g} (needs below {need:.3g})"
+            )
         cands = {}
         for c in cands_here:
-            head = _OutputModel(k, shape, units[k], c, route.get(c, ""), _finite_mask(y[k]),
-                                maps.get(k))  # fmt: skip
+            head = _OutputModel(
+                k, shape, units[k], c, route.get(c, ""), finite_mask(y[k]), maps.get(k)
+            )
             target = y[k]
             if c == "correction":
-                head.mask, head.rho, target = _residual(y[k], f_true[k])
+                head.mask, head.rho, target = residual(y[k], f_true[k])
             if head.route == "net":
                 tag = k if c == "hi_only" else f"{k}@{c}"
                 members = cfg.network.members
-                net_heads[tag] = _fit_net(x, target, k, units[k], cfg.network, members,
-                                          residual=c == "correction")  # fmt: skip
+                net_heads[tag] = fit_net(
+                    x, target, k, units[k], cfg.network, members, residual=c == "correction"
+                )
             elif head.route == "ridge":
-                head.mask, head.ridge = _fit_ridge(x, target, cfg)
-            head.q, head.scale = _conformal(cv[k][key[c]], y[k], head.mask, cfg.alpha)
+                head.mask, head.ridge = fit_ridge(
+                    x, target, max_modes=cfg.max_modes, energy=cfg.energy
+                )
+            head.q, head.scale = conformal_scale(cv[k][key[c]], y[k], head.mask, cfg.alpha)
             cands[c] = head
         alternatives[k] = cands
         scores[k] = {
-            "cv_median_rel_l2": med, "cv_p95_rel_l2": p95,
-            "routes": {c: {r: float(np.median(errs[f"{c}:{r}"])) for r in routes}
-                       for c in route},
-            "route": route, "chosen": chosen, "pays": bool(pays),
+            "cv_median_rel_l2": med,
+            "cv_p95_rel_l2": p95,
+            "routes": {c: {r: float(np.median(errs[f"{c}:{r}"])) for r in routes} for c in route},
+            "route": route,
+            "chosen": chosen,
+            "pays": bool(pays),
             "rho": cands["correction"].rho if "correction" in cands else None,
-            "conformal_q": cands[chosen].q, "note": note,
-        }  # fmt: skip
-        say(f"{k}: chosen {chosen}; CV median rel. L2 "
-            + ", ".join(f"{c} {v:.3g}" for c, v in med.items()) + f"; {note}")  # fmt: skip
+            "conformal_q": cands[chosen].q,
+            "note": note,
+        }
+        say(
+            f"{k}: chosen {chosen}; CV median rel. L2 "
+            + ", ".join(f"{c} {v:.3g}" for c, v in med.items())
+            + f"; {note}"
+        )
     hi_net = None
     if net_heads:
         hi_net = Surrogate(space, net_heads, {"config": asdict(cfg.network)})
@@ -1123,13 +714,19 @@ def _fit(low, hi, ok, links, feeding, names, maps, cfg, dataset_hash, say):  # t
     meta = {
         "scores": scores,
         "training": {
-            "n_high": n, "rows": ok.tolist(), "folds": k_folds, "routes": routes,
-            "low_out_of_domain": n_out_lo, "dataset_hash": dataset_hash,
-            "spec_hash": hi.attrs.get("spec_hash"), "spec_name": hi.attrs.get("spec_name"),
-            "solver": hi.attrs.get("solver"), "wall_s": time.perf_counter() - t0,
+            "n_high": n,
+            "rows": ok.tolist(),
+            "folds": k_folds,
+            "routes": routes,
+            "low_out_of_domain": n_out_lo,
+            "dataset_hash": dataset_hash,
+            "spec_hash": hi.attrs.get("spec_hash"),
+            "spec_name": hi.attrs.get("spec_name"),
+            "solver": hi.attrs.get("solver"),
+            "wall_s": time.perf_counter() - t0,
         },
         "provenance": provenance(high_dataset=dataset_hash, low=low.identity()),
-    }  # fmt: skip
+    }
     chosen_of = {k: str(scores[k]["chosen"]) for k in names}
     return MultiFidelityModel(low, space, links, chosen_of, alternatives, hi_net, cfg, meta)
 

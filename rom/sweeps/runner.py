@@ -28,6 +28,7 @@ import traceback
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -48,8 +49,12 @@ from rom.sweeps.store import (
 )
 
 #: Threads per worker process for BLAS/OpenMP/numba: one, so N workers use N cores.
-_WORKER_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
-                       "NUMBA_NUM_THREADS")  # fmt: skip
+_WORKER_THREAD_VARS = (
+    "OMP_NUM_THREADS",
+    "OPENBLAS_NUM_THREADS",
+    "MKL_NUM_THREADS",
+    "NUMBA_NUM_THREADS",
+)
 
 
 def sample_seed(spec_seed: int, index: int) -> int:
@@ -78,12 +83,21 @@ def solve_sample(
     t0 = time.perf_counter()
     try:
         out = get_solver(solver_name).solve(case, numerics, seed)
-        return SampleResult(index, OK, out.values, "", time.perf_counter() - t0,
-                            platform.node(), case.hash, out.provenance)  # fmt: skip
+        return SampleResult(
+            index,
+            OK,
+            out.values,
+            "",
+            time.perf_counter() - t0,
+            platform.node(),
+            case.hash,
+            out.provenance,
+        )
     except Exception as exc:  # noqa: BLE001 - a failing sample must not stop the sweep
         tb = traceback.format_exception_only(type(exc), exc)[-1].strip()
-        return SampleResult(index, FAILED, None, tb, time.perf_counter() - t0,
-                            platform.node(), case.hash, {})  # fmt: skip
+        return SampleResult(
+            index, FAILED, None, tb, time.perf_counter() - t0, platform.node(), case.hash, {}
+        )
 
 
 def open_or_create(spec: SweepSpec, path: Path) -> Dataset:
@@ -125,8 +139,17 @@ def open_or_create(spec: SweepSpec, path: Path) -> Dataset:
 
 
 def _record(ds: Dataset, r: SampleResult) -> None:
-    record(ds, r.index, status=r.status, values=r.values, error=r.error, wall_s=r.wall_s,
-           host=r.host, case_hash=r.case_hash, provenance=r.provenance)  # fmt: skip
+    record(
+        ds,
+        r.index,
+        status=r.status,
+        values=r.values,
+        error=r.error,
+        wall_s=r.wall_s,
+        host=r.host,
+        case_hash=r.case_hash,
+        provenance=r.provenance,
+    )
 
 
 def generate(
@@ -165,8 +188,10 @@ def generate(
         todo += [int(i) for i in ds.indices(FAILED)]
     todo.sort()
     done_before = int((ds.status == OK).sum())
-    log(f"{spec.name}: {ds.n_samples} samples, {done_before} done, {len(todo)} to compute "
-        f"({spec.solver}) -> {path}")  # fmt: skip
+    log(
+        f"{spec.name}: {ds.n_samples} samples, {done_before} done, {len(todo)} to compute "
+        f"({spec.solver}) -> {path}"
+    )
     if not todo:
         return ds
     cases = spec.cases()
@@ -191,22 +216,37 @@ def generate(
     finally:
         bar.close()
     ok = int((ds.status == OK).sum())
-    log(f"{spec.name}: {ok} ok, {int((ds.status == FAILED).sum())} failed, "
-        f"{int((ds.status == MISSING).sum())} not computed")  # fmt: skip
+    log(
+        f"{spec.name}: {ok} ok, {int((ds.status == FAILED).sum())} failed, "
+        f"{int((ds.status == MISSING).sum())} not computed"
+    )
     return ds
 
 
-def _run_dask(ds, path, todo, cases, solver, numerics, workers, scheduler, take) -> None:  # type: ignore[no-untyped-def]
+def _run_dask(
+    ds: Dataset,
+    path: Path,
+    todo: list[int],
+    cases: list[Case],
+    solver: str,
+    numerics: dict[str, Any],
+    workers: int,
+    scheduler: str | None,
+    take: Callable[[SampleResult], None],
+) -> None:
     from dask.distributed import Client, LocalCluster, as_completed
 
     if scheduler is None:
         for var in _WORKER_THREAD_VARS:
             os.environ.setdefault(var, "1")
         cluster = LocalCluster(
-            n_workers=workers, threads_per_worker=1, processes=True,
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
             # any free port: the default 8787 clashes with a second job on the same host
-            dashboard_address=":0", silence_logs=logging.ERROR,
-        )  # fmt: skip
+            dashboard_address=":0",
+            silence_logs=logging.ERROR,
+        )
         client = Client(cluster)
     else:
         cluster = None
@@ -222,7 +262,7 @@ def _run_dask(ds, path, todo, cases, solver, numerics, workers, scheduler, take)
                 int(ds.seed[i]),
                 key=f"sample-{i}-{ds.attrs['spec_hash'][:12]}",
                 pure=False,
-            )  # fmt: skip
+            )
             for i in todo
         ]
         pending = as_completed(futures)
@@ -250,7 +290,7 @@ class _NoBar:
         pass
 
 
-def _bar(total: int, name: str, enabled: bool):  # type: ignore[no-untyped-def]
+def _bar(total: int, name: str, enabled: bool) -> Any:
     if not enabled:
         return _NoBar()
     from tqdm import tqdm

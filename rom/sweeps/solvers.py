@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -25,6 +25,9 @@ from rom.physics.correlations import (
     beverloo_slot,
     ergun_pressure_gradient,
 )
+
+#: Solver numerics as read from a sweep spec: key -> int, float or str (checked per solver).
+Numerics = dict[str, Any]
 
 
 @dataclass(frozen=True)
@@ -50,20 +53,20 @@ class Solver(Protocol):
 
     name: str
 
-    def check_numerics(self, numerics: dict[str, object]) -> None:
+    def check_numerics(self, numerics: Numerics) -> None:
         """Raise ValueError naming the key when the numerics are not valid for this solver."""
 
-    def outputs(self, case: Case, numerics: dict[str, object]) -> tuple[OutputSpec, ...]:
+    def outputs(self, case: Case, numerics: Numerics) -> tuple[OutputSpec, ...]:
         """The outputs every sample of this case family produces."""
 
-    def grids(self, case: Case, numerics: dict[str, object]) -> dict[str, np.ndarray]:
+    def grids(self, case: Case, numerics: Numerics) -> dict[str, np.ndarray]:
         """Fixed grids the outputs live on (e.g. the profile x grid), by name."""
 
-    def solve(self, case: Case, numerics: dict[str, object], seed: int) -> SolveOutput:
+    def solve(self, case: Case, numerics: Numerics, seed: int) -> SolveOutput:
         """Solve one sample."""
 
 
-def _check_keys(name: str, numerics: dict[str, object], allowed: dict[str, type]) -> None:
+def _check_keys(name: str, numerics: Numerics, allowed: dict[str, type]) -> None:
     for k, v in numerics.items():
         if k not in allowed:
             raise ValueError(
@@ -85,29 +88,29 @@ class ClosedFormSolver:
     name = "closed_form"
     _allowed: dict[str, type] = {"beverloo_c": float, "beverloo_k": float}
 
-    def check_numerics(self, numerics: dict[str, object]) -> None:
+    def check_numerics(self, numerics: Numerics) -> None:
         _check_keys(self.name, numerics, self._allowed)
 
-    def outputs(self, case: Case, numerics: dict[str, object]) -> tuple[OutputSpec, ...]:
+    def outputs(self, case: Case, numerics: Numerics) -> tuple[OutputSpec, ...]:
         return (
             OutputSpec("discharge_m3_s", (), "m3/s", "bulk volume discharge"),
             OutputSpec("dp_per_m_Pa_m", (), "Pa/m", "Ergun pressure drop per metre of bed"),
             OutputSpec("bed_reynolds", (), "-", "BFI bed Reynolds number"),
         )
 
-    def grids(self, case: Case, numerics: dict[str, object]) -> dict[str, np.ndarray]:
+    def grids(self, case: Case, numerics: Numerics) -> dict[str, np.ndarray]:
         return {}
 
-    def solve(self, case: Case, numerics: dict[str, object], seed: int) -> SolveOutput:
+    def solve(self, case: Case, numerics: Numerics, seed: int) -> SolveOutput:
         m, op, g = case.material, case.operating, case.geometry
-        k = float(numerics.get("beverloo_k", BEVERLOO_K))  # type: ignore[arg-type]
+        k = float(numerics.get("beverloo_k", BEVERLOO_K))
         if isinstance(g, ShaftGeometry):
             area = g.width_m * g.depth_m
-            c = float(numerics.get("beverloo_c", BEVERLOO_SLOT_C))  # type: ignore[arg-type]
+            c = float(numerics.get("beverloo_c", BEVERLOO_SLOT_C))
             bev = float(beverloo_slot(op.slide_opening_m, g.depth_m, m.d50_m, 1.0, c=c, k=k))
         else:
             area = g.cross_section_m2
-            c = float(numerics.get("beverloo_c", BEVERLOO_C))  # type: ignore[arg-type]
+            c = float(numerics.get("beverloo_c", BEVERLOO_C))
             bev = float(beverloo_circular(op.slide_opening_m, m.d50_m, 1.0, c=c, k=k))
         q = op.discharge_rate_m3_s if op.discharge_rate_m3_s is not None else bev
         if m.bulk_porosity is None:
@@ -132,39 +135,47 @@ class KinematicSolver:
     name = "kinematic"
     _allowed: dict[str, type] = {"b_over_d": float, "nx": int}
 
-    def check_numerics(self, numerics: dict[str, object]) -> None:
+    def check_numerics(self, numerics: Numerics) -> None:
         _check_keys(self.name, numerics, self._allowed)
         nx = numerics.get("nx", 25)
         if isinstance(nx, int) and nx < 3:
             raise ValueError(f"kinematic: numerics.nx = {nx} must be >= 3")
 
-    def _x(self, case: Case, numerics: dict[str, object]) -> np.ndarray:
+    def _x(self, case: Case, numerics: Numerics) -> np.ndarray:
         if not isinstance(case.geometry, ShaftGeometry):
             raise CaseError("the kinematic solver needs a shaft case")
-        return np.linspace(0.0, 0.5 * case.geometry.width_m, int(numerics.get("nx", 25)))  # type: ignore[arg-type]
+        return np.linspace(0.0, 0.5 * case.geometry.width_m, int(numerics.get("nx", 25)))
 
-    def outputs(self, case: Case, numerics: dict[str, object]) -> tuple[OutputSpec, ...]:
+    def outputs(self, case: Case, numerics: Numerics) -> tuple[OutputSpec, ...]:
         n_levels = len(case.geometry.evaluation_levels)  # type: ignore[union-attr]
         nx = len(self._x(case, numerics))
         return (
-            OutputSpec("profiles_m_s", (n_levels, nx), "m/s",
-                       "downward velocity per evaluation level on grid x_m (folded); NaN outside"),
+            OutputSpec(
+                "profiles_m_s",
+                (n_levels, nx),
+                "m/s",
+                "downward velocity per evaluation level on grid x_m (folded); NaN outside",
+            ),
             OutputSpec("discharge_m3_s", (), "m3/s", "bulk volume discharge (imposed)"),
-        )  # fmt: skip
+        )
 
-    def grids(self, case: Case, numerics: dict[str, object]) -> dict[str, np.ndarray]:
+    def grids(self, case: Case, numerics: Numerics) -> dict[str, np.ndarray]:
         g = case.geometry
-        return {"x_m": self._x(case, numerics),
-                "level_z_m": np.array([lv.z_m for lv in g.evaluation_levels])}  # type: ignore[union-attr]  # fmt: skip
+        return {
+            "x_m": self._x(case, numerics),
+            "level_z_m": np.array([lv.z_m for lv in g.evaluation_levels]),  # type: ignore[union-attr]
+        }
 
-    def solve(self, case: Case, numerics: dict[str, object], seed: int) -> SolveOutput:
+    def solve(self, case: Case, numerics: Numerics, seed: int) -> SolveOutput:
         from rom.physics.kinematic import DEFAULT_B_OVER_D, shaft_profiles
 
-        b = float(numerics.get("b_over_d", DEFAULT_B_OVER_D))  # type: ignore[arg-type]
+        b = float(numerics.get("b_over_d", DEFAULT_B_OVER_D))
         prof, _ = shaft_profiles(case, self._x(case, numerics), b_over_d=b)
         q = case.operating.discharge_rate_m3_s
-        return SolveOutput({"profiles_m_s": prof, "discharge_m3_s": np.asarray(q, dtype=float)},
-                           {"b_over_d": str(b)})  # fmt: skip
+        return SolveOutput(
+            {"profiles_m_s": prof, "discharge_m3_s": np.asarray(q, dtype=float)},
+            {"b_over_d": str(b)},
+        )
 
 
 def shaft_profile_grid(solver: str, case: Case) -> np.ndarray:
@@ -180,22 +191,28 @@ def shaft_profile_grid(solver: str, case: Case) -> np.ndarray:
 def shaft_grids(solver: str, case: Case) -> dict[str, np.ndarray]:
     """``x_m`` (the folded profile grid) and ``level_z_m`` of a shaft case."""
     levels = case.geometry.evaluation_levels  # type: ignore[union-attr]
-    return {"x_m": shaft_profile_grid(solver, case),
-            "level_z_m": np.array([lv.z_m for lv in levels])}  # fmt: skip
+    return {
+        "x_m": shaft_profile_grid(solver, case),
+        "level_z_m": np.array([lv.z_m for lv in levels]),
+    }
 
 
 def _rtd_quantile_specs() -> tuple[OutputSpec, ...]:
     """The flux-weighted residence-time quantiles that the FEM and the DEM solvers share."""
-    return tuple(OutputSpec(f"rtd_p{p}_s", (), "s",
-                            f"flux-weighted {p} % quantile of the residence time")
-                 for p in (10, 50, 90))  # fmt: skip
+    return tuple(
+        OutputSpec(f"rtd_p{p}_s", (), "s", f"flux-weighted {p} % quantile of the residence time")
+        for p in (10, 50, 90)
+    )
 
 
 def _profiles_spec(n_levels: int, nx: int) -> OutputSpec:
     """The descent-profile output that the FEM and the DEM solvers share."""
-    return OutputSpec("profiles_m_s", (n_levels, nx), "m/s",
-                      "downward velocity per evaluation level on grid x_m (folded); NaN inside "
-                      "internals")  # fmt: skip
+    return OutputSpec(
+        "profiles_m_s",
+        (n_levels, nx),
+        "m/s",
+        "downward velocity per evaluation level on grid x_m (folded); NaN inside internals",
+    )
 
 
 class FemSolver:
@@ -215,7 +232,7 @@ class FemSolver:
     name = "fem"
     _allowed: dict[str, type] = {"mesh_size_m": float, "yield_pressure": str, "adapt_cycles": int}
 
-    def check_numerics(self, numerics: dict[str, object]) -> None:
+    def check_numerics(self, numerics: Numerics) -> None:
         from rom.engines.fem_run import YIELD_PRESSURES
 
         _check_keys(self.name, numerics, self._allowed)
@@ -232,60 +249,72 @@ class FemSolver:
     def _grid(self, case: Case) -> np.ndarray:
         return shaft_profile_grid(self.name, case)
 
-    def outputs(self, case: Case, numerics: dict[str, object]) -> tuple[OutputSpec, ...]:
+    def outputs(self, case: Case, numerics: Numerics) -> tuple[OutputSpec, ...]:
         n_levels = len(case.geometry.evaluation_levels)  # type: ignore[union-attr]
         nx = len(self._grid(case))
         return (
             _profiles_spec(n_levels, nx),
             OutputSpec("discharge_m3_s", (), "m3/s", "bulk volume discharge (imposed)"),
-            OutputSpec("rtd_mean_s", (), "s",
-                       "flux-weighted mean residence time, surface to outlet"),
+            OutputSpec(
+                "rtd_mean_s", (), "s", "flux-weighted mean residence time, surface to outlet"
+            ),
             OutputSpec("rtd_cv", (), "-", "flux-weighted coefficient of variation of it"),
             *_rtd_quantile_specs(),
             OutputSpec("continuity_error", (), "-", "largest relative level-flux error"),
             OutputSpec("stagnant_fraction", (), "-", "area fraction slower than 1 % of descent"),
-            OutputSpec("tap_pressure_Pa", (n_levels,), "Pa",
-                       "gas pressure on the axis at each level against the bed surface"),
+            OutputSpec(
+                "tap_pressure_Pa",
+                (n_levels,),
+                "Pa",
+                "gas pressure on the axis at each level against the bed surface",
+            ),
             OutputSpec("dp_total_Pa", (), "Pa", "largest tap pressure: gas pressure drop"),
-        )  # fmt: skip
+        )
 
-    def grids(self, case: Case, numerics: dict[str, object]) -> dict[str, np.ndarray]:
+    def grids(self, case: Case, numerics: Numerics) -> dict[str, np.ndarray]:
         return shaft_grids(self.name, case)
 
-    def solve(self, case: Case, numerics: dict[str, object], seed: int) -> SolveOutput:
+    def solve(self, case: Case, numerics: Numerics, seed: int) -> SolveOutput:
         from rom.engines.fem_run import RTD_MAX_TIME_HOLDUP, RTD_PATHS, run_fem
 
         size = numerics.get("mesh_size_m")
-        cycles = int(numerics.get("adapt_cycles", 0))  # type: ignore[call-overload]
+        cycles = int(numerics.get("adapt_cycles", 0))
         adapt = None
         if cycles:
             from fem_core.adapt import AdaptSettings
 
             adapt = AdaptSettings(cycles=cycles)
         yp = str(numerics.get("yield_pressure", "solved"))
-        run = run_fem(case, mesh_size_m=None if size is None else float(size),  # type: ignore[arg-type]
-                      yield_pressure=yp, adapt=adapt)  # fmt: skip
+        run = run_fem(
+            case, mesh_size_m=None if size is None else float(size), yield_pressure=yp, adapt=adapt
+        )
         taps = np.array([run.tap_pressure_Pa.get(name, 0.0) for name, _ in run.levels])
         vals = {
-            "profiles_m_s": run.profiles_m_s, "discharge_m3_s": np.asarray(run.discharge_m3_s),
-            "rtd_mean_s": np.asarray(run.rtd_mean_s), "rtd_cv": np.asarray(run.rtd_cv),
-            "rtd_p10_s": np.asarray(run.rtd_p10_s), "rtd_p50_s": np.asarray(run.rtd_p50_s),
+            "profiles_m_s": run.profiles_m_s,
+            "discharge_m3_s": np.asarray(run.discharge_m3_s),
+            "rtd_mean_s": np.asarray(run.rtd_mean_s),
+            "rtd_cv": np.asarray(run.rtd_cv),
+            "rtd_p10_s": np.asarray(run.rtd_p10_s),
+            "rtd_p50_s": np.asarray(run.rtd_p50_s),
             "rtd_p90_s": np.asarray(run.rtd_p90_s),
             "continuity_error": np.asarray(run.continuity_error),
             "stagnant_fraction": np.asarray(run.stagnant_fraction),
-            "tap_pressure_Pa": taps, "dp_total_Pa": np.asarray(float(np.max(taps))),
-        }  # fmt: skip
+            "tap_pressure_Pa": taps,
+            "dp_total_Pa": np.asarray(float(np.max(taps))),
+        }
         solid = run.solid
         prov = {
             "dofs": str(getattr(solid, "dofs", "")),
             "iterations": str(getattr(solid, "iterations", "")),
-            "discharge_source": run.discharge_source, "yield_pressure": run.yield_pressure,
+            "discharge_source": run.discharge_source,
+            "yield_pressure": run.yield_pressure,
             "adaptation": json.dumps(run.adaptation, default=float) if run.adaptation else "",
-            "mesh_hash": _mesh_hash(solid), "solid_numerics": repr(getattr(solid, "numerics", "")),
+            "mesh_hash": _mesh_hash(solid),
+            "solid_numerics": repr(getattr(solid, "numerics", "")),
             "rtd": f"paths={RTD_PATHS} refined, wall_margin_m={run.rtd_wall_margin_m}, "
-                   f"max_time={RTD_MAX_TIME_HOLDUP} x hold-up, stagnant below 1 % of the descent, "
-                   f"arrived_fraction={run.rtd_arrived_fraction}",
-        }  # fmt: skip
+            f"max_time={RTD_MAX_TIME_HOLDUP} x hold-up, stagnant below 1 % of the descent, "
+            f"arrived_fraction={run.rtd_arrived_fraction}",
+        }
         return SolveOutput(vals, prov)
 
 
@@ -303,13 +332,13 @@ class DemTubeSolver:
     name = "dem_tube"
     _allowed: dict[str, type] = {"fill_height_m": float, "transient_s": float, "measure_s": float}
 
-    def check_numerics(self, numerics: dict[str, object]) -> None:
+    def check_numerics(self, numerics: Numerics) -> None:
         _check_keys(self.name, numerics, self._allowed)
         for k, v in numerics.items():
             if isinstance(v, float) and not v > 0.0:
                 raise ValueError(f"dem_tube: numerics.{k} = {v} must be > 0")
 
-    def outputs(self, case: Case, numerics: dict[str, object]) -> tuple[OutputSpec, ...]:
+    def outputs(self, case: Case, numerics: Numerics) -> tuple[OutputSpec, ...]:
         if isinstance(case.geometry, ShaftGeometry):
             raise CaseError("the dem_tube solver needs a tube case")
         return (
@@ -317,20 +346,25 @@ class DemTubeSolver:
             OutputSpec("averaged_over_s", (), "s", "simulated time of the mass-flow fit"),
         )
 
-    def grids(self, case: Case, numerics: dict[str, object]) -> dict[str, np.ndarray]:
+    def grids(self, case: Case, numerics: Numerics) -> dict[str, np.ndarray]:
         return {}
 
-    def solve(self, case: Case, numerics: dict[str, object], seed: int) -> SolveOutput:
+    def solve(self, case: Case, numerics: Numerics, seed: int) -> SolveOutput:
         from rom.engines.dem_tube import tube_discharge
 
-        kw = {k: float(v) for k, v in numerics.items()}  # type: ignore[arg-type]
-        res = tube_discharge(case, seed=seed % 2**31, **kw)  # type: ignore[arg-type]
+        kw = {k: float(v) for k, v in numerics.items()}
+        res = tube_discharge(case, seed=seed % 2**31, **kw)
         return SolveOutput(
-            {"mass_flow_kg_s": np.asarray(res.mass_flow_kg_s),
-             "averaged_over_s": np.asarray(res.averaged_over_s)},
-            {"n_particles": str(res.n_particles), "bed_height_m": str(res.bed_height_m),
-             "settle_time_s": str(res.settle_time_s)},
-        )  # fmt: skip
+            {
+                "mass_flow_kg_s": np.asarray(res.mass_flow_kg_s),
+                "averaged_over_s": np.asarray(res.averaged_over_s),
+            },
+            {
+                "n_particles": str(res.n_particles),
+                "bed_height_m": str(res.bed_height_m),
+                "settle_time_s": str(res.settle_time_s),
+            },
+        )
 
 
 class DemShaftSolver:
@@ -349,12 +383,19 @@ class DemShaftSolver:
 
     name = "dem_shaft"
     _allowed: dict[str, type] = {
-        "depth_d": float, "coarse": float, "front_back": str, "refill": str,
-        "sim_time_s": float, "threads": int, "steps_per_collision": int, "window_s": float,
-        "windows": int, "tolerance": float,
-    }  # fmt: skip
+        "depth_d": float,
+        "coarse": float,
+        "front_back": str,
+        "refill": str,
+        "sim_time_s": float,
+        "threads": int,
+        "steps_per_collision": int,
+        "window_s": float,
+        "windows": int,
+        "tolerance": float,
+    }
 
-    def check_numerics(self, numerics: dict[str, object]) -> None:
+    def check_numerics(self, numerics: Numerics) -> None:
         from rom.engines.dem_shaft import ShaftReduction, SteadyCriterion
 
         _check_keys(self.name, numerics, self._allowed)
@@ -362,9 +403,10 @@ class DemShaftSolver:
             k: numerics[k] for k in ("depth_d", "coarse", "front_back", "refill") if k in numerics
         }
         try:
-            ShaftReduction(**red)  # type: ignore[arg-type]
-            SteadyCriterion(**{k: numerics[k] for k in ("window_s", "windows", "tolerance")
-                               if k in numerics})  # type: ignore[arg-type]  # fmt: skip
+            ShaftReduction(**red)
+            SteadyCriterion(
+                **{k: numerics[k] for k in ("window_s", "windows", "tolerance") if k in numerics}
+            )
         except ValueError as exc:
             raise ValueError(f"dem_shaft: {exc}") from exc
         t = numerics.get("sim_time_s", 6.0)
@@ -378,63 +420,92 @@ class DemShaftSolver:
     def _grid(self, case: Case) -> np.ndarray:
         return shaft_profile_grid(self.name, case)
 
-    def outputs(self, case: Case, numerics: dict[str, object]) -> tuple[OutputSpec, ...]:
+    def outputs(self, case: Case, numerics: Numerics) -> tuple[OutputSpec, ...]:
         nx = len(self._grid(case))
         n_levels = len(case.geometry.evaluation_levels)  # type: ignore[union-attr]
         return (
             _profiles_spec(n_levels, nx),
             OutputSpec("discharge_m3_s", (), "m3/s", "bulk volume discharge at the case depth"),
             OutputSpec("discharge_kg_s", (), "kg/s", "mass discharge at the case depth"),
-            OutputSpec("rtd_mean_s", (), "s",
-                       "flux-weighted mean residence time, fill height to outlet (as the FEM)"),
+            OutputSpec(
+                "rtd_mean_s",
+                (),
+                "s",
+                "flux-weighted mean residence time, fill height to outlet (as the FEM)",
+            ),
             OutputSpec("rtd_cv", (), "-", "flux-weighted coefficient of variation of it"),
             *_rtd_quantile_specs(),
-            OutputSpec("rtd_arrived_fraction", (), "-",
-                       "flux fraction of the surface tracers that left in the run"),
+            OutputSpec(
+                "rtd_arrived_fraction",
+                (),
+                "-",
+                "flux fraction of the surface tracers that left in the run",
+            ),
             OutputSpec("continuity_error", (), "-", "largest relative level-flux error"),
             OutputSpec("steady_time_s", (), "s", "simulated time from opening to steady flow"),
             OutputSpec("n_particles", (), "-", "particles simulated"),
             OutputSpec("wall_s_per_simulated_s", (), "s/s", "cost of one simulated second"),
-            OutputSpec("level_pressure_Pa", (n_levels,), "Pa",
-                       "coupled gas pressure at each level against the bed surface (row mean; "
-                       "zero without gas)"),
+            OutputSpec(
+                "level_pressure_Pa",
+                (n_levels,),
+                "Pa",
+                "coupled gas pressure at each level against the bed surface (row mean; "
+                "zero without gas)",
+            ),
             OutputSpec("dp_total_Pa", (), "Pa", "largest level pressure: gas pressure drop"),
-        )  # fmt: skip
+        )
 
-    def grids(self, case: Case, numerics: dict[str, object]) -> dict[str, np.ndarray]:
+    def grids(self, case: Case, numerics: Numerics) -> dict[str, np.ndarray]:
         return shaft_grids(self.name, case)
 
-    def solve(self, case: Case, numerics: dict[str, object], seed: int) -> SolveOutput:
+    def solve(self, case: Case, numerics: Numerics, seed: int) -> SolveOutput:
         import dem_core as dc
         from rom.engines.dem_shaft import ShaftReduction, SteadyCriterion, run_shaft
 
         nm = dict(numerics)
-        red = ShaftReduction(**{k: nm.pop(k) for k in ("depth_d", "coarse", "front_back", "refill")
-                                if k in nm})  # type: ignore[arg-type]  # fmt: skip
-        crit = SteadyCriterion(**{k: nm.pop(k) for k in ("window_s", "windows", "tolerance")
-                                  if k in nm})  # type: ignore[arg-type]  # fmt: skip
-        spc = int(nm.pop("steps_per_collision", 20))  # type: ignore[call-overload]
-        r = run_shaft(case, red, sim_time_s=float(nm.pop("sim_time_s", 6.0)),  # type: ignore[arg-type]
-                      steady=crit, numerics=dc.Numerics(steps_per_collision=spc),
-                      threads=int(nm.pop("threads", 1)), seed=seed % 2**31)  # type: ignore[call-overload]  # fmt: skip
+        red = ShaftReduction(
+            **{k: nm.pop(k) for k in ("depth_d", "coarse", "front_back", "refill") if k in nm}
+        )
+        crit = SteadyCriterion(
+            **{k: nm.pop(k) for k in ("window_s", "windows", "tolerance") if k in nm}
+        )
+        spc = int(nm.pop("steps_per_collision", 20))
+        r = run_shaft(
+            case,
+            red,
+            sim_time_s=float(nm.pop("sim_time_s", 6.0)),
+            steady=crit,
+            numerics=dc.Numerics(steps_per_collision=spc),
+            threads=int(nm.pop("threads", 1)),
+            seed=seed % 2**31,
+        )
         vals = {
-            "profiles_m_s": r.profiles_m_s, "discharge_m3_s": r.discharge_m3_s,
-            "discharge_kg_s": r.discharge_kg_s, "rtd_mean_s": r.rtd_mean_s, "rtd_cv": r.rtd_cv,
-            "rtd_arrived_fraction": r.rtd_arrived_fraction, "rtd_p10_s": r.rtd_p10_s,
-            "rtd_p50_s": r.rtd_p50_s, "rtd_p90_s": r.rtd_p90_s,
-            "continuity_error": r.continuity_error, "steady_time_s": r.steady_time_s,
+            "profiles_m_s": r.profiles_m_s,
+            "discharge_m3_s": r.discharge_m3_s,
+            "discharge_kg_s": r.discharge_kg_s,
+            "rtd_mean_s": r.rtd_mean_s,
+            "rtd_cv": r.rtd_cv,
+            "rtd_arrived_fraction": r.rtd_arrived_fraction,
+            "rtd_p10_s": r.rtd_p10_s,
+            "rtd_p50_s": r.rtd_p50_s,
+            "rtd_p90_s": r.rtd_p90_s,
+            "continuity_error": r.continuity_error,
+            "steady_time_s": r.steady_time_s,
             "n_particles": float(r.n_particles),
             "wall_s_per_simulated_s": r.wall_s_per_simulated_s,
             "level_pressure_Pa": r.level_pressure_Pa,
             "dp_total_Pa": float(np.max(r.level_pressure_Pa)) if r.level_pressure_Pa.size else 0.0,
-        }  # fmt: skip
+        }
         prov = {
-            "reduction": repr(red), "steady_criterion": repr(crit),
-            "dt_s": str(r.provenance["inputs"]["dt_s"]), "steady": str(r.steady),  # type: ignore[index]
-            "jammed": str(r.jammed), "settle_time_s": str(r.settle_time_s),
+            "reduction": repr(red),
+            "steady_criterion": repr(crit),
+            "dt_s": str(r.provenance["inputs"]["dt_s"]),
+            "steady": str(r.steady),  # type: ignore[index]
+            "jammed": str(r.jammed),
+            "settle_time_s": str(r.settle_time_s),
             "bulk_density_kg_m3": str(r.bulk_density_kg_m3),
             "beverloo_size_factor": str(r.beverloo_size_factor),
-        }  # fmt: skip
+        }
         return SolveOutput({k: np.asarray(v, dtype=float) for k, v in vals.items()}, prov)
 
 

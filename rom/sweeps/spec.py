@@ -43,8 +43,19 @@ from rom.case import Case, CaseError, ContactParameters, QuantilePSD
 from rom.case.codec import CaseFormatError, content_hash
 
 SAMPLERS = ("sobol", "lhs", "grid")
-TOP_KEYS = {"name", "solver", "case", "material", "samples", "seed", "sampler", "parameters",
-            "fixed", "numerics", "description"}  # fmt: skip
+TOP_KEYS = {
+    "name",
+    "solver",
+    "case",
+    "material",
+    "samples",
+    "seed",
+    "sampler",
+    "parameters",
+    "fixed",
+    "numerics",
+    "description",
+}
 RANGE_KEYS = {"range", "log_range", "values", "points"}
 
 
@@ -151,7 +162,7 @@ PARAMETERS: dict[str, Callable[[Case, float], Case]] = {
             "restitution",
             "stiffness_ratio",
             "rolling_resistance",
-        )  # fmt: skip
+        )
     },
     "slide_opening_m": _set_operating("slide_opening_m"),
     "gas_flow_m3_s": _set_operating("gas_flow_m3_s"),
@@ -236,7 +247,7 @@ class SweepSpec:
                 "seed": self.seed,
                 "sampler": self.sampler,
                 "numerics": [[k, v] for k, v in self.numerics],
-            }  # fmt: skip
+            }
         )
 
     @property
@@ -252,9 +263,12 @@ class SweepSpec:
             mesh = np.array(np.meshgrid(*[np.arange(len(g)) for g in grids], indexing="ij"))
             idx = mesh.reshape(d, -1).T
             return [
-                {p.name: grids[j][i] for j, p, i in zip(range(d), self.parameters, row, strict=True)}  # noqa: E501
+                {
+                    p.name: grids[j][i]
+                    for j, p, i in zip(range(d), self.parameters, row, strict=True)
+                }  # noqa: E501
                 for row in idx
-            ]  # fmt: skip
+            ]
         if self.sampler == "sobol":
             eng = qmc.Sobol(d, scramble=True, seed=self.seed)
             m = int(math.log2(self.samples))
@@ -285,9 +299,13 @@ class SweepSpec:
                 if p.points is not None:
                     params[p.name]["points"] = p.points
         doc: dict[str, object] = {
-            "name": self.name, "description": self.description, "solver": self.solver,
-            "case": EMBEDDED_CASE, "seed": self.seed, "sampler": self.sampler,
-        }  # fmt: skip
+            "name": self.name,
+            "description": self.description,
+            "solver": self.solver,
+            "case": EMBEDDED_CASE,
+            "seed": self.seed,
+            "sampler": self.sampler,
+        }
         if self.sampler != "grid":
             doc["samples"] = self.samples
         doc["parameters"] = params
@@ -361,9 +379,10 @@ def _param(name: str, entry: object, sampler: str, where: str) -> Parameter:
         raise SpecError(f"{where}.material: a material takes values = [...], not a range")
     rng = entry[given[0]]
     if (
-        not isinstance(rng, list) or len(rng) != 2
+        not isinstance(rng, list)
+        or len(rng) != 2
         or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in rng)
-    ):  # fmt: skip
+    ):
         raise SpecError(f"{where}.{name}.{given[0]} must be [low, high]")
     lo, hi = float(rng[0]), float(rng[1])
     if not (math.isfinite(lo) and math.isfinite(hi)) or hi <= lo:
@@ -467,11 +486,18 @@ def parse_spec(
     if not isinstance(numerics, dict):
         raise SpecError(f"{origin}: [numerics] must be a table")
     spec = SweepSpec(
-        name=data["name"], solver=solver, case=case, parameters=params,
-        fixed=tuple(sorted(fixed)), samples=n, seed=seed, sampler=sampler,
-        numerics=tuple(sorted(numerics.items())), source_text=text,
+        name=data["name"],
+        solver=solver,
+        case=case,
+        parameters=params,
+        fixed=tuple(sorted(fixed)),
+        samples=n,
+        seed=seed,
+        sampler=sampler,
+        numerics=tuple(sorted(numerics.items())),
+        source_text=text,
         description=str(data.get("description", "")),
-    )  # fmt: skip
+    )
     try:
         SOLVERS[solver].check_numerics(dict(spec.numerics))
     except (CaseFormatError, ValueError) as exc:

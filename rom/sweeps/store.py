@@ -31,6 +31,7 @@ import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import h5py
 import numpy as np
@@ -120,13 +121,19 @@ def new_dataset(
     output_attrs = {name: {"unit": unit, "description": d} for name, _, unit, d in output_specs}
     return Dataset(
         attrs={**attrs, "schema": SCHEMA, "schema_version": SCHEMA_VERSION, "n_samples": n},
-        inputs=inputs, input_order=list(input_order), outputs=outputs, output_attrs=output_attrs,
+        inputs=inputs,
+        input_order=list(input_order),
+        outputs=outputs,
+        output_attrs=output_attrs,
         grids={k: np.asarray(v, dtype=float) for k, v in grids.items()},
-        status=np.zeros(n, dtype=np.int8), error=np.array([""] * n, dtype=object),
-        wall_s=np.full(n, np.nan), host=np.array([""] * n, dtype=object),
-        case_hash=np.array([""] * n, dtype=object), seed=np.asarray(seeds, dtype=np.int64),
+        status=np.zeros(n, dtype=np.int8),
+        error=np.array([""] * n, dtype=object),
+        wall_s=np.full(n, np.nan),
+        host=np.array([""] * n, dtype=object),
+        case_hash=np.array([""] * n, dtype=object),
+        seed=np.asarray(seeds, dtype=np.int64),
         provenance=np.array([""] * n, dtype=object),
-    )  # fmt: skip
+    )
 
 
 def record(
@@ -248,15 +255,23 @@ def load_dataset(path: str | Path) -> Dataset:
         grids = {k: d[...] for k, d in f["grids"].items()}
         s = f["samples"]
         return Dataset(
-            attrs=attrs, inputs=inputs, input_order=order, outputs=outputs,
-            output_attrs=output_attrs, grids=grids, status=s["status"][...],
-            error=_str_array(s["error"]), wall_s=s["wall_s"][...], host=_str_array(s["host"]),
-            case_hash=_str_array(s["case_hash"]), seed=s["seed"][...],
+            attrs=attrs,
+            inputs=inputs,
+            input_order=order,
+            outputs=outputs,
+            output_attrs=output_attrs,
+            grids=grids,
+            status=s["status"][...],
+            error=_str_array(s["error"]),
+            wall_s=s["wall_s"][...],
+            host=_str_array(s["host"]),
+            case_hash=_str_array(s["case_hash"]),
+            seed=s["seed"][...],
             provenance=_str_array(s["provenance"]),
-        )  # fmt: skip
+        )
 
 
-def to_xarray(ds: Dataset):  # type: ignore[no-untyped-def]
+def to_xarray(ds: Dataset) -> Any:
     """The dataset as an ``xarray.Dataset`` (needs the optional package xarray).
 
     Dimensions: ``sample``, plus ``<output>_dim<k>`` for array outputs; inputs and per-sample

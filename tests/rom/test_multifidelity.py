@@ -13,26 +13,30 @@ import warnings
 import numpy as np
 import pytest
 
-from rom.surrogate import OutOfDomainWarning, TrainConfig, rel_l2, train
-from rom.surrogate.multifidelity import (
+from rom.surrogate import (
     FunctionLow,
     InputLink,
     MFConfig,
     MultiFidelityError,
     MultiFidelityModel,
+    OutOfDomainWarning,
     SurrogateLow,
+    TrainConfig,
     fit_multifidelity,
     link_inputs,
+    rel_l2,
     score_table,
+    train,
 )
-from rom.sweeps.store import OK, new_dataset, record
+from rom.sweeps.store import OK, Dataset, new_dataset, record
 
 X = np.linspace(0.0, 1.0, 20)
 LEVELS = np.array([0.5, 1.0, 1.5])
 GRIDS = {"x_m": X, "level_z_m": LEVELS}
 RIDGE = MFConfig(network=None, routes=("ridge",))
-TINY_NET = TrainConfig(members=2, width=8, depth=1, max_epochs=30, lbfgs_steps=2, patience=1,
-                       lr=1e-2, seed=3)  # fmt: skip
+TINY_NET = TrainConfig(
+    members=2, width=8, depth=1, max_epochs=30, lbfgs_steps=2, patience=1, lr=1e-2, seed=3
+)
 
 
 def lo_fn(inp: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -45,8 +49,13 @@ def lo_fn(inp: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
 
 
 def make_low(grids: dict[str, np.ndarray] | None = None) -> FunctionLow:
-    return FunctionLow("synthetic", lo_fn, ("a", "b"), {"profile": (3, 20), "q": ()},
-                       GRIDS if grids is None else grids)  # fmt: skip
+    return FunctionLow(
+        "synthetic",
+        lo_fn,
+        ("a", "b"),
+        {"profile": (3, 20), "q": ()},
+        GRIDS if grids is None else grids,
+    )
 
 
 def truth(kind: str, a: np.ndarray, b: np.ndarray) -> dict[str, np.ndarray]:
@@ -61,21 +70,38 @@ def truth(kind: str, a: np.ndarray, b: np.ndarray) -> dict[str, np.ndarray]:
     return {"profile": prof, "q": 0.7 + 0.2 * np.cos(2.0 * a) * b}
 
 
-def hi_dataset(kind: str, n: int, seed: int = 0, noise: float = 0.0, grids=None):  # type: ignore[no-untyped-def]
+def hi_dataset(
+    kind: str,
+    n: int,
+    seed: int = 0,
+    noise: float = 0.0,
+    grids: dict[str, np.ndarray] | None = None,
+) -> Dataset:
     rng = np.random.default_rng(seed)
     pts = rng.uniform(0.0, 1.0, (n, 2))
     pts[:4] = [(0.0, 0.0), (0.0, 1.0), (1.0, 0.0), (1.0, 1.0)]  # the domain is the unit square
     ds = new_dataset(
         attrs={"spec_name": "synthetic_hi", "solver": "synthetic"},
-        design=[{"a": float(p[0]), "b": float(p[1])} for p in pts], input_order=["a", "b"],
+        design=[{"a": float(p[0]), "b": float(p[1])} for p in pts],
+        input_order=["a", "b"],
         output_specs=[("profile", (3, 20), "m/s", "profile"), ("q", (), "m3/s", "discharge")],
-        grids=GRIDS if grids is None else grids, seeds=np.arange(n),
-    )  # fmt: skip
+        grids=GRIDS if grids is None else grids,
+        seeds=np.arange(n),
+    )
     t = truth(kind, pts[:, 0], pts[:, 1])
     for i in range(n):
         vals = {k: v[i] * (1.0 + noise * rng.standard_normal(v[i].shape)) for k, v in t.items()}
-        record(ds, i, status=OK, values=vals, error="", wall_s=0.0, host="", case_hash="",
-               provenance={})  # fmt: skip
+        record(
+            ds,
+            i,
+            status=OK,
+            values=vals,
+            error="",
+            wall_s=0.0,
+            host="",
+            case_hash="",
+            provenance={},
+        )
     return ds
 
 
@@ -132,7 +158,7 @@ def test_unrelated_high_fidelity_does_not_pay():
 def test_output_fed_input_is_predicted_hi_only_and_chained():
     """A low-fidelity input taken from a high-fidelity output (the DEM discharge case)."""
 
-    def lo_q(inp):  # type: ignore[no-untyped-def]
+    def lo_q(inp: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         out = lo_fn({"a": inp["a"], "b": inp["q"] - 1.0})
         return {"profile": out["profile"]}
 
@@ -149,8 +175,13 @@ def test_output_fed_input_is_predicted_hi_only_and_chained():
     assert np.median(rel_l2(p.mean["q"], 1.0 + inp["b"] + 0.01 * inp["a"])) < 1e-3
     assert model.meta["scores"]["profile"]["pays"]
     # under another name (the FEM input discharge_rate_m3_s from the DEM output discharge_m3_s)
-    renamed = FunctionLow("rate", lambda inp: lo_q({"a": inp["a"], "q": inp["rate"]}),
-                          ("a", "rate"), {"profile": (3, 20)}, GRIDS)  # fmt: skip
+    renamed = FunctionLow(
+        "rate",
+        lambda inp: lo_q({"a": inp["a"], "q": inp["rate"]}),
+        ("a", "rate"),
+        {"profile": (3, 20)},
+        GRIDS,
+    )
     links = link_inputs(renamed, ds, from_outputs={"rate": "q"})
     assert links[1] == InputLink("rate", "output", "q")
     with pytest.raises(MultiFidelityError, match="from_outputs"):
@@ -165,13 +196,25 @@ def lo_folder(tmp_path_factory):
     rng = np.random.default_rng(4)
     pts = rng.uniform(0.0, 1.0, (24, 2))
     lo_ds = new_dataset(
-        attrs={"spec_name": "synthetic_lo"}, design=[{"a": p[0], "b": p[1]} for p in pts],
-        input_order=["a", "b"], output_specs=[("q", (), "m3/s", "discharge")], grids={},
+        attrs={"spec_name": "synthetic_lo"},
+        design=[{"a": p[0], "b": p[1]} for p in pts],
+        input_order=["a", "b"],
+        output_specs=[("q", (), "m3/s", "discharge")],
+        grids={},
         seeds=np.arange(24),
-    )  # fmt: skip
+    )
     for i, v in enumerate(lo_fn({"a": pts[:, 0], "b": pts[:, 1]})["q"]):
-        record(lo_ds, i, status=OK, values={"q": v}, error="", wall_s=0.0, host="",
-               case_hash="", provenance={})  # fmt: skip
+        record(
+            lo_ds,
+            i,
+            status=OK,
+            values={"q": v},
+            error="",
+            wall_s=0.0,
+            host="",
+            case_hash="",
+            provenance={},
+        )
     folder = tmp_path_factory.mktemp("lo") / "lo"
     train(lo_ds, config=TINY_NET).save(folder)
     return folder
@@ -209,8 +252,9 @@ def test_save_load_round_trip(tmp_path, lo_folder):
         MultiFidelityModel.load(tmp_path / "mf2")
     again = MultiFidelityModel.load(tmp_path / "mf2", low=make_low())
     p3 = again.predict(inp, warn=False)
-    np.testing.assert_allclose(p3.mean["profile"], ridge_model.predict(inp).mean["profile"],
-                               rtol=1e-12)  # fmt: skip
+    np.testing.assert_allclose(
+        p3.mean["profile"], ridge_model.predict(inp).mean["profile"], rtol=1e-12
+    )
 
 
 def test_predict_is_pure_batched_and_guarded():
@@ -251,8 +295,12 @@ def test_bad_inputs_are_refused():
     with pytest.raises(MultiFidelityError, match=r"fixed=\{'c'"):
         fit_multifidelity(needs_c, hi_dataset("bias", 8), config=RIDGE)
     with pytest.raises(MultiFidelityError, match="no low-fidelity counterpart"):
-        fit_multifidelity(FunctionLow("q", lo_fn, ("a", "b"), {"q": ()}, {}),
-                          hi_dataset("bias", 8), outputs=("profile",), config=RIDGE)  # fmt: skip
+        fit_multifidelity(
+            FunctionLow("q", lo_fn, ("a", "b"), {"q": ()}, {}),
+            hi_dataset("bias", 8),
+            outputs=("profile",),
+            config=RIDGE,
+        )
     with pytest.raises(MultiFidelityError, match="routes"):
         MFConfig(routes=("spline",))
     with warnings.catch_warnings():
@@ -268,8 +316,17 @@ def test_cli_train_mf(tmp_path, lo_folder):
     from rom.sweeps.store import commit
 
     commit(hi_dataset("bias", 10), tmp_path / "hi.h5")
-    args = ["--low", str(lo_folder), "--high", str(tmp_path / "hi.h5"), "--out",
-            str(tmp_path / "mf"), "--json", str(tmp_path / "mf.json"), "--no-network"]  # fmt: skip
+    args = [
+        "--low",
+        str(lo_folder),
+        "--high",
+        str(tmp_path / "hi.h5"),
+        "--out",
+        str(tmp_path / "mf"),
+        "--json",
+        str(tmp_path / "mf.json"),
+        "--no-network",
+    ]
     res = CliRunner().invoke(train_mf, args)
     assert res.exit_code == 0, res.output
     assert "lo_only med/p95" in res.output and "pays" in res.output

@@ -8,34 +8,22 @@ import rom.sweeps.runner as jobs
 from rom.sweeps.spec import parse_spec
 from rom.sweeps.store import OK
 
-SPEC = """
-name = "dem_tiny"
-solver = "dem_tube"
-case = "tube"
-material = "wood_12"
-samples = 2
-seed = 3
-sampler = "lhs"
-[parameters.slide_opening_m]
-range = [0.09, 0.11]
-[numerics]
-fill_height_m = 0.3
-transient_s = 0.2
-measure_s = 0.4
-"""
 
-
-def test_dem_spec_is_validated():
+def test_dem_spec_is_validated(tiny_spec):
     from rom.sweeps.spec import SpecError
 
     with pytest.raises(SpecError, match="unknown numerics key 'steps'"):
-        parse_spec(SPEC + "steps = 3.0\n")
+        parse_spec(tiny_spec("dem_tube") + "steps = 3.0\n")
 
 
 @pytest.mark.slow
-def test_dem_tube_sweep(tmp_path):
+def test_dem_tube_sweep(tmp_path, tiny_spec):
     ds = jobs.generate(
-        parse_spec(SPEC), tmp_path / "dem.h5", workers=0, progress=False, log=lambda m: None
+        parse_spec(tiny_spec("dem_tube")),
+        tmp_path / "dem.h5",
+        workers=0,
+        progress=False,
+        log=lambda m: None,
     )
     assert (ds.status == OK).all(), ds.error
     q = ds.outputs["mass_flow_kg_s"]

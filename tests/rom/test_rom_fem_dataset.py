@@ -11,30 +11,15 @@ import rom.sweeps.runner as jobs
 from rom.sweeps.spec import parse_spec
 from rom.sweeps.store import OK
 
-SPEC = """
-name = "fem_tiny"
-solver = "fem"
-case = "demonstrator"
-samples = 3
-seed = 1
-sampler = "lhs"
-[parameters.slide_opening_m]
-range = [0.09, 0.14]
-[parameters.gas_flow_m3_s]
-range = [0.1, 0.3]
-[numerics]
-mesh_size_m = 0.12
-"""
 
-
-def test_fem_sweep_outputs_and_provenance(tmp_path):
-    spec = parse_spec(SPEC)
+def test_fem_sweep_outputs_and_provenance(tmp_path, tiny_spec):
+    spec = parse_spec(tiny_spec("fem"))
     ds = jobs.generate(spec, tmp_path / "fem.h5", workers=0, progress=False, log=lambda m: None)
     assert (ds.status == OK).all(), ds.error
     prof = ds.outputs["profiles_m_s"]
     assert prof.shape == (3, 4, len(ds.grids["x_m"]))
-    # the imposed discharge passes every level: within 3 % on this coarse mesh (2.1 % seen;
-    # the default 0.07 m mesh gives below 1 %, see tests/fem_core)
+    # the imposed discharge passes every level: within 3 % on this coarse mesh (finer meshes
+    # are checked in tests/fem_core)
     assert np.all(ds.outputs["continuity_error"] < 0.03)
     q = spec.case.operating.discharge_rate_m3_s
     np.testing.assert_allclose(ds.outputs["discharge_m3_s"], q)

@@ -17,82 +17,73 @@ from rom.sweeps.solvers import get_solver
 from rom.sweeps.spec import SpecError, parse_spec
 from rom.sweeps.store import FAILED, MISSING, OK, load_dataset
 
-SPEC = """
-name = "t"
-solver = "closed_form"
-case = "tube"
-material = "wood_12"
-samples = {n}
-seed = 3
-sampler = "{sampler}"
-[parameters.slide_opening_m]
-range = [0.085, 0.14]
-[parameters.gas_flow_m3_s]
-range = [0.0, 0.12]
-"""
 
+@pytest.fixture
+def spec(tiny_spec):
+    """The tiny closed-form sweep with ``n`` samples, a sampler and extra TOML."""
 
-def spec(n=16, sampler="sobol", extra=""):
-    return parse_spec(SPEC.format(n=n, sampler=sampler) + extra)
+    def make(n=16, sampler="sobol", extra=""):
+        return parse_spec(tiny_spec("closed_form", samples=n, sampler=sampler) + extra)
+
+    return make
 
 
 @pytest.mark.parametrize(
-    ("text", "message"),
+    ("top", "edit", "message"),
     [
-        (SPEC.format(n=8, sampler="sobol") + "colour = 1\n", r"unknown key\(s\) colour; allowed:"),
+        ({}, lambda t: t + "colour = 1\n", r"unknown key\(s\) colour; allowed:"),
         (
-            SPEC.format(n=8, sampler="sobol") + "[parameters.spin_rate]\nrange = [0, 1]\n",
+            {},
+            lambda t: t + "[parameters.spin_rate]\nrange = [0, 1]\n",
             "parameters.spin_rate: unknown parameter; allowed: material, d50_m",
         ),
         (
-            SPEC.format(n=8, sampler="sobol")
-            + "[parameters.bulk_porosity]\nrange = [0.45, 0.40]\n",
+            {},
+            lambda t: t + "[parameters.bulk_porosity]\nrange = [0.45, 0.40]\n",
             r"range = \[0.45, 0.4\] is empty: high must exceed low",
         ),
-        (SPEC.format(n=8, sampler="grid"), "the grid sampler needs points = n"),
-        (SPEC.format(n=8, sampler="halton"), "sampler = 'halton' is not one of sobol, lhs, grid"),
-        (SPEC.format(n=0, sampler="sobol"), "samples = 0: a positive integer is needed"),
+        ({"sampler": "grid"}, None, "the grid sampler needs points = n"),
+        ({"sampler": "halton"}, None, "sampler = 'halton' is not one of sobol, lhs, grid"),
+        ({"samples": 0}, None, "samples = 0: a positive integer is needed"),
+        ({"solver": "cfd"}, None, "solver = 'cfd' is not one of"),
         (
-            SPEC.format(n=8, sampler="sobol").replace("closed_form", "cfd"),
-            "solver = 'cfd' is not one of",
-        ),
-        (
-            SPEC.format(n=8, sampler="sobol").replace("0.085", "0.06"),
+            {},
+            lambda t: t.replace("0.085", "0.06"),
             r"sample \d+ \(slide_opening_m=0.0\d+.*below the arching limit 80 mm of wood_12",
         ),
+        ({}, lambda t: t + "[numerics]\nmesh = 3\n", "unknown numerics key 'mesh'"),
         (
-            SPEC.format(n=8, sampler="sobol") + "[numerics]\nmesh = 3\n",
-            "unknown numerics key 'mesh'",
-        ),
-        (
-            SPEC.format(n=8, sampler="sobol") + "[parameters.material]\nvalues = [1, 2]\n",
+            {},
+            lambda t: t + "[parameters.material]\nvalues = [1, 2]\n",
             "material.values must be material names",
         ),
         (
-            SPEC.format(n=8, sampler="sobol") + "[fixed]\nslide_opening_m = 0.1\n",
+            {},
+            lambda t: t + "[fixed]\nslide_opening_m = 0.1\n",
             "slide_opening_m is both varied and fixed",
         ),
     ],
 )
-def test_spec_validation_errors(text, message):
+def test_spec_validation_errors(tiny_spec, top, edit, message):
+    text = tiny_spec("closed_form", **{"samples": 8, "sampler": "sobol", **top})
     with pytest.raises(SpecError, match=message):
-        parse_spec(text)
+        parse_spec(edit(text) if edit else text)
 
 
-def test_design_is_deterministic_and_grid_is_a_product():
+def test_design_is_deterministic_and_grid_is_a_product(spec, tiny_spec):
     a, b = spec().design(), spec().design()
     assert a == b
-    c = parse_spec(SPEC.format(n=16, sampler="sobol").replace("seed = 3", "seed = 4")).design()
+    c = parse_spec(tiny_spec("closed_form", seed=4)).design()
     assert a != c
     g = parse_spec(
-        SPEC.format(n=1, sampler="grid").replace("samples = 1\n", "")
+        tiny_spec("closed_form", samples=None, sampler="grid")
         .replace("range = [0.085, 0.14]", "range = [0.085, 0.14]\npoints = 3")
         .replace("range = [0.0, 0.12]", "values = [0.0, 0.05]")
-    )  # fmt: skip
+    )
     assert g.samples == 6 and len({tuple(p.values()) for p in g.design()}) == 6
 
 
-def test_schema_round_trip_and_values(tmp_path):
+def test_schema_round_trip_and_values(tmp_path, spec):
     s = spec()
     ds = jobs.generate(s, tmp_path / "d.h5", workers=0, progress=False, log=lambda m: None)
     back = load_dataset(tmp_path / "d.h5")
@@ -117,9 +108,9 @@ def test_schema_round_trip_and_values(tmp_path):
         assert f["outputs/discharge_m3_s"].attrs["unit"] == "m3/s"
 
 
-def test_failed_sample_recorded_and_sweep_goes_on(tmp_path):
+def test_failed_sample_recorded_and_sweep_goes_on(tmp_path, tiny_spec):
     # wood_15 has no measured porosity, so Ergun cannot run for it: those samples fail
-    text = SPEC.format(n=16, sampler="sobol").replace("0.085", "0.095")
+    text = tiny_spec("closed_form").replace("0.085", "0.095")
     s = parse_spec(text + '[parameters.material]\nvalues = ["wood_12", "wood_15"]\n')
     ds = jobs.generate(s, tmp_path / "d.h5", workers=0, progress=False, log=lambda m: None)
     mats = ds.inputs["material"]
@@ -130,7 +121,7 @@ def test_failed_sample_recorded_and_sweep_goes_on(tmp_path):
     assert np.isnan(ds.outputs["dp_per_m_Pa_m"][mats == "wood_15"]).all()
 
 
-def test_resume_computes_only_the_rest(tmp_path, monkeypatch):
+def test_resume_computes_only_the_rest(tmp_path, monkeypatch, spec):
     s = spec(n=16)
     calls: list[int] = []
     real = jobs.solve_sample
@@ -163,13 +154,25 @@ def test_resume_computes_only_the_rest(tmp_path, monkeypatch):
 
 
 @pytest.mark.parametrize("workers", [0, 2])
-def test_sigkill_loses_no_finished_sample(tmp_path, workers):
+def test_sigkill_loses_no_finished_sample(tmp_path, workers, tiny_spec):
     n = 600
     spec_file = tmp_path / "spec.toml"
-    spec_file.write_text(SPEC.format(n=n, sampler="lhs"))
+    text = tiny_spec("closed_form", samples=n, sampler="lhs")
+    spec_file.write_text(text)
     out = tmp_path / "d.h5"
-    cmd = [sys.executable, "-m", "rom", "dataset", "generate", str(spec_file), "--out", str(out),
-           "--workers", str(workers), "--no-progress"]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "rom",
+        "dataset",
+        "generate",
+        str(spec_file),
+        "--out",
+        str(out),
+        "--workers",
+        str(workers),
+        "--no-progress",
+    ]
     proc = subprocess.Popen(
         cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
     )
@@ -203,7 +206,7 @@ def test_sigkill_loses_no_finished_sample(tmp_path, workers):
     assert (done.status == OK).all()
     assert not list(tmp_path.glob(".d.h5.*.tmp"))
     ref = jobs.generate(
-        parse_spec(SPEC.format(n=n, sampler="lhs")),
+        parse_spec(text),
         tmp_path / "ref.h5",
         workers=0,
         progress=False,

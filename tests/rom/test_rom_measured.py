@@ -95,8 +95,12 @@ def test_extra_columns_kept_and_other_units_converted(measured_copy):
 
 
 def test_bad_unit_and_missing_column_are_clear_errors(measured_copy):
-    _rewrite(measured_copy / "tube_discharge.csv",
-             lambda rows: [[c.replace("orifice_diameter_m", "orifice_diameter_in") for c in rows[0]]] + rows[1:])  # fmt: skip
+    _rewrite(
+        measured_copy / "tube_discharge.csv",
+        lambda rows: (
+            [[c.replace("orifice_diameter_m", "orifice_diameter_in") for c in rows[0]]] + rows[1:]
+        ),
+    )
     with pytest.raises(
         MeasuredDataError,
         match=r"tube_discharge.csv: required column for 'orifice_diameter' is missing; found orifice_diameter_in \(unit not allowed\); allowed: orifice_diameter_m, orifice_diameter_cm, orifice_diameter_mm",
@@ -176,11 +180,21 @@ def test_size_distribution_columns_used(measured_copy):
 
 def test_descent_profile_file(measured_copy):
     rows = [
-        ["case_id", "material", "slide_opening_m", "gas_flow_m3_h", "level", "level_height_m", "x_m", "v_m_s", "v_std_m_s"],
+        [
+            "case_id",
+            "material",
+            "slide_opening_m",
+            "gas_flow_m3_h",
+            "level",
+            "level_height_m",
+            "x_m",
+            "v_m_s",
+            "v_std_m_s",
+        ],
         ["P1", "wood_12", "0.06", "0", "level_1", "1.375", "0.0", "0.004", "0.0005"],
         ["P1", "wood_12", "0.06", "0", "level_1", "1.375", "0.1", "0.0038", "0.0005"],
         ["P1", "wood_12", "0.06", "0", "level_1", "1.375", "-0.2", "0.0031", "0.0005"],
-    ]  # fmt: skip
+    ]
     with (measured_copy / "descent_profile.csv").open("w", newline="") as fh:
         csv.writer(fh).writerows(rows)
     data = load_measured(measured_copy)

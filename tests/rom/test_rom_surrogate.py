@@ -21,21 +21,6 @@ from rom.surrogate import (
 from rom.sweeps.spec import parse_spec
 from rom.sweeps.store import OK
 
-SPEC = """
-name = "tiny"
-solver = "kinematic"
-case = "demonstrator"
-samples = 48
-seed = 5
-sampler = "sobol"
-[parameters.slide_opening_m]
-range = [0.08, 0.14]
-[parameters.discharge_rate_m3_s]
-range = [0.002, 0.005]
-[numerics]
-nx = 13
-"""
-
 FAST = TrainConfig(
     members=5,
     width=32,
@@ -50,9 +35,11 @@ FAST = TrainConfig(
 
 
 @pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
+def tiny(tmp_path_factory, tiny_spec):
     path = tmp_path_factory.mktemp("ds") / "tiny.h5"
-    ds = jobs.generate(parse_spec(SPEC), path, workers=0, progress=False, log=lambda m: None)
+    ds = jobs.generate(
+        parse_spec(tiny_spec("kinematic")), path, workers=0, progress=False, log=lambda m: None
+    )
     assert (ds.status == OK).all()
     model = train(ds, config=FAST, design="auto", dataset_hash="test")
     return ds, model
@@ -118,8 +105,10 @@ def test_reproducible_training(tiny):
     ds, model = tiny
     again = train(ds, outputs=("discharge_m3_s",), config=FAST, dataset_hash="test")
     x = dataset_inputs(ds, np.arange(5))
-    np.testing.assert_array_equal(again.predict(x, warn=False).mean["discharge_m3_s"],
-                                  model.predict(x, warn=False).mean["discharge_m3_s"])  # fmt: skip
+    np.testing.assert_array_equal(
+        again.predict(x, warn=False).mean["discharge_m3_s"],
+        model.predict(x, warn=False).mean["discharge_m3_s"],
+    )
 
 
 def test_bad_requests(tiny):
@@ -161,8 +150,14 @@ def test_optimise_verifies_the_optimum(tiny, tmp_path):
 
     _, model = tiny
     folder = model.save(tmp_path / "m")
-    res = optimise(folder, Goal(objectives=("uniformity",), level="level_2"), tmp_path / "opt",
-                   trials=12, rounds=1, log=lambda m: None)  # fmt: skip
+    res = optimise(
+        folder,
+        Goal(objectives=("uniformity",), level="level_2"),
+        tmp_path / "opt",
+        trials=12,
+        rounds=1,
+        log=lambda m: None,
+    )
     (best,) = res.optima
     assert best.solver is not None and best.agrees is not None
     # the solver's own uniformity at the optimum is close to the surrogate's

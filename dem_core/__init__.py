@@ -1,9 +1,9 @@
 """dem_core: a compact soft-sphere discrete element engine (numba).
 
-Spheres, fixed walls and contacts, nothing about shafts: cases are translated into these inputs
-by ``rom.engines.dem_tube``. Physics inputs are :class:`ContactParameters` (mass-related form) and
-the walls of :mod:`dem_core.walls`; numerical settings are :class:`Numerics`; the time step is
-derived (:func:`time_step`).
+Spheres, fixed walls, contacts and a per-particle external force (e.g. gas drag). Physics
+inputs are :class:`ContactParameters` (mass-related form) and the walls of
+:mod:`dem_core.walls`; numerical settings are :class:`Numerics`; the time step is derived
+(:func:`time_step`). :mod:`dem_core.layout` names the fields of the packed state tables.
 """
 
 from . import layout

@@ -1,8 +1,8 @@
 """Initial packings: jittered lattices that fill a region without overlaps.
 
 A lattice with spacing a little above the largest diameter, with a random jitter per site and
-random velocities, collapses under gravity into a random packing (the slab_silo spec uses the
-same idea); it is much cheaper than pouring particles in one by one.
+random velocities, collapses under gravity into a random packing; it is much cheaper than
+pouring particles in one by one.
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@ Descent-velocity profiles use particle-based spatio-temporal coarse graining (We
 Luding & Bokhove 2012, Granular Matter 14:289, doi:10.1007/s10035-012-0317-4): a field at point
 ``p`` is ``sum_i m_i v_i W(p - x_i) / sum_i m_i W(p - x_i)`` with a Gaussian kernel ``W`` of
 width ``w`` (about 2.5 d), averaged over snapshots in time; profiles are folded at the symmetry
-axis (distance ``|x - x_axis|``), as the measured profiles of D2.3 are.
+axis (distance ``|x - x_axis|``), so that the two halves of a symmetric bed average together.
 """
 
 from __future__ import annotations
@@ -149,7 +149,7 @@ class DescentProfile:
         """Accumulate one snapshot of ``sim`` (its mobile particles)."""
         alive = sim.mobile_mask()
         x = sim.array("x")[alive]
-        v = -sim.array("v")[alive, 2]  # downward positive, as the measured profiles
+        v = -sim.array("v")[alive, 2]  # descent velocity: downward positive
         m = sim.array("mass")[alive]
         self.add_particles(x, v, m)
 
@@ -253,9 +253,13 @@ def porosity_field(
     state = sim.array("alive")
     use = (state == MOBILE) | ((state == FIXED) & include_fixed)
     phi = solid_fraction_field(
-        sim.array("x")[use], sim.array("radius")[use], lo_m, hi_m, shape,
+        sim.array("x")[use],
+        sim.array("radius")[use],
+        lo_m,
+        hi_m,
+        shape,
         samples_per_diameter=samples_per_diameter,
-    )  # fmt: skip
+    )
     return 1.0 - phi
 
 
@@ -327,9 +331,14 @@ def granular_temperature(
     :func:`granular_temperature_field`)."""
     a = sim.mobile_mask()
     return granular_temperature_field(
-        sim.array("x")[a], sim.array("v")[a], sim.array("mass")[a], lo_m, hi_m, shape,
+        sim.array("x")[a],
+        sim.array("v")[a],
+        sim.array("mass")[a],
+        lo_m,
+        hi_m,
+        shape,
         min_particles=min_particles,
-    )  # fmt: skip
+    )
 
 
 @dataclass(frozen=True)
@@ -381,9 +390,20 @@ def wall_stress(sim: Simulation, wall_index: int, area_m2: float) -> WallStress:
     if not area_m2 > 0.0:
         raise ValueError(f"area_m2 must be > 0, got {area_m2}")
     force, normal, shear, count = k_diag.wall_loads(
-        s["x"], s["v"], s["w"], s["radius"], s["mass"], s["inertia"], s["alive"], s["wmask"],
-        s["whist"], s["wall_kind"], s["wall_f"], s["wall_law"], s["wall_active"],
-    )  # fmt: skip
+        s["x"],
+        s["v"],
+        s["w"],
+        s["radius"],
+        s["mass"],
+        s["inertia"],
+        s["alive"],
+        s["wmask"],
+        s["whist"],
+        s["wall_kind"],
+        s["wall_f"],
+        s["wall_law"],
+        s["wall_active"],
+    )
     k = wall_index
     return WallStress(force[k].copy(), float(normal[k]), shear[k].copy(), int(count[k]), area_m2)
 

@@ -12,9 +12,8 @@ sliding friction ``mu`` and a rolling-friction coefficient ``mu_r``. For a pair 
 so every pair that uses one parameter set has the same collision time whatever its masses.
 
 Rolling resistance: the engine takes a dimensionless coefficient ``mu_r`` and applies a torque of
-magnitude ``mu_r R* |F_n|`` (``R*`` the reduced radius; wall pairs ``R* = r``). The measured
-table's ``rolling_resistance_m`` column (0.15-0.30 for particle-particle pairs, larger than the
-particle radius) is read as this coefficient by the case bridge, not as a length.
+magnitude ``mu_r R* |F_n|`` (``R*`` the reduced radius; wall pairs ``R* = r``); ``mu_r`` is a
+coefficient, not a rolling-resistance length.
 """
 
 from __future__ import annotations
@@ -27,7 +26,7 @@ import numpy as np
 from ._kernels.contact import LAW_SIZE, ROLL_CONSTANT, ROLL_EPSD
 
 #: Fewest time steps per collision time the engine accepts: below about 20 the integrated
-#: restitution and duration drift by several per cent (SPEC slab_silo section 4).
+#: restitution and duration of a collision drift by several per cent.
 MIN_STEPS_PER_COLLISION = 20
 
 

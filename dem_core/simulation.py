@@ -23,19 +23,18 @@ from .params import ContactParameters, Numerics, time_step
 from .walls import wall_table
 
 # arrays that make up the dynamic state (saved by checkpoints, restored bitwise)
-_STATE = (
-    "x", "v", "w", "force", "torque", "radius", "mass", "inv_mass", "inertia", "inv_inertia",
-    "alive", "xref", "row", "nbr", "hist", "wmask", "whist", "wall_kind", "wall_f", "wall_law",
-    "wall_on", "wall_off", "wall_active", "pp_law", "gravity", "box_lo", "box_hi", "counters",
-    "pbox", "fext", "pending", "ids",
-)  # fmt: skip
+_STATE = tuple(
+    """x v w force torque radius mass inv_mass inertia inv_inertia alive xref row nbr hist wmask
+    whist wall_kind wall_f wall_law wall_on wall_off wall_active pp_law gravity box_lo box_hi
+    counters pbox fext pending ids""".split()
+)
 _SCALARS = ("dt", "skin", "damp_rate", "density", "threads", "sort_every")
 # per-particle arrays, permuted together when the particles are reordered for locality;
 # ``ids[k]`` is the user's index of the particle in slot ``k``
-_PER_PARTICLE = (
-    "x", "v", "w", "force", "torque", "radius", "mass", "inv_mass", "inertia", "inv_inertia",
-    "alive", "xref", "wmask", "whist", "fext", "pending", "ids",
-)  # fmt: skip
+_PER_PARTICLE = tuple(
+    """x v w force torque radius mass inv_mass inertia inv_inertia alive xref wmask whist fext
+    pending ids""".split()
+)
 
 
 @dataclass(frozen=True)
@@ -215,21 +214,60 @@ class Simulation:
     def _rebuild(self) -> None:
         s = self._s
         s["row"], s["nbr"], s["hist"], s["wmask"], removed = k_step.rebuild_serial(
-            s["x"], s["v"], s["w"], s["force"], s["torque"], s["radius"], s["alive"], s["xref"],
-            self.skin, s["row"], s["nbr"], s["hist"], s["whist"], s["wall_kind"], s["wall_f"],
-            s["box_lo"], s["box_hi"], s["pbox"], 1,
-        )  # fmt: skip
+            s["x"],
+            s["v"],
+            s["w"],
+            s["force"],
+            s["torque"],
+            s["radius"],
+            s["alive"],
+            s["xref"],
+            self.skin,
+            s["row"],
+            s["nbr"],
+            s["hist"],
+            s["whist"],
+            s["wall_kind"],
+            s["wall_f"],
+            s["box_lo"],
+            s["box_hi"],
+            s["pbox"],
+            1,
+        )
         s["counters"][2] += removed
 
     def _setup_forces(self) -> None:
         s = self._s
         k_step.setup_forces(
-            self.dt, s["x"], s["v"], s["w"], s["force"], s["torque"], s["radius"], s["mass"],
-            s["inv_mass"], s["inertia"], s["inv_inertia"], s["alive"], s["xref"], s["row"],
-            s["nbr"], s["hist"], s["wmask"], s["whist"], s["wall_kind"], s["wall_f"],
-            s["wall_law"], s["wall_active"], s["pp_law"], s["pbox"], s["gravity"],
-            s["fext"], self.damp_rate, self._buf,
-        )  # fmt: skip
+            self.dt,
+            s["x"],
+            s["v"],
+            s["w"],
+            s["force"],
+            s["torque"],
+            s["radius"],
+            s["mass"],
+            s["inv_mass"],
+            s["inertia"],
+            s["inv_inertia"],
+            s["alive"],
+            s["xref"],
+            s["row"],
+            s["nbr"],
+            s["hist"],
+            s["wmask"],
+            s["whist"],
+            s["wall_kind"],
+            s["wall_f"],
+            s["wall_law"],
+            s["wall_active"],
+            s["pp_law"],
+            s["pbox"],
+            s["gravity"],
+            s["fext"],
+            self.damp_rate,
+            self._buf,
+        )
 
     # ---- public ---------------------------------------------------------------------------
     @property
@@ -435,21 +473,58 @@ class Simulation:
         else:
             driver = k_step.run_serial
         s["row"], s["nbr"], s["hist"], s["wmask"] = driver(
-            int(n_steps), s["counters"], self.dt, self.skin, s["x"], s["v"], s["w"], s["force"],
-            s["torque"], s["radius"], s["mass"], s["inv_mass"], s["inertia"], s["inv_inertia"],
-            s["alive"], s["xref"], s["row"], s["nbr"], s["hist"], s["wmask"], s["whist"],
-            s["wall_kind"], s["wall_f"], s["wall_law"], s["wall_on"], s["wall_off"],
-            s["wall_active"], s["pp_law"], s["pbox"], s["gravity"], s["fext"], self.damp_rate,
-            s["box_lo"], s["box_hi"], self._buf,
-        )  # fmt: skip
+            int(n_steps),
+            s["counters"],
+            self.dt,
+            self.skin,
+            s["x"],
+            s["v"],
+            s["w"],
+            s["force"],
+            s["torque"],
+            s["radius"],
+            s["mass"],
+            s["inv_mass"],
+            s["inertia"],
+            s["inv_inertia"],
+            s["alive"],
+            s["xref"],
+            s["row"],
+            s["nbr"],
+            s["hist"],
+            s["wmask"],
+            s["whist"],
+            s["wall_kind"],
+            s["wall_f"],
+            s["wall_law"],
+            s["wall_on"],
+            s["wall_off"],
+            s["wall_active"],
+            s["pp_law"],
+            s["pbox"],
+            s["gravity"],
+            s["fext"],
+            self.damp_rate,
+            s["box_lo"],
+            s["box_hi"],
+            self._buf,
+        )
 
     def contacts(self) -> ContactCount:
         """Touching pairs and wall contacts of the current state."""
         s = self._s
         p, w = k_step.count_contacts(
-            s["x"], s["radius"], s["alive"], s["row"], s["nbr"], s["wmask"], s["wall_kind"],
-            s["wall_f"], s["wall_active"], s["pbox"],
-        )  # fmt: skip
+            s["x"],
+            s["radius"],
+            s["alive"],
+            s["row"],
+            s["nbr"],
+            s["wmask"],
+            s["wall_kind"],
+            s["wall_f"],
+            s["wall_active"],
+            s["pbox"],
+        )
         return ContactCount(int(p), int(w), self.n_particles)
 
     def kinetic_energy(self) -> tuple[float, float]:
@@ -484,9 +559,12 @@ class Simulation:
         from .io import load_state
 
         arrays, scalars = load_state(
-            path, _STATE, _SCALARS, optional=("pbox", "fext", "pending", "ids"),
+            path,
+            _STATE,
+            _SCALARS,
+            optional=("pbox", "fext", "pending", "ids"),
             scalar_defaults={"sort_every": Numerics().sort_every_steps},
-        )  # fmt: skip
+        )
         arrays.setdefault("pbox", np.zeros((2, 3)))  # checkpoints from before periodic axes
         arrays.setdefault("fext", np.zeros_like(arrays["x"]))  # ... and before external forces
         arrays.setdefault("pending", np.zeros(arrays["x"].shape[0], dtype=np.uint8))
@@ -508,8 +586,13 @@ class Simulation:
 def _spread_bits(v: np.ndarray) -> np.ndarray:
     """The low 21 bits of each value, moved to every third bit position (uint64)."""
     v = v & np.uint64(0x1FFFFF)
-    for shift, mask in ((32, 0x1F00000000FFFF), (16, 0x1F0000FF0000FF), (8, 0x100F00F00F00F00F),
-                        (4, 0x10C30C30C30C30C3), (2, 0x1249249249249249)):  # fmt: skip
+    for shift, mask in (
+        (32, 0x1F00000000FFFF),
+        (16, 0x1F0000FF0000FF),
+        (8, 0x100F00F00F00F00F),
+        (4, 0x10C30C30C30C30C3),
+        (2, 0x1249249249249249),
+    ):
         v = (v | (v << np.uint64(shift))) & np.uint64(mask)
     return v
 

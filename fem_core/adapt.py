@@ -8,12 +8,12 @@ and the boundary tags carry over.
 Indicators (:data:`INDICATORS`), per element K:
 
 * ``"velocity_jump"`` (default): ``h_K`` times the RMS shear rate over K, the change of the
-  velocity across the element (m/s). The demonstrator's material is nearly rigid-plastic (yield
-  stress 5-40 kPa against 10 Pa s x 0.1 1/s of viscous stress): its plug zones are separated by
-  shear bands (slip lines) that the discretisation smears over one or two elements whatever the
-  mesh size, so the band carries the velocity jump across one element; the bands move and
-  sharpen under refinement and decide the descent profiles. A smooth-error estimator sees
-  such a smeared band as a linear velocity ramp and does not mark it.
+  velocity across the element (m/s). In a nearly rigid-plastic material (yield stress far
+  above the viscous stress) the plug zones are separated by shear bands (slip lines) that
+  the discretisation smears over one or two elements whatever the mesh size, so the band
+  carries the velocity jump across one element; the bands move and sharpen under
+  refinement and decide the descent profiles. A smooth-error estimator sees such a smeared
+  band as a linear velocity ramp and does not mark it.
 * ``"zz_gradient"``: the recovered-gradient (Zienkiewicz-Zhu) estimator (Zienkiewicz & Zhu
   1987, Int. J. Numer. Meth. Eng. 24:337, doi:10.1002/nme.1620240206): the discontinuous
   gradient of the P2 velocity is projected in L2 onto continuous P2 functions and
@@ -26,17 +26,9 @@ targets, so the refined zone grows by one ring); the other elements keep their s
 
 Every solve runs the full continuation in m_p from scratch. ``warm_start`` instead starts
 each solve after the first from the previous solution interpolated onto the new mesh, at the
-material's m_p: often fewer Picard iterations (on the demonstrator 44 against 145 at 18 k
-unknowns, 31 against 200 at 80 k, but 189 against 181 at 38 k), and biased towards the
-previous mesh's solution: at tolerance 1e-5 the warm-started profiles differed from the
-cold ones on the same mesh by 0.33 % (38 k unknowns) and 0.90 % (80 k): the fixed-point
-iteration contracts slowly there, so the change per iteration falls below the tolerance far
-from the fixed point. Off by default; never for a convergence study.
-
-Measured on the demonstrator (``benchmarks/bench_fem.py --convergence adaptive``: 0.07 m
-start, fraction 0.15, three cycles, 8 k to 82 k unknowns): the four level profiles of
-successive meshes differ by 2.56 %, 1.38 % and 0.62 % (relative L2), against about 1.7 % per
-step of uniform refinement.
+material's m_p: often fewer Picard iterations, but biased towards the previous mesh's
+solution: where the fixed-point iteration contracts slowly, the change per iteration falls
+below the tolerance far from the fixed point. Off by default; never for a convergence study.
 """
 
 from __future__ import annotations
@@ -52,13 +44,8 @@ from skfem import Basis, BilinearForm, ElementTriP2, LinearForm, MeshTri
 
 from fem_core.domain import Domain2D
 from fem_core.mesh import MeshOptions, SizeField, build_mesh
-from fem_core.solid import (
-    SolidNumerics,
-    SolidParams,
-    SolidResult,
-    _shear_rate_from_strain,
-    solve_solid,
-)
+from fem_core.rheology import shear_rate_from_strain
+from fem_core.solid import SolidNumerics, SolidParams, SolidResult, solve_solid
 
 #: Indicators :func:`error_indicator` knows.
 INDICATORS = ("velocity_jump", "zz_gradient", "zz_velocity")
@@ -76,8 +63,7 @@ class AdaptSettings:
         Remeshings after the first solve (>= 1); the solve on the last mesh is the result.
     fraction : float
         Fraction of the elements marked for refinement per cycle, in (0, 1]. With the
-        one-ring growth of the refined zone, 0.15 multiplies the elements of the demonstrator
-        by 2.2-2.3 per cycle (1688, 3874, 8522 triangles from the 0.07 m mesh).
+        one-ring growth of the refined zone, 0.15 about doubles the elements per cycle.
     refine : float
         Size of a marked element over its current size is ``1 / refine`` (-), > 1.
     min_size_m : float
@@ -215,7 +201,7 @@ def recovered_gradient_indicator(result: SolidResult) -> np.ndarray:
 def velocity_jump_indicator(result: SolidResult) -> np.ndarray:
     """``h_K`` times the RMS shear rate ``sqrt(2 D:D)`` over each element (m/s), (nelems,)."""
     system = result.system
-    gd = _shear_rate_from_strain(system.velocity_gradient(result.velocity))
+    gd = shear_rate_from_strain(system.velocity_gradient(result.velocity))
     dx = system.ub.dx
     rms = np.sqrt(np.sum(gd**2 * dx, axis=1) / np.sum(dx, axis=1))
     return element_sizes(result.mesh) * rms
@@ -425,6 +411,11 @@ def solve_solid_adaptive(
         return solve_solid(domain, params, num, mesh=mesh, initial_velocity=initial)
 
     return adaptive_solve(
-        domain, solve, num.mesh, adapt, cache_dir=num.cache_dir,
-        warm_start=not num.pressure_feedback, on_solve=on_solve,
-    )  # fmt: skip
+        domain,
+        solve,
+        num.mesh,
+        adapt,
+        cache_dir=num.cache_dir,
+        warm_start=not num.pressure_feedback,
+        on_solve=on_solve,
+    )

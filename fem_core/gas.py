@@ -18,7 +18,7 @@ to the nearest wall, the exponential (non-oscillating) wall-voidage form introdu
 calculations, with the constants C = 1.36, N = 5.0 that Giese, Rottschaefer & Vortmeyer (1998,
 AIChE J. 44:484, doi:10.1002/aic.690440225) fitted for beds of spheres (bulk porosity about
 0.4, y and d as here). Check of the constants: at a plane wall a packing of spheres has local
-porosity 1 (point contacts), and ``eps_b (1 + C)`` is 0.99 for the DR pellets' eps_b = 0.42
+porosity 1 (point contacts), and ``eps_b (1 + C)`` is 0.99 for eps_b = 0.42
 (1.00 needs C = (1 - eps_b) / eps_b = 1.38); for looser beds (eps_b > 1 / 2.36 = 0.424)
 ``eps_b (1 + C)`` exceeds 1, so the porosity is capped below 1. The exponential form smooths out
 the damped oscillation of the measured radial porosity (about 1.5 d wavelength); oscillatory
@@ -434,6 +434,11 @@ def solve_gas(
         length = sum(float(np.hypot(b[0] - a[0], b[1] - a[1])) for a, b in inlets)
     mesh = build_mesh(domain, num.mesh, cache_dir=num.cache_dir)
     return solve_gas_on_mesh(
-        mesh, bed, gas, {GAS_INLET: inlet_flux_m2_s / length}, {TOP: 0.0}, num,
+        mesh,
+        bed,
+        gas,
+        {GAS_INLET: inlet_flux_m2_s / length},
+        {TOP: 0.0},
+        num,
         axisymmetric=axisymmetric,
-    )  # fmt: skip
+    )

@@ -369,13 +369,13 @@ def residence_times(
     a midpoint rule in the cumulative flux, so they converge as ``n_paths`` grows.
 
     Why a margin: next to a wall the streamlines pass the slow zone above the hopper panel and
-    the travel time diverges like a power of the distance from the wall (about ``d^-0.47`` on
-    the demonstrator); the flux-weighted variance then depends on how close to the wall the
-    first path starts. A tracer of diameter ``d`` cannot start closer than ``d / 2`` to the
-    wall, which is the cut-off a caller should pass.
+    the travel time diverges like a power of the distance from the wall; the flux-weighted
+    variance then depends on how close to the wall the first path starts. A tracer of
+    diameter ``d`` cannot start closer than ``d / 2`` to the wall, which is the cut-off a
+    caller should pass.
 
     Why a stagnant speed: a path that grazes the nearly rigid cap on top of an internal creeps
-    at the Papanastasiou regularisation's speed (1e-6 m/s on the demonstrator) and takes
+    at the Papanastasiou regularisation's speed (about 1e-6 m/s) and takes
     thousands of seconds; a handful of such paths set several per cent of the variance, and
     how many are found depends on the sampling. Material slower than the run's stagnant-zone
     threshold (``stagnant_speed_m_s``) counts as stagnant, as it does in the stagnant fraction:
@@ -436,7 +436,7 @@ def residence_times(
         raise ValueError(
             f"refine_rtol must be > 0 and refine_levels >= 0, got {refine_rtol}, {refine_levels}"
         )
-    ds = step_m if step_m is not None else height / 200.0  # 200 steps per shaft height
+    ds = step_m if step_m is not None else height / 200.0  # 200 steps per domain height
     tol = path_tol_m if path_tol_m is not None else 1e-4 * height
     if not (ds > 0.0 and tol > 0.0):
         raise ValueError(f"step_m and path_tol_m must be positive, got {ds}, {tol}")
@@ -496,10 +496,18 @@ def residence_times(
         mean, cv = float("inf"), float("nan")
     p10, p50, p90 = weighted_quantile(t, weights, np.array([0.1, 0.5, 0.9]))
     return ResidenceTimes(
-        start_x_m=x_of(0.5 * (lo + hi)), times_s=t, weights=weights, mean_s=mean, cv=cv,
-        arrived_fraction=frac, p10_s=float(p10), p50_s=float(p50), p90_s=float(p90),
-        wall_margin_m=float(wall_margin_m), excluded_fraction=float(1.0 - (f_hi - f_lo) / total),
-    )  # fmt: skip
+        start_x_m=x_of(0.5 * (lo + hi)),
+        times_s=t,
+        weights=weights,
+        mean_s=mean,
+        cv=cv,
+        arrived_fraction=frac,
+        p10_s=float(p10),
+        p50_s=float(p50),
+        p90_s=float(p90),
+        wall_margin_m=float(wall_margin_m),
+        excluded_fraction=float(1.0 - (f_hi - f_lo) / total),
+    )
 
 
 def export_vtu(result: SolidResult, path: str | Path) -> Path:

@@ -105,6 +105,20 @@ class BinghamPapanastasiou:
         return float(self.plastic_viscosity_Pa_s + self.yield_stress(np.asarray(pressure_Pa)) * m)
 
 
+def shear_rate_from_strain(strain) -> np.ndarray:
+    """Shear-rate magnitude ``sqrt(2 D:D)`` (1/s) from the strain-rate components.
+
+    ``D:D = e_xx^2 + e_zz^2 + 2 e_xz^2`` for the symmetric plane tensor ``D``.
+
+    Parameters
+    ----------
+    strain : ndarray or sequence of three arrays, shape (3, ...)
+        ``(e_xx, e_zz, e_xz)`` (1/s).
+    """
+    e_xx, e_zz, e_xz = strain[0], strain[1], strain[2]
+    return np.sqrt(2.0 * (e_xx * e_xx + e_zz * e_zz + 2.0 * e_xz * e_xz))
+
+
 def shear_rate(grad_u: np.ndarray) -> np.ndarray:
     """Shear-rate magnitude ``sqrt(2 D:D)`` (1/s) from a velocity gradient.
 
@@ -113,7 +127,5 @@ def shear_rate(grad_u: np.ndarray) -> np.ndarray:
     grad_u : ndarray, shape (2, 2, ...)
         ``grad_u[i, j] = du_i/dx_j`` (1/s).
     """
-    dxx = grad_u[0, 0]
-    dyy = grad_u[1, 1]
-    dxy = 0.5 * (grad_u[0, 1] + grad_u[1, 0])
-    return np.sqrt(2.0 * (dxx * dxx + dyy * dyy + 2.0 * dxy * dxy))
+    e_xz = 0.5 * (grad_u[0, 1] + grad_u[1, 0])
+    return shear_rate_from_strain((grad_u[0, 0], grad_u[1, 1], e_xz))

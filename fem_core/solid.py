@@ -20,7 +20,7 @@ viscosity ``mu = mu_p + tau_y (1 - exp(-m_p gamma_dot)) / gamma_dot``,
   e.g. Jop, Forterre & Pouliquen 2006 Nature 441:727 (doi:10.1038/nature04801) with a Coulomb
   wall), linearised by Picard.
 
-Iteration (FEM_NOTES pitfalls 1-2): Picard on the viscosity, i.e. the fixed point
+Iteration: Picard on the viscosity, i.e. the fixed point
 ``log mu -> log mu_app(u(mu))``, relaxed in log-viscosity and accelerated by Anderson mixing
 (Anderson 1965, J. ACM 12:547, doi:10.1145/321296.321305; for Picard iterations of flow problems
 see Pollock, Rebholz & Xiao 2019, SIAM J. Numer. Anal. 57:615, doi:10.1137/18M1206151).
@@ -29,22 +29,19 @@ lithostatic pressure. With pressure feedback the solved pressure sets the yield 
 (clipped at zero and smoothed by a Helmholtz filter, see :class:`SolidNumerics`; its nodal
 values are part of the accelerated fixed point): a lithostatic stage at small m_p, then the
 feedback continued in m_p by factors of at most 10^0.75 with a deep (20) Anderson history,
-until velocity and yield pressure both stop changing. It is the default (issue 3's model).
-Why the plain feedback failed (FEM_NOTES pitfall 2): under the lithostatic yield stress the
-imposed outlet flux pulls the material through a stiff hopper, so the solved pressure is
-tensile over most of the lower shaft (down to -370 kPa at the outlet corners against 49 kPa
-lithostatic at h = 0.07 m); clipped, the yield stress there vanishes, the material turns fluid
-and the outlet must hold it back, and the iteration swings between the two states, driven by
-the node-to-node oscillation of the P1 pressure at the singular corners. Continuation from
-a small m_p (10-30 s) keeps each stage near its fixed point, the filter removes the corner
-oscillation.
-The converged pressure shows the arching of a silo: 2-6 kPa on the axis between 1.0 m and
-1.8 m where lithostatic gives 11-28 kPa.
+until velocity and yield pressure both stop changing. It is the default.
+Why the plain feedback fails: under the lithostatic yield stress an imposed outlet flux pulls
+the material through a stiff hopper, so the solved pressure is tensile over much of the lower
+bed, strongly so at the outlet corners; clipped, the yield stress there vanishes, the material
+turns fluid and the outlet must hold it back, and the iteration swings between the two
+states, driven by the node-to-node oscillation of the P1 pressure at the singular corners.
+Continuation from a small m_p (10-30 s) keeps each stage near its fixed point, the filter
+removes the corner oscillation.
 
 An exact Newton linearisation is available in :mod:`fem_core.stokes` (``newton_term``,
-``facet_newton_term``, verified against finite differences) but is not used: on the
-demonstrator at m_p = 1000 s its basin of attraction is too small (steps diverge from
-velocity changes of 1e-3), while accelerated Picard converges in 30-40 iterations.
+``facet_newton_term``, verified against finite differences) but is not used: at large m_p
+its basin of attraction is too small (steps diverge from relative velocity changes of 1e-3),
+while accelerated Picard converges.
 """
 
 from __future__ import annotations
@@ -59,7 +56,7 @@ from skfem import MeshTri
 from fem_core.domain import OUTLET, TOP, Domain2D
 from fem_core.errors import ConvergenceError
 from fem_core.mesh import MeshOptions, build_mesh
-from fem_core.rheology import BinghamPapanastasiou
+from fem_core.rheology import BinghamPapanastasiou, shear_rate_from_strain
 from fem_core.stokes import BoundaryCondition, SlipWall, StokesSystem, VelocityBC
 
 #: Standard gravity (m/s^2).
@@ -136,13 +133,13 @@ class SolidNumerics:
         Element sizes for :func:`solve_solid`.
     tolerance : float
         Final tolerance on the relative change of velocity and yield pressure per iteration (-).
-        A change, not an error: on the demonstrator the descent profiles at 1e-4 differ from
-        the converged ones (1e-6) by 0.1-0.6 % (relative L2; h = 0.07 and 0.1 m).
+        A change, not an error: where the accelerated iteration contracts slowly, one small
+        change can end it with an error one to two orders of magnitude above the tolerance.
     stage_tolerance : float
         Looser tolerance that ends each continuation stage (-).
     max_iterations : int
-        Limit on all Picard iterations together. 300: the solved-pressure feedback needs
-        71-176 over the default FEM sweep box (64 samples, h = 0.07 m), lithostatic 40-60.
+        Limit on all Picard iterations together (the solved-pressure feedback typically needs
+        70-180, the lithostatic yield stress 40-60).
     relaxation : float
         Weight of the new viscosity in the log-viscosity update (Anderson damping), in (0, 1].
     anderson_depth : int
@@ -156,34 +153,30 @@ class SolidNumerics:
         Yield stress from the solved mean pressure, ``tau_y = c + p_s sin(phi)`` with ``p_s``
         the solved P1 pressure clipped at zero and filtered over ``pressure_filter_m`` (the
         clip acts in the yield stress only: the pressure field itself is returned as solved).
-        The default (issue 3's model). ``False``: from the ``initial_pressure`` estimate
-        (lithostatic in :func:`solve_solid`), about 2.3x cheaper.
+        The default. ``False``: from the ``initial_pressure`` estimate (lithostatic in
+        :func:`solve_solid`), about 2.3x cheaper.
     feedback_m_start_s : float
         m_p (s) of the first, lithostatic stage of a feedback solve; the feedback switches on
-        there and is continued up to the material's m_p. 10^1.5 s: over the default FEM sweep
-        box (64 samples, h = 0.07 m) 70-154 Picard iterations (median 79), from 10 s 71-176
-        (median 86); all converge either way.
+        there and is continued up to the material's m_p. 10^1.5 s needs fewer iterations than
+        10 s and converges as reliably.
     feedback_m_factor : float
-        Largest growth of m_p per feedback stage (-), > 1. With Anderson depth 5, factor 10
-        stalls on the demonstrator at m_p = 1000 s and sqrt(10) converges; with depth 20,
-        10^0.75 converges over the sweep box in fewer iterations (from 10 s: median 86 against
-        149 with sqrt(10) and depth 5; from 31.62 s the stages are 100, 316 and 1000 s).
+        Largest growth of m_p per feedback stage (-), > 1. Factor 10 can stall the joint fixed
+        point; 10^0.75 with a deep Anderson history converges in fewer iterations than sqrt(10)
+        with a shallow one (from 31.62 s the stages are 100, 316 and 1000 s).
     feedback_anderson_depth : int
         Anderson depth of every stage of a feedback solve, >= 0. The joint (viscosity,
         pressure) fixed point contracts slowly near 1e-3 (a few nodes switch between
-        clipped and not); a longer history shortens that plateau (final stage at m_p = 1000 s
-        on the demonstrator: 78 iterations at depth 5, 62 at 10, 45 at 20).
+        clipped and not); a longer history shortens that plateau.
     feedback_stage_tolerance : float
         ``stage_tolerance`` of the intermediate stages of a feedback solve (-); the stages
         only need to bring the next one near its fixed point.
     pressure_filter_m : float
         Length l (m) of the Helmholtz filter ``(1 - l^2 Laplacian) p_s = max(p, 0)`` applied to
-        the fed-back pressure; 0 only clips. On the demonstrator (h = 0.07 m) the feedback
-        stalls at a relative change of 0.1-0.2 from m_p = 100 s on without the filter and at
-        m_p = 316 s with l = 0.05 m: the P1 pressure at the singular outlet and insert corners
-        swings between iterations. 0.1 m is about 7 pellet diameters, below the 0.2-0.6 m
-        scale of the flow features; on a closed-form Janssen column it biases the pressure by
-        about 1 % (filter slope zero at the boundaries).
+        the fed-back pressure; 0 only clips. Without it (or with too short a length) the
+        feedback stalls: the P1 pressure at singular outlet and insert corners swings between
+        iterations. The length should stay below the scale of the flow features (0.1 m is
+        about 7 diameters of 13 mm particles); on a closed-form Janssen column the default
+        biases the pressure by about 1 % (filter slope zero at the boundaries).
     friction_velocity_floor : float
         Regularisation of ``|u|`` in the plate friction, as a fraction of the mean surface
         descent (-).
@@ -194,7 +187,6 @@ class SolidNumerics:
         Mesh cache folder (None: the default of :func:`fem_core.mesh.default_cache_dir`).
     """
 
-    # 0.07 m: about 8 000 unknowns on the demonstrator, the speed target of issue 3.
     mesh: MeshOptions = field(default_factory=lambda: MeshOptions(size_m=0.07))
     tolerance: float = 1e-4
     stage_tolerance: float = 1e-2
@@ -377,7 +369,7 @@ def solve_viscoplastic(
 
     def targets(u: np.ndarray, p_el: np.ndarray, p_f: dict, m_p: float) -> dict:
         """Viscosities of the velocity ``u`` for the yield pressures given."""
-        gd = _shear_rate_from_strain(system.velocity_gradient(u))
+        gd = shear_rate_from_strain(system.velocity_gradient(u))
         out = {("mu", None): rheology.apparent_viscosity(gd, p_el, m_p)}
         for t in tags:
             out["mu_f", t] = rheology.apparent_viscosity(system.facet_shear_rate(t, u), p_f[t], m_p)
@@ -465,8 +457,7 @@ def solve_viscoplastic(
             # Inexact Picard: the linear solve need only be accurate relative to the current
             # nonlinear change (Eisenstat & Walker 1996, SIAM J. Sci. Comput. 17:16,
             # doi:10.1137/0917003), never looser than _KRYLOV_RTOL_MAX. Not with feedback:
-            # the pressure of near-rigid zones amplifies the linear error (245 instead of 138
-            # iterations on the demonstrator at h = 0.1 m).
+            # the pressure of near-rigid zones amplifies the linear error.
             last = history[-1] if history else 1.0
             rtol = _KRYLOV_RTOL
             if not feedback:
@@ -481,9 +472,13 @@ def solve_viscoplastic(
                 change = max(change, _rel_change(p_next, np.maximum(p_state, 0.0)))
                 p_y, p_y_f = yield_fields(p_next)
             y = _anderson_update(
-                y, pack(targets(u, p_y, p_y_f, m_p), p_next), ys, fs, depth,
+                y,
+                pack(targets(u, p_y, p_y_f, m_p), p_next),
+                ys,
+                fs,
+                depth,
                 num.relaxation,
-            )  # fmt: skip
+            )
             t_iter += time.perf_counter() - ti
             history.append(float(change))
             it_stage += 1
@@ -513,8 +508,8 @@ def solve_viscoplastic(
 #: Tightest relative residual of the reused-factorisation GMRES solves: two orders below the
 #: Picard tolerance on the velocity change, so that linear-solve error does not pollute it.
 _KRYLOV_RTOL = 1e-6
-#: Linear tolerance per unit of the last relative Picard change (the forcing term): on the
-#: demonstrator (h = 0.1 m) it halves the LU factorisations (12 -> 6) at the same Picard count.
+#: Linear tolerance per unit of the last relative Picard change (the forcing term): fewer
+#: LU factorisations at the same Picard count.
 _KRYLOV_FORCING = 1e-1
 #: Loosest relative residual of a linear solve.
 _KRYLOV_RTOL_MAX = 1e-3
@@ -559,9 +554,8 @@ def _continuation(num: SolidNumerics, m_final: float, feedback: bool) -> list[tu
     Without feedback: ``m_start_s`` and geometric steps of at most ``m_factor`` up to
     ``m_final``. With feedback the yield pressure is lithostatic in the first stage only, at
     ``feedback_m_start_s``; the feedback then switches on at the same m_p and the continuation
-    goes on with it in steps of at most ``feedback_m_factor`` (FEM_NOTES pitfall 2: the
-    fed-back pressure converges at small m_p, and each stage starts close to the next fixed
-    point).
+    goes on with it in steps of at most ``feedback_m_factor`` (the fed-back pressure
+    converges at small m_p, and each stage starts close to the next fixed point).
     """
     m0 = float(min(num.feedback_m_start_s if feedback else num.m_start_s, m_final))
     stages = [(m0, False)]
@@ -615,11 +609,6 @@ class _PressureFilter:
 
 def _rel_change(new: np.ndarray, old: np.ndarray) -> float:
     return float(np.linalg.norm(new - old) / max(np.linalg.norm(new), 1e-300))
-
-
-def _shear_rate_from_strain(e: np.ndarray) -> np.ndarray:
-    """``sqrt(2 D:D)`` from strain components (e_xx, e_zz, e_xz)."""
-    return np.sqrt(2.0 * (e[0] ** 2 + e[1] ** 2 + 2.0 * e[2] ** 2))
 
 
 def _interp_u(system: StokesSystem, x: np.ndarray) -> np.ndarray:

@@ -17,7 +17,7 @@ and the tangential traction ``t.sigma.n = -(mu / beta) u.t`` enters as the Robin
 ``int (mu / beta)(u.t)(v.t)``. ``beta = inf`` is free slip; ``beta = 0`` (no slip) switches the
 tangential part to Nitsche as well. ``mu_pen`` is a fixed large viscosity (the solver passes
 the zero-shear-rate viscosity at the largest yield pressure), not the local one, so that rigid
-zones do not loosen the constraint (FEM_NOTES pitfall 4).
+zones do not loosen the constraint.
 """
 
 from __future__ import annotations
@@ -40,6 +40,8 @@ from skfem import (
     MeshTri,
 )
 from skfem.helpers import dot, sym_grad
+
+from fem_core.rheology import shear_rate, shear_rate_from_strain
 
 #: Quadrature order: exact for P2 x P2 mass terms (degree 4) and the body force of smooth loads.
 INTORDER = 4
@@ -83,7 +85,7 @@ class SlipWall:
         ``tau_y (1 - exp(-m_p |u_t| / beta)) + mu_p |u_t| / beta``, bounded by the yield
         stress: a regularised Coulomb wall with friction ``sin(phi)`` plus a viscous part.
         With ``"bulk"`` the near-rigid zones (apparent viscosity ``tau_y m_p``) make the wall
-        traction unbounded and the walls hang the bed in tension (FEM_NOTES pitfall 4).
+        traction unbounded and the walls hang the bed in tension.
     """
 
     slip_length_m: float
@@ -270,8 +272,6 @@ class StokesSystem:
 
     def facet_shear_rate(self, tag: str, u: np.ndarray) -> np.ndarray:
         """Shear rate ``sqrt(2 D:D)`` (1/s) at the facet quadrature points of a slip tag."""
-        from fem_core.rheology import shear_rate
-
         return shear_rate(self.slip[tag][1].interpolate(u).grad)
 
     def assemble(
@@ -346,7 +346,7 @@ class StokesSystem:
         -------
         scipy.sparse.csr_matrix, shape (ndofs, ndofs)
         """
-        gd = np.sqrt(2.0 * (strain[0] ** 2 + strain[1] ** 2 + 2.0 * strain[2] ** 2))
+        gd = shear_rate_from_strain(strain)
         unit = strain / np.maximum(gd, 1e-300)[None]
         weights = np.array([1.0, 1.0, 2.0])  # D:E = e_xx E_xx + e_zz E_zz + 2 e_xz E_xz
         s = np.einsum("c,ceq,iceq->eiq", weights, unit, self.sym)  # (ne, nbf, nq)
@@ -388,7 +388,7 @@ class StokesSystem:
         field = fu.interpolate(u)
         g = field.grad
         strain = 0.5 * (g + g.transpose(1, 0, 2, 3))
-        gd = np.sqrt(2.0 * np.einsum("ijfq,ijfq->fq", strain, strain))
+        gd = shear_rate_from_strain((strain[0, 0], strain[1, 1], strain[0, 1]))
         safe = np.maximum(gd, 1e-300)
         unit = strain / safe[None, None]
         cprime = 2.0 * tangent / safe
@@ -450,8 +450,8 @@ class StokesSystem:
         With ``reuse`` the last factorisation preconditions GMRES on the new matrix (a Picard
         sequence changes the matrix little from one iteration to the next); the matrix is
         refactorised when GMRES does not reach the relative residual ``rtol`` within a budget
-        of iterations worth :data:`KRYLOV_BUDGET` factorisations (measured on this system,
-        at most :data:`REUSE_MAX_ITERATIONS`). ``self.factorisations`` and
+        of iterations worth :data:`KRYLOV_BUDGET` factorisations (in LU solves of this
+        system, at most :data:`REUSE_MAX_ITERATIONS`). ``self.factorisations`` and
         ``self.krylov_iterations`` count the work.
         """
         x = np.zeros(self.ndofs)
@@ -593,11 +593,10 @@ def factorise(matrix: sp.csc_matrix, symmetric: bool = True) -> spla.SuperLU:
 
     ``symmetric``: minimum-degree ordering on ``A^T + A`` with diagonal pivots preferred
     (SuperLU's symmetric mode, ``diag_pivot_thresh = 0``; a zero pivot of the pressure block
-    still falls back to the largest entry of its column). On the demonstrator at 8 000
-    unknowns this has 0.94 M nonzeros in the factors against 2.1 M for COLAMD with partial
-    pivoting, and factorises 2-3x faster. ``symmetric=False`` is the COLAMD / partial
-    pivoting fallback used when the symmetric-mode solve leaves a residual above
-    :data:`SYMMETRIC_MODE_RESIDUAL`.
+    still falls back to the largest entry of its column): on Taylor-Hood systems less than
+    half the fill-in of COLAMD with partial pivoting, and a 2-3x faster factorisation.
+    ``symmetric=False`` is the COLAMD / partial pivoting fallback used when the
+    symmetric-mode solve leaves a residual above :data:`SYMMETRIC_MODE_RESIDUAL`.
     """
     if symmetric:
         return spla.splu(matrix, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0)
@@ -671,7 +670,7 @@ class _FacetTensors:
         coef = u[self.fu.element_dofs]  # (nb, nf)
         uu = np.einsum("if,idfq->dfq", coef, np.array([np.asarray(p) for (p,) in self.fu.basis]))
         strain = np.einsum("if,iabfq->abfq", coef, self.sym)
-        gd = np.sqrt(2.0 * np.einsum("abfq,abfq->fq", strain, strain))
+        gd = shear_rate_from_strain((strain[0, 0], strain[1, 1], strain[0, 1]))
         safe = np.maximum(gd, 1e-300)
         unit = strain / safe[None, None]
         cprime = 2.0 * tangent / safe

@@ -2,11 +2,10 @@
 
 ``cache=True`` keeps compilation (10-20 s for the time loop) out of every run but the first;
 ``error_model="numpy"`` drops the Python zero-division checks from the hot loops (a division by
-zero gives inf/nan like NumPy instead of raising); ``fastmath`` stays off because it gained
-0-3.5 % in the prototype (DEM_NOTES 2) and would break bitwise restart reproducibility. Even
-FMA contraction alone (``fastmath={"contract"}``: +3-5 % on slab_silo, 2026-12-15) breaks
-``test_checkpoint_restart_is_bitwise``: the same expression is contracted differently where
-LLVM inlines it into different callers (the set-up force pass and the time loop).
+zero gives inf/nan like NumPy instead of raising); ``fastmath`` stays off because it breaks
+bitwise restart reproducibility: even FMA contraction alone (``fastmath={"contract"}``)
+contracts the same expression differently where LLVM inlines it into different callers (the
+set-up force pass and the time loop), which ``test_checkpoint_restart_is_bitwise`` detects.
 
 Caveat of ``cache=True``: numba invalidates a cached function when its own source file changes,
 not when a jitted callee in another file does. After editing a kernel, delete
@@ -41,10 +40,8 @@ def jit_norc(fn):
 
     For hot helpers that index arrays but never allocate one: numba increments and decrements
     the reference count of every array argument (an atomic ``lock`` operation, a pipeline
-    barrier) on each call it cannot prove redundant. ``wall_geometry``, called per wall
-    candidate, did so with its wall table on every call (seen in its disassembly; the
-    refcount stubs took 14 % of all samples of the pair loop before this and the law tuples,
-    perf, slab_silo, 2026-12-15). Allocating inside such a function fails to compile.
+    barrier) on each call it cannot prove redundant, e.g. ``wall_geometry``'s wall table once
+    per wall candidate. Allocating inside such a function fails to compile.
     """
     return numba.njit(_nrt=False, **JIT_OPTIONS)(fn)
 

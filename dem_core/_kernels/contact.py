@@ -1,7 +1,7 @@
 """Scalar contact helpers: one particle pair or one particle-wall pair.
 
-Everything here takes and returns scalars (tuples), never small scratch arrays: a helper that
-accumulated into an ``np.zeros(6)`` cost 10x the scalar version in the prototype (DEM_NOTES 1).
+Everything here takes and returns scalars (tuples), never small scratch arrays: an array
+allocated per contact costs far more than the arithmetic of the contact itself.
 
 Contact law (Cundall & Strack 1979, doi:10.1680/geot.1979.29.1.47; parameters in the
 mass-related form of Thornton 2015, doi:10.1007/978-3-319-18711-2):
@@ -23,7 +23,7 @@ mass-related form of Thornton 2015, doi:10.1007/978-3-319-18711-2):
   capped: while it mobilises, the total torque ``M - C_r w_r`` exceeds ``M_m`` (up to
   ``C_r |w_r| / M_m`` times: about 9 for the test's 12 mm sphere rolling at 0.1 m/s), an extra
   angular impulse of about ``C_r M_m / k_r`` each time a contact mobilises. Fully mobilised
-  (steady rolling) the torque is exactly ``M_m`` and the dashpot is off (issue #4,
+  (steady rolling) the torque is exactly ``M_m`` and the dashpot is off (tested in
   tests/dem_core/test_dem_physics.py). LAMMPS ``rolling sds`` caps spring plus dashpot
   (``-k xi - gamma v``) instead, so it has no such impulse.
 
@@ -31,7 +31,7 @@ A law is a float64 array of ``LAW_SIZE`` entries:
 ``[kn_coef, gn_coef, kappa, mu, mu_r, rolling model, eta_r]``. The kernels hand it to
 :func:`contact_force` as a tuple of scalars (:func:`law_tuple`), not as an array: an array
 argument of an inlined helper is reference-counted on every call, two atomic operations per
-contact that took about a fifth of the pair loop's time (slab_silo, perf, 2026-12-15).
+contact in the hottest loop.
 """
 
 from __future__ import annotations
@@ -155,7 +155,7 @@ def contact_force(
     ftz = -kt * hz
     ft2 = ftx * ftx + fty * fty + ftz * ftz
     cap = law[MU] * fn
-    # compare squares: no root unless the contact slides (DEM_NOTES 2)
+    # compare squares: no root unless the contact slides
     if ft2 > cap * cap:
         scale = abs(cap) / math.sqrt(ft2)
         ftx *= scale

@@ -3,7 +3,7 @@
 The list is in compressed-row form: row ``i``, ``nbr[row[i]:row[i + 1]]``, holds the partners
 ``j > i`` within ``r_i + r_j + skin`` (Allen & Tildesley, Computer Simulation of Liquids,
 2nd ed. 2017, sec. 5.3, doi:10.1093/oso/9780198803195.001.0001). The tangential history of
-each pair lives in the slot of the same index as the partner (DEM_NOTES 4); at a rebuild it is
+each pair lives in the slot of the same index as the partner; at a rebuild it is
 copied by searching the old row for the same partner. Rows keep their owner (the lower index).
 When the particles are reordered for locality (:func:`permute_pairs`), a pair whose owner
 changes has its history negated: it is defined from the owner's side (``v_i - v_j``,
@@ -75,7 +75,7 @@ def _scan_row(i, tmp, tmpd, x, radius, alive, skin, cell, count, order, nc, peri
 
     Writes them to ``tmp`` (squared distances to ``tmpd``) and returns their number. Sorting
     puts touching pairs first in every row, so that the contact test in the force loop
-    branches in a regular pattern (measured: -16 % pair-loop time against random order).
+    branches in a regular pattern (a shorter pair loop than with random order).
     Periodic axes wrap the stencil and use minimum-image distances (at least 3 cells there).
     """
     c = cell[i]

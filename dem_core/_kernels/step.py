@@ -5,7 +5,7 @@ Velocity Verlet for translation and rotation (Allen & Tildesley 2017, sec. 3.2; 
 and the half-step velocities; ``v += dt/2 F/m; w += dt/2 T/I``. The second half kick of one step
 and the first of the next are done in one pass over the particles.
 
-Race-free parallelism (DEM_NOTES 3): the half list is split into ``n_chunks`` row ranges of
+Race-free parallelism: the half list is split into ``n_chunks`` row ranges of
 equal work; chunk ``c`` accumulates its forces and torques into its own buffer ``buf[c]``
 (force in columns 0-2, torque in 3-5, padded to 8 so that one particle's entry is one 64-byte
 cache line: a pair's scatter to its partner then touches one line, not two); the kick pass

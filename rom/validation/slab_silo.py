@@ -91,11 +91,16 @@ def walls(dt: float = DT) -> list:
         Plane(point_m=(0.0, 0.0, 0.0), normal=(0.0, 1.0, 0.0), name="y0"),
         Plane(point_m=(0.0, DEPTH, 0.0), normal=(0.0, -1.0, 0.0), name="y1"),
         slide_gate(floor, t_open),
-        Box(lo_m=(-0.01, -0.01, -0.006), hi_m=(0.12, 0.04, 0.0), active_from_s=t_open,
-            name="plate_L"),
-        Box(lo_m=(0.18, -0.01, -0.006), hi_m=(0.31, 0.04, 0.0), active_from_s=t_open,
-            name="plate_R"),
-    ]  # fmt: skip
+        Box(
+            lo_m=(-0.01, -0.01, -0.006),
+            hi_m=(0.12, 0.04, 0.0),
+            active_from_s=t_open,
+            name="plate_L",
+        ),
+        Box(
+            lo_m=(0.18, -0.01, -0.006), hi_m=(0.31, 0.04, 0.0), active_from_s=t_open, name="plate_R"
+        ),
+    ]
 
 
 def build(n: int, threads: int = 1, seed: int = SEED) -> Simulation:
@@ -174,8 +179,12 @@ def phase_b(sim: Simulation, steps: int = 5000) -> PhaseB:
     sim.run(steps)
     wall = time.perf_counter() - t0
     return PhaseB(
-        n_particles=n0, steps=steps, threads=sim.threads, wall_s=wall,
+        n_particles=n0,
+        steps=steps,
+        threads=sim.threads,
+        wall_s=wall,
         mean_contacts=c.pair_contacts_per_particle,
         wall_contacts_per_particle=c.wall_contacts_per_particle,
-        discharged_particles=discharged(sim), rebuilds=sim.n_rebuilds - r0,
-    )  # fmt: skip
+        discharged_particles=discharged(sim),
+        rebuilds=sim.n_rebuilds - r0,
+    )

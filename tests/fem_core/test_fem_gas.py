@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from skfem import MeshTri
 
+from fem_core import gas
 from fem_core.domain import GAS_INLET, TOP, WALL, Domain2D
 from fem_core.errors import ConvergenceError
 from fem_core.gas import (
@@ -58,6 +59,40 @@ def test_ergun_inverse_is_consistent() -> None:
     a, b = ergun_coefficients(0.42, 0.0134, AIR)
     g = ergun_pressure_gradient(0.8, 0.42, 0.0134, AIR)
     assert ergun_velocity(g, a, b) == pytest.approx(0.8, rel=1e-12)
+
+
+def test_discretised_ergun_is_the_closed_form_of_rom_physics() -> None:
+    """fem_core keeps its own Ergun (engines import nothing of rom): the same constants, the
+    same coefficients (a viscous, b inertial), pressure gradient and inverse as the closed form."""
+    from rom.physics import correlations as closed
+
+    assert (gas.ERGUN_VISCOUS, gas.ERGUN_INERTIAL) == (closed.ERGUN_VISCOUS, closed.ERGUN_INERTIAL)
+    assert (gas.ERGUN_VISCOUS, gas.ERGUN_INERTIAL) == (150.0, 1.75)
+    d, rho, mu = PELLETS.particle_diameter_m, AIR.density_kg_m3, AIR.viscosity_Pa_s
+    eps = np.array([0.3, 0.38, 0.42, 0.6, 0.9, 0.99])  # bulk to near-wall porosities
+    a, b = ergun_coefficients(eps, d, AIR)
+    a_ref, b_ref = closed.ergun_coefficients(d, eps, rho, mu)
+    np.testing.assert_allclose(a, a_ref, rtol=1e-14, atol=0.0)
+    np.testing.assert_allclose(b, b_ref, rtol=1e-14, atol=0.0)
+    assert np.all(a > 0.0) and np.all(b > 0.0)
+    # the viscous term is linear in the velocity: a alone is the creeping-flow limit
+    assert closed.ergun_pressure_gradient(1e-9, d, 0.42, rho, mu) == pytest.approx(
+        a[2] * 1e-9, rel=1e-8
+    )
+    for u0 in (0.01, 0.5, 1.0, 3.0):
+        for e in (0.38, 0.42, 0.6):
+            g = ergun_pressure_gradient(u0, e, d, AIR)
+            assert g == pytest.approx(
+                float(closed.ergun_pressure_gradient(u0, d, e, rho, mu)), rel=1e-14
+            )
+    g = np.geomspace(1.0, 1e5, 11)  # Pa/m
+    a, b = ergun_coefficients(0.42, d, AIR)
+    np.testing.assert_allclose(
+        ergun_velocity(g, a, b),
+        closed.ergun_superficial_velocity(g, d, 0.42, rho, mu),
+        rtol=1e-14,
+        atol=0.0,
+    )
 
 
 def test_wall_porosity_tube_matches_parallel_channel_integral() -> None:

@@ -130,8 +130,7 @@ def test_pattern_assembly_and_condensation_match_generic_path() -> None:
 
 
 def test_newton_jacobian_matches_finite_differences() -> None:
-    from fem_core.rheology import BinghamPapanastasiou
-    from fem_core.solid import _shear_rate_from_strain
+    from fem_core.rheology import BinghamPapanastasiou, shear_rate_from_strain
 
     system = _demo_system()
     law = BinghamPapanastasiou(0.5, 1.0, 10.0, cohesion_Pa=3.0)
@@ -141,7 +140,7 @@ def test_newton_jacobian_matches_finite_differences() -> None:
 
     def residual(x):
         u = x[: system.nu]
-        gd = _shear_rate_from_strain(system.velocity_gradient(u))
+        gd = shear_rate_from_strain(system.velocity_gradient(u))
         mu_f = {
             t: law.apparent_viscosity(system.facet_shear_rate(t, u), p_f[t]) for t in system.slip
         }
@@ -150,7 +149,7 @@ def test_newton_jacobian_matches_finite_differences() -> None:
     x = rng.normal(size=system.ndofs)
     u = x[: system.nu]
     strain = system.velocity_gradient(u)
-    gd = _shear_rate_from_strain(strain)
+    gd = shear_rate_from_strain(strain)
     mu_f = {t: law.apparent_viscosity(system.facet_shear_rate(t, u), p_f[t]) for t in system.slip}
     jac = system.assemble(law.apparent_viscosity(gd, p_el), mu_f, penalty_viscosity=50.0)
     jac = jac + system.newton_term(law.tangent(gd, p_el), strain)

@@ -51,3 +51,14 @@ def tiny_spec_text(name: str, **top: object) -> str:
 def tiny_spec() -> Callable[..., str]:
     """``tiny_spec(name, **top)``: text of a test-sized sweep spec (see :func:`tiny_spec_text`)."""
     return tiny_spec_text
+
+
+@pytest.fixture(scope="session")
+def generate_quietly() -> Callable[..., object]:
+    """``generate_quietly(spec, path)``: a dataset job run serially, without progress or log."""
+    from rom.sweeps import runner
+
+    def run(spec: object, path: Path) -> object:
+        return runner.generate(spec, path, workers=0, progress=False, log=lambda m: None)
+
+    return run

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import pytest
 
-import rom.sweeps.runner as jobs
 from rom.sweeps.spec import parse_spec
 from rom.sweeps.store import OK
 
@@ -17,14 +16,8 @@ def test_dem_spec_is_validated(tiny_spec):
 
 
 @pytest.mark.slow
-def test_dem_tube_sweep(tmp_path, tiny_spec):
-    ds = jobs.generate(
-        parse_spec(tiny_spec("dem_tube")),
-        tmp_path / "dem.h5",
-        workers=0,
-        progress=False,
-        log=lambda m: None,
-    )
+def test_dem_tube_sweep(tmp_path, tiny_spec, generate_quietly):
+    ds = generate_quietly(parse_spec(tiny_spec("dem_tube")), tmp_path / "dem.h5")
     assert (ds.status == OK).all(), ds.error
     q = ds.outputs["mass_flow_kg_s"]
     # larger orifice, larger flow; both of the order of the measured 0.66-1.49 kg/s

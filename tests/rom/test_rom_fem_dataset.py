@@ -7,14 +7,13 @@ import json
 import numpy as np
 import pytest
 
-import rom.sweeps.runner as jobs
 from rom.sweeps.spec import parse_spec
 from rom.sweeps.store import OK
 
 
-def test_fem_sweep_outputs_and_provenance(tmp_path, tiny_spec):
+def test_fem_sweep_outputs_and_provenance(tmp_path, tiny_spec, generate_quietly):
     spec = parse_spec(tiny_spec("fem"))
-    ds = jobs.generate(spec, tmp_path / "fem.h5", workers=0, progress=False, log=lambda m: None)
+    ds = generate_quietly(spec, tmp_path / "fem.h5")
     assert (ds.status == OK).all(), ds.error
     prof = ds.outputs["profiles_m_s"]
     assert prof.shape == (3, 4, len(ds.grids["x_m"]))

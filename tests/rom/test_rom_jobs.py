@@ -83,9 +83,9 @@ def test_design_is_deterministic_and_grid_is_a_product(spec, tiny_spec):
     assert g.samples == 6 and len({tuple(p.values()) for p in g.design()}) == 6
 
 
-def test_schema_round_trip_and_values(tmp_path, spec):
+def test_schema_round_trip_and_values(tmp_path, spec, generate_quietly):
     s = spec()
-    ds = jobs.generate(s, tmp_path / "d.h5", workers=0, progress=False, log=lambda m: None)
+    ds = generate_quietly(s, tmp_path / "d.h5")
     back = load_dataset(tmp_path / "d.h5")
     assert back.n_samples == 16 and (back.status == OK).all()
     for name in ds.outputs:
@@ -108,11 +108,11 @@ def test_schema_round_trip_and_values(tmp_path, spec):
         assert f["outputs/discharge_m3_s"].attrs["unit"] == "m3/s"
 
 
-def test_failed_sample_recorded_and_sweep_goes_on(tmp_path, tiny_spec):
+def test_failed_sample_recorded_and_sweep_goes_on(tmp_path, tiny_spec, generate_quietly):
     # wood_15 has no measured porosity, so Ergun cannot run for it: those samples fail
     text = tiny_spec("closed_form").replace("0.085", "0.095")
     s = parse_spec(text + '[parameters.material]\nvalues = ["wood_12", "wood_15"]\n')
-    ds = jobs.generate(s, tmp_path / "d.h5", workers=0, progress=False, log=lambda m: None)
+    ds = generate_quietly(s, tmp_path / "d.h5")
     mats = ds.inputs["material"]
     assert set(mats) == {"wood_12", "wood_15"}
     assert (ds.status[mats == "wood_12"] == OK).all()
@@ -121,7 +121,7 @@ def test_failed_sample_recorded_and_sweep_goes_on(tmp_path, tiny_spec):
     assert np.isnan(ds.outputs["dp_per_m_Pa_m"][mats == "wood_15"]).all()
 
 
-def test_resume_computes_only_the_rest(tmp_path, monkeypatch, spec):
+def test_resume_computes_only_the_rest(tmp_path, monkeypatch, spec, generate_quietly):
     s = spec(n=16)
     calls: list[int] = []
     real = jobs.solve_sample
@@ -134,27 +134,27 @@ def test_resume_computes_only_the_rest(tmp_path, monkeypatch, spec):
 
     monkeypatch.setattr(jobs, "solve_sample", interrupted)
     with pytest.raises(KeyboardInterrupt):
-        jobs.generate(s, tmp_path / "d.h5", workers=0, progress=False, log=lambda m: None)
+        generate_quietly(s, tmp_path / "d.h5")
     part = load_dataset(tmp_path / "d.h5")
     assert sorted(part.indices(OK)) == sorted(calls) and len(calls) == 6
     calls.clear()
     monkeypatch.setattr(
         jobs, "solve_sample", lambda index, *a, **k: (calls.append(index), real(index, *a, **k))[1]
     )
-    full = jobs.generate(s, tmp_path / "d.h5", workers=0, progress=False, log=lambda m: None)
+    full = generate_quietly(s, tmp_path / "d.h5")
     assert sorted(calls) == sorted(set(range(16)) - set(part.indices(OK)))
     assert (full.status == OK).all()
     # a third run has nothing to do
     calls.clear()
-    jobs.generate(s, tmp_path / "d.h5", workers=0, progress=False, log=lambda m: None)
+    generate_quietly(s, tmp_path / "d.h5")
     assert calls == []
     # another spec must not write into this file
     with pytest.raises(Exception, match="made by another spec"):
-        jobs.generate(spec(n=32), tmp_path / "d.h5", workers=0, progress=False, log=lambda m: None)
+        generate_quietly(spec(n=32), tmp_path / "d.h5")
 
 
 @pytest.mark.parametrize("workers", [0, 2])
-def test_sigkill_loses_no_finished_sample(tmp_path, workers, tiny_spec):
+def test_sigkill_loses_no_finished_sample(tmp_path, workers, tiny_spec, generate_quietly):
     n = 600
     spec_file = tmp_path / "spec.toml"
     text = tiny_spec("closed_form", samples=n, sampler="lhs")
@@ -205,11 +205,5 @@ def test_sigkill_loses_no_finished_sample(tmp_path, workers, tiny_spec):
     done = load_dataset(out)
     assert (done.status == OK).all()
     assert not list(tmp_path.glob(".d.h5.*.tmp"))
-    ref = jobs.generate(
-        parse_spec(text),
-        tmp_path / "ref.h5",
-        workers=0,
-        progress=False,
-        log=lambda m: None,
-    )
+    ref = generate_quietly(parse_spec(text), tmp_path / "ref.h5")
     np.testing.assert_array_equal(done.outputs["dp_per_m_Pa_m"], ref.outputs["dp_per_m_Pa_m"])

@@ -8,7 +8,6 @@ import warnings
 import numpy as np
 import pytest
 
-import rom.sweeps.runner as jobs
 from rom.surrogate import (
     OutOfDomainWarning,
     Surrogate,
@@ -35,11 +34,9 @@ FAST = TrainConfig(
 
 
 @pytest.fixture(scope="module")
-def tiny(tmp_path_factory, tiny_spec):
+def tiny(tmp_path_factory, tiny_spec, generate_quietly):
     path = tmp_path_factory.mktemp("ds") / "tiny.h5"
-    ds = jobs.generate(
-        parse_spec(tiny_spec("kinematic")), path, workers=0, progress=False, log=lambda m: None
-    )
+    ds = generate_quietly(parse_spec(tiny_spec("kinematic")), path)
     assert (ds.status == OK).all()
     model = train(ds, config=FAST, design="auto", dataset_hash="test")
     return ds, model

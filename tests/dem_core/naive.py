@@ -120,10 +120,19 @@ def forces(x, v, w, radius, mass, pp_law, hist, walls, whist, dt):
             jb = 1.4 * mass[j] * radius[j] ** 2
             h0 = hist.get((i, j), np.zeros(6))
             fi, tau, roll, h, mr = contact(
-                nn, rs - dist, v[i] - v[j], radius[i] * w[i] + radius[j] * w[j], w[i] - w[j],
-                mass[i] * mass[j] / (mass[i] + mass[j]), radius[i] * radius[j] / rs, pp_law,
-                h0[:3], dt, h0[3:6], ja * jb / (ja + jb),
-            )  # fmt: skip
+                nn,
+                rs - dist,
+                v[i] - v[j],
+                radius[i] * w[i] + radius[j] * w[j],
+                w[i] - w[j],
+                mass[i] * mass[j] / (mass[i] + mass[j]),
+                radius[i] * radius[j] / rs,
+                pp_law,
+                h0[:3],
+                dt,
+                h0[3:6],
+                ja * jb / (ja + jb),
+            )
             new_h[(i, j)] = np.concatenate([h, mr])
             f[i] += fi
             f[j] -= fi
@@ -135,9 +144,19 @@ def forces(x, v, w, radius, mass, pp_law, hist, walls, whist, dt):
                 continue
             h0 = whist.get((i, k), np.zeros(6))
             fi, tau, roll, h, mr = contact(
-                nn, delta, v[i], radius[i] * w[i], w[i], mass[i], radius[i], law,
-                h0[:3], dt, h0[3:6], 1.4 * mass[i] * radius[i] ** 2,
-            )  # fmt: skip
+                nn,
+                delta,
+                v[i],
+                radius[i] * w[i],
+                w[i],
+                mass[i],
+                radius[i],
+                law,
+                h0[:3],
+                dt,
+                h0[3:6],
+                1.4 * mass[i] * radius[i] ** 2,
+            )
             new_wh[(i, k)] = np.concatenate([h, mr])
             f[i] += fi
             t[i] += radius[i] * tau + roll

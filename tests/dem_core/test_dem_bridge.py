@@ -28,8 +28,11 @@ def test_contact_law_maps_fields_and_reads_rolling_value_as_coefficient():
     law = contact_law(c)
     assert isinstance(law, dc.ContactParameters)
     assert (law.friction, law.collision_time_s, law.restitution, law.stiffness_ratio) == (
-        c.friction, c.collision_time_s, c.restitution, c.stiffness_ratio,
-    )  # fmt: skip
+        c.friction,
+        c.collision_time_s,
+        c.restitution,
+        c.stiffness_ratio,
+    )
     assert law.rolling_friction == c.rolling_resistance == 0.2
 
 
@@ -67,8 +70,9 @@ def test_tube_simulation_geometry():
     with pytest.raises(CaseError, match="no DEM contact parameters"):
         tube_simulation(tube_case("wood_15", 0.09), fill_height_m=0.1)
     with pytest.raises(CaseError, match="no particle density"):
-        tube_simulation(tube_case("wood_15", 0.09), fill_height_m=0.1,
-                        contact_from=builtin_material("wood_12"))  # fmt: skip
+        tube_simulation(
+            tube_case("wood_15", 0.09), fill_height_m=0.1, contact_from=builtin_material("wood_12")
+        )
 
 
 def _discharge_with_startup(t_ramp, q_ss, noise, q0=0.8, seed=0):

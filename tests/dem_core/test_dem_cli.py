@@ -13,13 +13,29 @@ def test_bench_slab_silo_small(tmp_path):
     out = tmp_path / "b.json"
     res = CliRunner().invoke(
         dem,
-        ["bench", "slab_silo", "--n", "300", "--steps", "50", "--cache", str(tmp_path / "c"),
-         "--json", str(out)],
-    )  # fmt: skip
+        [
+            "bench",
+            "slab_silo",
+            "--n",
+            "300",
+            "--steps",
+            "50",
+            "--cache",
+            str(tmp_path / "c"),
+            "--json",
+            str(out),
+        ],
+    )
     assert res.exit_code == 0, res.output
     d = json.loads(out.read_text())
-    for key in ("particle_steps_per_s", "n_particles", "steps", "mean_contacts", "discharged_kg",
-                "wall_s"):  # fmt: skip
+    for key in (
+        "particle_steps_per_s",
+        "n_particles",
+        "steps",
+        "mean_contacts",
+        "discharged_kg",
+        "wall_s",
+    ):
         assert key in d
     assert d["n_particles"] == 300 and d["steps"] == 50
     assert d["mean_contacts"] > 1.0  # a settled bed

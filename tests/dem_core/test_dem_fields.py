@@ -51,11 +51,11 @@ def test_solid_volume_is_conserved_and_cut_spheres_are_shared():
     cell_vol = 0.1**3 / 60
     assert f.sum() * cell_vol == pytest.approx(np.sum(4 / 3 * np.pi * r**3), rel=1e-12)
     one = 4 / 3 * np.pi * 0.01**3
-    half = ob.solid_fraction_field([[0.05, 0.025, 0.025]], [0.01], (0, 0, 0), (0.1, 0.05, 0.05),
-                                   (2, 1, 1))  # fmt: skip
+    half = ob.solid_fraction_field(
+        [[0.05, 0.025, 0.025]], [0.01], (0, 0, 0), (0.1, 0.05, 0.05), (2, 1, 1)
+    )
     assert half[:, 0, 0] * 0.05**3 == pytest.approx([one / 2, one / 2], rel=1e-12)
-    corner = ob.solid_fraction_field([[0.05, 0.05, 0.05]], [0.01], (0, 0, 0), (0.1,) * 3,
-                                     (2, 2, 2))  # fmt: skip
+    corner = ob.solid_fraction_field([[0.05, 0.05, 0.05]], [0.01], (0, 0, 0), (0.1,) * 3, (2, 2, 2))
     assert np.allclose(corner * 0.05**3, one / 8, rtol=1e-12)
 
 
@@ -67,12 +67,19 @@ def test_porosity_field_of_a_simulation_and_bad_grids():
     x = x[inside]
     fixed = np.zeros(len(x), dtype=bool)
     fixed[0] = True
-    sim = dc.Simulation(radius_m=np.full(len(x), 0.5 * a), density_kg_m3=RHO, positions_m=x,
-                        contact_pp=law, contact_pw=law, fixed=fixed)  # fmt: skip
+    sim = dc.Simulation(
+        radius_m=np.full(len(x), 0.5 * a),
+        density_kg_m3=RHO,
+        positions_m=x,
+        contact_pp=law,
+        contact_pw=law,
+        fixed=fixed,
+    )
     eps = ob.porosity_field(sim, (0, 0, 0), (2 * a,) * 3, (1, 1, 1), samples_per_diameter=32)
     assert eps[0, 0, 0] == pytest.approx(1 - math.pi / 6, rel=0.01)
-    eps_m = ob.porosity_field(sim, (0, 0, 0), (2 * a,) * 3, (1, 1, 1), samples_per_diameter=32,
-                              include_fixed=False)  # fmt: skip
+    eps_m = ob.porosity_field(
+        sim, (0, 0, 0), (2 * a,) * 3, (1, 1, 1), samples_per_diameter=32, include_fixed=False
+    )
     assert 1 - eps_m[0, 0, 0] == pytest.approx(7 / 8 * math.pi / 6, rel=0.01)
     with pytest.raises(ValueError, match="hi > lo"):
         ob.porosity_field(sim, (0, 0, 0), (0, 1, 1), (1, 1, 1))
@@ -101,8 +108,9 @@ def test_granular_temperature_is_the_fluctuation_about_the_cell_mean():
         assert res.mean_velocity_m_s[c, 0, 0] == pytest.approx(um, rel=1e-12)
     assert res.count.sum() == n
     # Galilean invariance: a uniform drift changes the mean, not the temperature
-    moved = ob.granular_temperature_field(x, v + [3.0, -1.0, 7.0], m, (0, 0, 0), (1, 1, 1),
-                                          (2, 1, 1))  # fmt: skip
+    moved = ob.granular_temperature_field(
+        x, v + [3.0, -1.0, 7.0], m, (0, 0, 0), (1, 1, 1), (2, 1, 1)
+    )
     assert np.allclose(moved.temperature_m2_s2, res.temperature_m2_s2, rtol=1e-9)
     # a cell with a single particle has no temperature
     one = ob.granular_temperature_field(x[:1], v[:1], m[:1], (0, 0, 0), (1, 1, 1), (1, 1, 1))
@@ -118,8 +126,13 @@ def _hcp_bed(n: int, layers: int, d: float):
         ox, oy = (0.5 * s, s / (2 * math.sqrt(3))) if k % 2 else (0.0, 0.0)
         for j in range(n):
             for i in range(n):
-                pts.append(((i + 0.5 * (j % 2)) * s + ox, j * s * math.sqrt(3) / 2 + oy,
-                            0.5 * d + 1e-5 + k * s * math.sqrt(2 / 3)))  # fmt: skip
+                pts.append(
+                    (
+                        (i + 0.5 * (j % 2)) * s + ox,
+                        j * s * math.sqrt(3) / 2 + oy,
+                        0.5 * d + 1e-5 + k * s * math.sqrt(2 / 3),
+                    )
+                )
     return np.array(pts), n * s, n * s * math.sqrt(3) / 2
 
 
@@ -130,10 +143,15 @@ def test_settled_column_floor_stress_balances_its_weight():
     law = dc.ContactParameters(friction=0.4, collision_time_s=5e-4, restitution=0.3)
     x, px, py = _hcp_bed(8, 4, d)
     sim = dc.Simulation(
-        radius_m=np.full(len(x), d / 2), density_kg_m3=RHO, positions_m=x, contact_pp=law,
-        contact_pw=law, walls=[dc.Plane(point_m=(0, 0, 0), normal=(0, 0, 1))],
-        periodic_m=[(0.0, px), (0.0, py), None], viscous_damping_time_s=0.01,
-    )  # fmt: skip
+        radius_m=np.full(len(x), d / 2),
+        density_kg_m3=RHO,
+        positions_m=x,
+        contact_pp=law,
+        contact_pw=law,
+        walls=[dc.Plane(point_m=(0, 0, 0), normal=(0, 0, 1))],
+        periodic_m=[(0.0, px), (0.0, py), None],
+        viscous_damping_time_s=0.01,
+    )
     assert sim.run_until_settled(1e-20, 1000, 20_000)
     weight = float(sim.array("mass").sum()) * G
     ws = ob.wall_stress(sim, 0, px * py)

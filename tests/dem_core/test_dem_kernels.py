@@ -36,10 +36,14 @@ def _walls():
         ),
         dc.Box(lo_m=(0.02, 0.02, 0.02), hi_m=(0.04, 0.03, 0.05)),
         dc.RevolvedSegment(
-            axis_point_m=(0.07, 0.07, 0.0), axis=(0.1, 0.0, 1.0), s0_m=0.01, rho0_m=0.012,
-            s1_m=0.08, rho1_m=0.004,
+            axis_point_m=(0.07, 0.07, 0.0),
+            axis=(0.1, 0.0, 1.0),
+            s0_m=0.01,
+            rho0_m=0.012,
+            s1_m=0.08,
+            rho1_m=0.004,
         ),
-    ]  # fmt: skip
+    ]
 
 
 def _random_system(rng, n=40, box=0.1):
@@ -165,19 +169,46 @@ def _kernel_forces(x, v, w, radius, mass, hist_dict, whist_dict, table, dt, n_ch
     bounds = ks.split_rows(row, n_chunks)
     active = np.ones(nw, dtype=np.uint8)
     for c in range(n_chunks):
-        ks.force_rows(bounds[c], bounds[c + 1], c, True, dt, x, v, w, radius, mass,
-                      0.4 * mass * radius**2, alive, row, nbr,
-                      hist, wmask, whist, table.kind, table.floats, table.law, active,
-                      law.as_array(), np.zeros((2, 3)), buf)  # fmt: skip
+        ks.force_rows(
+            bounds[c],
+            bounds[c + 1],
+            c,
+            True,
+            dt,
+            x,
+            v,
+            w,
+            radius,
+            mass,
+            0.4 * mass * radius**2,
+            alive,
+            row,
+            nbr,
+            hist,
+            wmask,
+            whist,
+            table.kind,
+            table.floats,
+            table.law,
+            active,
+            law.as_array(),
+            np.zeros((2, 3)),
+            buf,
+        )
     hist_out = {key: hist[p].copy() for key, p in slots.items()}
     total = buf.sum(axis=0)
     return total[:, :3], total[:, 3:6], hist_out, whist
 
 
 PP_EPSD = dc.ContactParameters(
-    friction=0.4, collision_time_s=1e-3, restitution=0.6, stiffness_ratio=0.3,
-    rolling_friction=0.1, rolling_model="epsd", rolling_damping_ratio=0.4,
-)  # fmt: skip
+    friction=0.4,
+    collision_time_s=1e-3,
+    restitution=0.6,
+    stiffness_ratio=0.3,
+    rolling_friction=0.1,
+    rolling_model="epsd",
+    rolling_damping_ratio=0.4,
+)
 
 
 @pytest.mark.parametrize(("n_chunks", "law"), [(1, PP), (3, PP), (2, PP_EPSD)])
@@ -192,8 +223,12 @@ def test_contact_forces_match_reference(n_chunks, law):
     wall_law = PP_EPSD if epsd else PW
     table = dc.walls.wall_table(walls, wall_law)
     # prior histories, some large enough to hit the Coulomb cap (and the rolling cap)
-    ref_pairs = [(i, j) for i in range(len(x)) for j in range(i + 1, len(x))
-                 if np.linalg.norm(x[i] - x[j]) < radius[i] + radius[j]]  # fmt: skip
+    ref_pairs = [
+        (i, j)
+        for i in range(len(x))
+        for j in range(i + 1, len(x))
+        if np.linalg.norm(x[i] - x[j]) < radius[i] + radius[j]
+    ]
     scales = np.array([2e-5] * 3 + [1e-5] * 3)[:hw]
     hist = {p: rng.normal(0.0, 1.0, hw) * scales for p in ref_pairs}
     wlist = [(int(table.kind[k]), table.floats[k], table.law[k]) for k in range(len(walls))]
@@ -205,8 +240,9 @@ def test_contact_forces_match_reference(n_chunks, law):
     assert len(ref_pairs) > 10 and len(whist) > 5
     pad = {k: np.concatenate([hv, np.zeros(6 - hw)]) for k, hv in hist.items()}
     wpad = {k: np.concatenate([hv, np.zeros(6 - hw)]) for k, hv in whist.items()}
-    f_ref, t_ref, h_ref, wh_ref = naive.forces(x, v, w, radius, mass, law.as_array(), pad,
-                                               wlist, wpad, dt)  # fmt: skip
+    f_ref, t_ref, h_ref, wh_ref = naive.forces(
+        x, v, w, radius, mass, law.as_array(), pad, wlist, wpad, dt
+    )
     f, t, h, wh = _kernel_forces(x, v, w, radius, mass, hist, whist, table, dt, n_chunks, law, hw)
     scale = np.abs(f_ref).max()
     np.testing.assert_allclose(f, f_ref, rtol=0, atol=1e-10 * scale)
@@ -234,14 +270,29 @@ def test_time_loop_matches_reference_integrator():
     walls = _walls()
     walls[0] = dc.slide_gate(walls[0], 0.0031)
     numerics = dc.Numerics(steps_per_collision=20, skin_fraction=0.1)
-    sim = dc.Simulation(radius_m=radius, density_kg_m3=2500.0, positions_m=x, velocities_m_s=v,
-                        angular_velocities_rad_s=w, contact_pp=PP, contact_pw=PW, walls=walls,
-                        numerics=numerics, gravity_m_s2=(0.0, 3.0, -9.81))  # fmt: skip
+    sim = dc.Simulation(
+        radius_m=radius,
+        density_kg_m3=2500.0,
+        positions_m=x,
+        velocities_m_s=v,
+        angular_velocities_rad_s=w,
+        contact_pp=PP,
+        contact_pw=PW,
+        walls=walls,
+        numerics=numerics,
+        gravity_m_s2=(0.0, 3.0, -9.81),
+    )
     table = dc.walls.wall_table(walls, PW)
     wlist = [(int(table.kind[k]), table.floats[k], table.law[k]) for k in range(len(walls))]
     mass = sim.array("mass").copy()
-    state = {"x": x.copy(), "v": v.copy(), "w": w.copy(), "radius": radius, "mass": mass,
-             "inertia": sim.array("inertia").copy()}  # fmt: skip
+    state = {
+        "x": x.copy(),
+        "v": v.copy(),
+        "w": w.copy(),
+        "radius": radius,
+        "mass": mass,
+        "inertia": sim.array("inertia").copy(),
+    }
     f0, t0, _, _ = naive.forces(x, v, w, radius, mass, PP.as_array(), {}, wlist, {}, sim.dt)
     state["force"] = f0 + mass[:, None] * np.array([0.0, 3.0, -9.81])
     state["torque"] = t0
@@ -260,9 +311,15 @@ def test_parallel_build_matches_serial():
     n = 300
     x = np.stack(np.meshgrid(*[np.arange(0.005, 0.095, 0.0105)] * 3), -1).reshape(-1, 3)[:n]
     x = x + rng.uniform(-5e-4, 5e-4, x.shape)
-    common = {"radius_m": np.full(n, 0.005), "density_kg_m3": 2500.0, "positions_m": x,
-              "velocities_m_s": rng.normal(0, 0.5, (n, 3)), "contact_pp": PP, "contact_pw": PW,
-              "walls": _walls()[:2]}  # fmt: skip
+    common = {
+        "radius_m": np.full(n, 0.005),
+        "density_kg_m3": 2500.0,
+        "positions_m": x,
+        "velocities_m_s": rng.normal(0, 0.5, (n, 3)),
+        "contact_pp": PP,
+        "contact_pw": PW,
+        "walls": _walls()[:2],
+    }
     ser = dc.Simulation(**common, numerics=dc.Numerics(threads=1))
     par = dc.Simulation(**common, numerics=dc.Numerics(threads=2))
     ser.run(300)
@@ -310,7 +367,10 @@ def test_kernels_also_pass_interpreted():
     env = dict(os.environ, NUMBA_DISABLE_JIT="1")
     proc = subprocess.run(
         [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", __file__],
-        env=env, capture_output=True, text=True, timeout=600,
-    )  # fmt: skip
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-2000:]
     assert " passed" in proc.stdout and "failed" not in proc.stdout

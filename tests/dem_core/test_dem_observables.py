@@ -21,9 +21,13 @@ def test_free_fall_discharge_counts_and_removal():
     z0 = 0.01 + 0.01 * np.arange(n)  # 10 mm apart: never touch
     x = np.column_stack([np.zeros(n), np.zeros(n), z0])
     sim = dc.Simulation(
-        radius_m=np.full(n, r), density_kg_m3=1000.0, positions_m=x, contact_pp=LAW,
-        contact_pw=LAW, removal_box_m=((-1, -1, -0.05), (1, 1, 1)),
-    )  # fmt: skip
+        radius_m=np.full(n, r),
+        density_kg_m3=1000.0,
+        positions_m=x,
+        contact_pp=LAW,
+        contact_pw=LAW,
+        removal_box_m=((-1, -1, -0.05), (1, 1, 1)),
+    )
     flow = run_discharge(sim, n_samples=40, steps_per_sample=500, outlet_z_m=0.0)
     m = 1000.0 * 4.0 / 3.0 * math.pi * r**3
     g = 9.81
@@ -60,9 +64,12 @@ def test_descent_profile_recovers_linear_field_and_folds():
 
 def test_snapshot_file(tmp_path):
     sim = dc.Simulation(
-        radius_m=[0.003, 0.003], density_kg_m3=2500.0, positions_m=[[0, 0, 0.1], [0, 0, 0.2]],
-        contact_pp=LAW, contact_pw=LAW,
-    )  # fmt: skip
+        radius_m=[0.003, 0.003],
+        density_kg_m3=2500.0,
+        positions_m=[[0, 0, 0.1], [0, 0, 0.2]],
+        contact_pp=LAW,
+        contact_pw=LAW,
+    )
     path = tmp_path / "snap.h5"
     write_snapshot(path, sim, {"case": "test"})
     sim.run(10)

@@ -38,8 +38,9 @@ def test_time_step_is_derived_and_a_larger_forced_step_is_refused():
     with pytest.raises(dc.TimeStepError, match="below the minimum 20"):
         dc.Numerics(steps_per_collision=19)
     # a stiff tangential spring (kappa > 2/7) shortens the admissible step
-    stiff = dc.ContactParameters(friction=0.5, collision_time_s=2e-4, restitution=0.5,
-                                 stiffness_ratio=1.0)  # fmt: skip
+    stiff = dc.ContactParameters(
+        friction=0.5, collision_time_s=2e-4, restitution=0.5, stiffness_ratio=1.0
+    )
     assert dc.time_step([law, stiff], dc.Numerics()) == pytest.approx(2e-4 / math.sqrt(3.5) / 50)
 
 
@@ -65,11 +66,15 @@ def test_binary_collision_particle_particle(r1, r2, e):
     steps = 200
     v0 = 0.5
     sim = dc.Simulation(
-        radius_m=[r1, r2], density_kg_m3=RHO, contact_pp=law, contact_pw=law,
+        radius_m=[r1, r2],
+        density_kg_m3=RHO,
+        contact_pp=law,
+        contact_pw=law,
         positions_m=[[0.0, 0.0, 0.0], [r1 + r2 + 1.3e-6, 0.0, 0.0]],
-        velocities_m_s=[[v0, 0.0, 0.0], [-v0, 0.0, 0.0]], gravity_m_s2=(0.0, 0.0, 0.0),
+        velocities_m_s=[[v0, 0.0, 0.0], [-v0, 0.0, 0.0]],
+        gravity_m_s2=(0.0, 0.0, 0.0),
         numerics=dc.Numerics(steps_per_collision=steps),
-    )  # fmt: skip
+    )
 
     def gap(s):
         x = s.array("x")
@@ -92,19 +97,25 @@ def _wall_cases(r):
         "plane": (dc.Plane(point_m=(0, 0, 0), normal=(0, 0, 1)), (0.0, 0.0, r + 1e-6), (0, 0, -1)),
         "rectangle": (
             dc.rectangle((0, 0, 0), (1, 0, 0), (0, 1, 0), 0.05, 0.05),
-            (0.0, 0.0, r + 1e-6), (0, 0, -1),
+            (0.0, 0.0, r + 1e-6),
+            (0, 0, -1),
         ),
-        "box_edge": (dc.Box(lo_m=(-0.1, -0.1, -0.1), hi_m=(0.0, 0.1, 0.0)),
-                     (r / math.sqrt(2) + 1e-6, 0.0, r / math.sqrt(2) + 1e-6), (-1, 0, -1)),
+        "box_edge": (
+            dc.Box(lo_m=(-0.1, -0.1, -0.1), hi_m=(0.0, 0.1, 0.0)),
+            (r / math.sqrt(2) + 1e-6, 0.0, r / math.sqrt(2) + 1e-6),
+            (-1, 0, -1),
+        ),
         "tube_inside": (
             dc.cylinder((0, 0, -0.1), (0, 0, 1), 0.05, 0.2)[0],
-            (0.05 - r - 1e-6, 0.0, 0.0), (1, 0, 0),
+            (0.05 - r - 1e-6, 0.0, 0.0),
+            (1, 0, 0),
         ),
         "cone_outside": (
             dc.cone((0, 0, 0.05), (0, 0, -1), 0.05, 0.05),
-            (0.0, 0.0, 0.0), None,
+            (0.0, 0.0, 0.0),
+            None,
         ),
-    }  # fmt: skip
+    }
 
 
 @pytest.mark.parametrize("case", ["plane", "rectangle", "box_edge", "tube_inside", "cone_outside"])
@@ -125,10 +136,16 @@ def test_binary_collision_particle_wall(case):
     d /= np.linalg.norm(d)
     v0 = 0.5
     sim = dc.Simulation(
-        radius_m=[r], density_kg_m3=RHO, positions_m=[x0], velocities_m_s=[v0 * d],
-        contact_pp=law, contact_pw=law, walls=[wall], gravity_m_s2=(0.0, 0.0, 0.0),
+        radius_m=[r],
+        density_kg_m3=RHO,
+        positions_m=[x0],
+        velocities_m_s=[v0 * d],
+        contact_pp=law,
+        contact_pw=law,
+        walls=[wall],
+        gravity_m_s2=(0.0, 0.0, 0.0),
         numerics=dc.Numerics(steps_per_collision=200),
-    )  # fmt: skip
+    )
     n_in = _collide(sim, 2000, lambda s: -s.contacts().walls + 0.5)
     sim.run(2)
     v = sim.array("v")[0]
@@ -150,10 +167,15 @@ def _incline(tan_theta, mu, lock_rotation, t1=0.05, t2=0.1):
     # start at the static overlap, so that the sphere does not bounce first
     z0 = r - _mass(r) * G * math.cos(th) / law.normal_stiffness(_mass(r))
     sim = dc.Simulation(
-        radius_m=[r], density_kg_m3=RHO, positions_m=[[0.0, 0.0, z0]], contact_pp=law,
-        contact_pw=law, walls=[dc.Plane(point_m=(0, 0, 0), normal=(0, 0, 1))],
-        gravity_m_s2=(G * math.sin(th), 0.0, -G * math.cos(th)), numerics=dc.Numerics(),
-    )  # fmt: skip
+        radius_m=[r],
+        density_kg_m3=RHO,
+        positions_m=[[0.0, 0.0, z0]],
+        contact_pp=law,
+        contact_pw=law,
+        walls=[dc.Plane(point_m=(0, 0, 0), normal=(0, 0, 1))],
+        gravity_m_s2=(G * math.sin(th), 0.0, -G * math.cos(th)),
+        numerics=dc.Numerics(),
+    )
     if lock_rotation:
         sim._s["inv_inertia"][:] = 0.0  # a sphere that cannot turn: a sliding block
     out = []
@@ -199,15 +221,20 @@ def test_rolling_resistance_stops_sphere_at_predicted_distance():
     r = 0.003
     mu_r = 0.05
     v0 = 0.1
-    law = dc.ContactParameters(friction=0.5, collision_time_s=5e-4, restitution=0.5,
-                               rolling_friction=mu_r)  # fmt: skip
+    law = dc.ContactParameters(
+        friction=0.5, collision_time_s=5e-4, restitution=0.5, rolling_friction=mu_r
+    )
     sim = dc.Simulation(
-        radius_m=[r], density_kg_m3=RHO, positions_m=[[0.0, 0.0, r - _mass(r) * G
-                                                       / law.normal_stiffness(_mass(r))]],
-        velocities_m_s=[[v0, 0.0, 0.0]], angular_velocities_rad_s=[[0.0, v0 / r, 0.0]],
-        contact_pp=law, contact_pw=law, walls=[dc.Plane(point_m=(0, 0, 0), normal=(0, 0, 1))],
+        radius_m=[r],
+        density_kg_m3=RHO,
+        positions_m=[[0.0, 0.0, r - _mass(r) * G / law.normal_stiffness(_mass(r))]],
+        velocities_m_s=[[v0, 0.0, 0.0]],
+        angular_velocities_rad_s=[[0.0, v0 / r, 0.0]],
+        contact_pp=law,
+        contact_pw=law,
+        walls=[dc.Plane(point_m=(0, 0, 0), normal=(0, 0, 1))],
         numerics=dc.Numerics(steps_per_collision=20),
-    )  # fmt: skip
+    )
     s_pred = 0.7 * v0**2 / (mu_r * G)
     t_pred = v0 / (mu_r * G / 1.4)
     chunk = 50
@@ -261,10 +288,17 @@ def test_energy_conserved_elastic_frictionless():
         p[a] = side
         walls.append(dc.Plane(point_m=tuple(p), normal=tuple(-nrm)))
     sim = dc.Simulation(
-        radius_m=r, density_kg_m3=RHO, positions_m=x, velocities_m_s=rng.normal(0, 1.0, (n, 3)),
-        angular_velocities_rad_s=rng.normal(0, 100.0, (n, 3)), contact_pp=law, contact_pw=law,
-        walls=walls, gravity_m_s2=(0.0, 0.0, 0.0), numerics=dc.Numerics(),
-    )  # fmt: skip
+        radius_m=r,
+        density_kg_m3=RHO,
+        positions_m=x,
+        velocities_m_s=rng.normal(0, 1.0, (n, 3)),
+        angular_velocities_rad_s=rng.normal(0, 100.0, (n, 3)),
+        contact_pp=law,
+        contact_pw=law,
+        walls=walls,
+        gravity_m_s2=(0.0, 0.0, 0.0),
+        numerics=dc.Numerics(),
+    )
     e0 = _energy(sim, law, law, (0.0, side))
     worst = 0.0
     for _ in range(20):
@@ -280,8 +314,9 @@ def test_checkpoint_restart_is_bitwise(tmp_path):
     n = 150
     x = np.stack(np.meshgrid(*[np.arange(0.004, 0.05, 0.0075)] * 3), -1).reshape(-1, 3)[:n]
     x += rng.uniform(-5e-4, 5e-4, x.shape)
-    pp = dc.ContactParameters(friction=0.5, collision_time_s=2e-4, restitution=0.5,
-                              rolling_friction=0.05)  # fmt: skip
+    pp = dc.ContactParameters(
+        friction=0.5, collision_time_s=2e-4, restitution=0.5, rolling_friction=0.05
+    )
     walls = [
         dc.Plane(point_m=(0, 0, 0), normal=(1, 0, 0)),
         dc.Plane(point_m=(0.05, 0, 0), normal=(-1, 0, 0)),
@@ -290,10 +325,17 @@ def test_checkpoint_restart_is_bitwise(tmp_path):
         dc.slide_gate(dc.Plane(point_m=(0, 0, 0), normal=(0, 0, 1)), 0.0025),
         dc.rectangle((0.01, 0.025, -0.003), (1, 0, 0), (0, 1, 0), 0.01, 0.025),
     ]
-    kw = {"radius_m": np.full(n, 0.003), "density_kg_m3": RHO, "positions_m": x,
-          "velocities_m_s": rng.normal(0, 0.3, (n, 3)), "contact_pp": pp, "contact_pw": pp,
-          "walls": walls, "numerics": dc.Numerics(steps_per_collision=20, sort_every_steps=100),
-          "removal_box_m": ((-1, -1, -0.01), (1, 1, 1))}  # fmt: skip
+    kw = {
+        "radius_m": np.full(n, 0.003),
+        "density_kg_m3": RHO,
+        "positions_m": x,
+        "velocities_m_s": rng.normal(0, 0.3, (n, 3)),
+        "contact_pp": pp,
+        "contact_pw": pp,
+        "walls": walls,
+        "numerics": dc.Numerics(steps_per_collision=20, sort_every_steps=100),
+        "removal_box_m": ((-1, -1, -0.01), (1, 1, 1)),
+    }
     # reordered for locality every 100 steps, the checkpoint taken between two reorderings
     full = dc.Simulation(**kw)
     full.run(600)
@@ -316,12 +358,17 @@ def _rolling_sphere(law, v0, tan_theta=0.0):
     th = math.atan(tan_theta)
     z0 = r - _mass(r) * G * math.cos(th) / law.normal_stiffness(_mass(r))
     return dc.Simulation(
-        radius_m=[r], density_kg_m3=RHO, positions_m=[[0.0, 0.0, z0]],
-        velocities_m_s=[[v0, 0.0, 0.0]], angular_velocities_rad_s=[[0.0, v0 / r, 0.0]],
-        contact_pp=law, contact_pw=law, walls=[dc.Plane(point_m=(0, 0, 0), normal=(0, 0, 1))],
+        radius_m=[r],
+        density_kg_m3=RHO,
+        positions_m=[[0.0, 0.0, z0]],
+        velocities_m_s=[[v0, 0.0, 0.0]],
+        angular_velocities_rad_s=[[0.0, v0 / r, 0.0]],
+        contact_pp=law,
+        contact_pw=law,
+        walls=[dc.Plane(point_m=(0, 0, 0), normal=(0, 0, 1))],
         gravity_m_s2=(G * math.sin(th), 0.0, -G * math.cos(th)),
         numerics=dc.Numerics(steps_per_collision=20),
-    )  # fmt: skip
+    )
 
 
 def test_epsd_rolling_resistance_stops_sphere_and_holds_it_still():
@@ -329,8 +376,13 @@ def test_epsd_rolling_resistance_stops_sphere_and_holds_it_still():
     constant-torque one, 0.7 v0^2 / (mu_r g); at rest the spring holds the sphere (no chatter)."""
     mu_r = 0.05
     v0 = 0.1
-    law = dc.ContactParameters(friction=0.5, collision_time_s=5e-4, restitution=0.5,
-                               rolling_friction=mu_r, rolling_model="epsd")  # fmt: skip
+    law = dc.ContactParameters(
+        friction=0.5,
+        collision_time_s=5e-4,
+        restitution=0.5,
+        rolling_friction=mu_r,
+        rolling_model="epsd",
+    )
     sim = _rolling_sphere(law, v0)
     s_pred = 0.7 * v0**2 / (mu_r * G)
     t_pred = v0 / (mu_r * G / 1.4)
@@ -347,8 +399,13 @@ def test_epsd_sphere_on_incline_held_below_tan_theta_mu_r(tan_theta, rolls):
     """With rolling friction mu_r = 0.2 a sphere rests on slopes tan(theta) < mu_r and rolls
     down steeper ones at a = g (sin(theta) - mu_r cos(theta)) / 1.4."""
     mu_r = 0.2
-    law = dc.ContactParameters(friction=0.8, collision_time_s=5e-4, restitution=0.5,
-                               rolling_friction=mu_r, rolling_model="epsd")  # fmt: skip
+    law = dc.ContactParameters(
+        friction=0.8,
+        collision_time_s=5e-4,
+        restitution=0.5,
+        rolling_friction=mu_r,
+        rolling_model="epsd",
+    )
     sim = _rolling_sphere(law, 0.0, tan_theta)
     sim.run(round(0.05 / sim.dt))
     t1, x1, v1 = sim.time_s, sim.array("x")[0, 0], sim.array("v")[0, 0]
@@ -366,15 +423,26 @@ def _soft_rolling_sphere(model, v0, eta):
     """A 12 mm wood sphere (750 kg/m^3) launched rolling on a plane with a soft contact
     (t_c = 4 ms, kappa 0.3, mu_r 0.2): the case of the LAMMPS comparison (issue #4)."""
     r = 0.006
-    law = dc.ContactParameters(friction=0.6, collision_time_s=4e-3, restitution=0.45,
-                               stiffness_ratio=0.3, rolling_friction=0.2, rolling_model=model,
-                               rolling_damping_ratio=eta)  # fmt: skip
+    law = dc.ContactParameters(
+        friction=0.6,
+        collision_time_s=4e-3,
+        restitution=0.45,
+        stiffness_ratio=0.3,
+        rolling_friction=0.2,
+        rolling_model=model,
+        rolling_damping_ratio=eta,
+    )
     sim = dc.Simulation(
-        radius_m=[r], density_kg_m3=750.0, positions_m=[[0.0, 0.0, r - G / law.stiffness_per_mass()]],
-        velocities_m_s=[[v0, 0.0, 0.0]], angular_velocities_rad_s=[[0.0, v0 / r, 0.0]],
-        contact_pp=law, contact_pw=law, walls=[dc.Plane()],
+        radius_m=[r],
+        density_kg_m3=750.0,
+        positions_m=[[0.0, 0.0, r - G / law.stiffness_per_mass()]],
+        velocities_m_s=[[v0, 0.0, 0.0]],
+        angular_velocities_rad_s=[[0.0, v0 / r, 0.0]],
+        contact_pp=law,
+        contact_pw=law,
+        walls=[dc.Plane()],
         numerics=dc.Numerics(steps_per_collision=50),
-    )  # fmt: skip
+    )
     return sim, law, r
 
 
@@ -432,11 +500,16 @@ def test_collision_across_a_periodic_boundary():
     law = dc.ContactParameters(friction=0.5, collision_time_s=2e-4, restitution=e)
     r = 0.003
     sim = dc.Simulation(
-        radius_m=[r, r], density_kg_m3=RHO, contact_pp=law, contact_pw=law,
+        radius_m=[r, r],
+        density_kg_m3=RHO,
+        contact_pp=law,
+        contact_pw=law,
         positions_m=[[0.0035, 0.01, 0.01], [0.0465, 0.01, 0.01]],
-        velocities_m_s=[[-0.5, 0.0, 0.0], [0.5, 0.0, 0.0]], gravity_m_s2=(0.0, 0.0, 0.0),
-        numerics=dc.Numerics(steps_per_collision=200), periodic_m=((0.0, 0.05), None, None),
-    )  # fmt: skip
+        velocities_m_s=[[-0.5, 0.0, 0.0], [0.5, 0.0, 0.0]],
+        gravity_m_s2=(0.0, 0.0, 0.0),
+        numerics=dc.Numerics(steps_per_collision=200),
+        periodic_m=((0.0, 0.05), None, None),
+    )
     sim.run(round(0.004 / sim.dt))
     v = sim.array("v")
     assert v[0, 0] == pytest.approx(0.5 * e, rel=0.01)
@@ -444,8 +517,14 @@ def test_collision_across_a_periodic_boundary():
     x = sim.array("x")
     assert np.all((x[:, 0] >= -0.002) & (x[:, 0] < 0.052))  # wrapped (within half a skin)
     with pytest.raises(ValueError, match="shorter than 3 list cutoffs"):
-        dc.Simulation(radius_m=[r], density_kg_m3=RHO, contact_pp=law, contact_pw=law,
-                      positions_m=[[0, 0, 0]], periodic_m=((0.0, 0.02), None, None))  # fmt: skip
+        dc.Simulation(
+            radius_m=[r],
+            density_kg_m3=RHO,
+            contact_pp=law,
+            contact_pw=law,
+            positions_m=[[0, 0, 0]],
+            periodic_m=((0.0, 0.02), None, None),
+        )
 
 
 def test_reordering_for_locality_keeps_the_physics_and_the_numbering():

@@ -24,10 +24,15 @@ def _sim():
     fixed = np.zeros(n, dtype=bool)
     fixed[3] = True
     sim = dc.Simulation(
-        radius_m=rng.uniform(0.002, 0.004, n), density_kg_m3=2500.0, positions_m=x,
-        velocities_m_s=v, contact_pp=LAW, contact_pw=LAW, fixed=fixed,
+        radius_m=rng.uniform(0.002, 0.004, n),
+        density_kg_m3=2500.0,
+        positions_m=x,
+        velocities_m_s=v,
+        contact_pp=LAW,
+        contact_pw=LAW,
+        fixed=fixed,
         removal_box_m=((-1, -1, 0.0), (0.105, 1, 1)),  # particle 11 (x = 0.11) leaves
-    )  # fmt: skip
+    )
     sim.run(10)
     return sim
 

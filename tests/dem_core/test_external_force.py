@@ -12,9 +12,12 @@ def _free(n=3, seed=0):
     rng = np.random.default_rng(seed)
     x = rng.uniform(-1.0, 1.0, (n, 3)) * np.array([[10.0, 0.0, 0.0]]) + np.arange(n)[:, None]
     return Simulation(
-        radius_m=np.full(n, 0.01), density_kg_m3=1000.0, positions_m=x,
-        contact_pp=LAW, contact_pw=LAW,
-    )  # fmt: skip
+        radius_m=np.full(n, 0.01),
+        density_kg_m3=1000.0,
+        positions_m=x,
+        contact_pp=LAW,
+        contact_pw=LAW,
+    )
 
 
 def test_force_balancing_weight_keeps_particles_at_rest():

@@ -25,9 +25,14 @@ def _box_sim(n: int, seed: int = 0):
             pt[a] = p
             walls.append(dc.Plane(point_m=tuple(pt), normal=tuple(nrm)))
     sim = dc.Simulation(
-        radius_m=radius, density_kg_m3=2500.0, positions_m=np.zeros((n, 3)), contact_pp=LAW,
-        contact_pw=LAW, walls=walls, pending=np.ones(n, dtype=bool),
-    )  # fmt: skip
+        radius_m=radius,
+        density_kg_m3=2500.0,
+        positions_m=np.zeros((n, 3)),
+        contact_pp=LAW,
+        contact_pw=LAW,
+        walls=walls,
+        pending=np.ones(n, dtype=bool),
+    )
     return sim, radius
 
 
@@ -47,8 +52,9 @@ def test_pouring_inserts_at_the_rate_without_overlap_in_index_order():
     sim, radius = _box_sim(120)
     assert sim.n_particles == 0 and len(sim.pending_indices()) == 120
     assert ob.discharged_mass(sim, 0.0) == 0.0  # pending particles are not discharged
-    pour = Pouring(sim, (0, 0, 0.06), (L, L, 0.1), 1000.0, np.random.default_rng(1),
-                   velocity_m_s=(0, 0, -0.5))  # fmt: skip
+    pour = Pouring(
+        sim, (0, 0, 0.06), (L, L, 0.1), 1000.0, np.random.default_rng(1), velocity_m_s=(0, 0, -0.5)
+    )
     order = []
     for _ in range(16):
         before = sim.pending_indices()
@@ -92,9 +98,19 @@ def test_pending_survive_checkpoint_and_bad_inserts_are_refused(tmp_path):
     with pytest.raises(ValueError, match="shape"):
         sim.insert([3], [[0.02, 0.02]])
     with pytest.raises(ValueError, match="no pending"):
-        Pouring(dc.Simulation(radius_m=[0.002], density_kg_m3=2500.0, positions_m=[[0, 0, 0]],
-                              contact_pp=LAW, contact_pw=LAW), (0, 0, 0), (1, 1, 1), 1.0,
-                np.random.default_rng(0))  # fmt: skip
+        Pouring(
+            dc.Simulation(
+                radius_m=[0.002],
+                density_kg_m3=2500.0,
+                positions_m=[[0, 0, 0]],
+                contact_pp=LAW,
+                contact_pw=LAW,
+            ),
+            (0, 0, 0),
+            (1, 1, 1),
+            1.0,
+            np.random.default_rng(0),
+        )
     with pytest.raises(ValueError, match="thinner"):
         Pouring(sim, (0, 0, 0), (L, L, 0.004), 1.0, np.random.default_rng(0))
 

@@ -33,10 +33,16 @@ def _sliding(rough: bool, t_end: float = 0.2):
     v[0, 0] = 0.5
     fixed = np.arange(n) > 0
     sim = dc.Simulation(
-        radius_m=np.full(n, R), density_kg_m3=RHO, positions_m=x, velocities_m_s=v,
-        contact_pp=LAW, contact_pw=LAW, walls=[floor], fixed=fixed,
+        radius_m=np.full(n, R),
+        density_kg_m3=RHO,
+        positions_m=x,
+        velocities_m_s=v,
+        contact_pp=LAW,
+        contact_pw=LAW,
+        walls=[floor],
+        fixed=fixed,
         removal_box_m=((-1, -1, 0.001), (1, 1, 1)),  # would remove the fixed ones if allowed
-    )  # fmt: skip
+    )
     sim._s["inv_inertia"][0] = 0.0  # a sphere that cannot turn: a sliding block
     sim.run(round(t_end / sim.dt))
     return sim, x[1:]
@@ -64,9 +70,14 @@ def test_fixed_particles_carry_the_weight_of_a_resting_sphere():
     centre = tri.mean(axis=0) + [0.0, 0.0, 2 * R * math.sqrt(2.0 / 3.0) + 1e-4]
     x = np.vstack([centre, tri])
     sim = dc.Simulation(
-        radius_m=np.full(4, R), density_kg_m3=RHO, positions_m=x, contact_pp=LAW,
-        contact_pw=LAW, fixed=[False, True, True, True], viscous_damping_time_s=0.005,
-    )  # fmt: skip
+        radius_m=np.full(4, R),
+        density_kg_m3=RHO,
+        positions_m=x,
+        contact_pp=LAW,
+        contact_pw=LAW,
+        fixed=[False, True, True, True],
+        viscous_damping_time_s=0.005,
+    )
     assert sim.run_until_settled(1e-14, 500, 50_000)
     m = sim.array("mass")[0]
     f = sim.array("force")[1:]
@@ -81,9 +92,13 @@ def test_overlapping_fixed_particles_do_not_interact():
     """Fixed spheres closer than a diameter exert nothing on each other (no nan, no motion)."""
     x = np.array([[0.0, 0.0, 0.0], [1.5 * R, 0.0, 0.0], [0.75 * R, 0.0, 3 * R]])
     sim = dc.Simulation(
-        radius_m=np.full(3, R), density_kg_m3=RHO, positions_m=x, contact_pp=LAW,
-        contact_pw=LAW, fixed=[True, True, False],
-    )  # fmt: skip
+        radius_m=np.full(3, R),
+        density_kg_m3=RHO,
+        positions_m=x,
+        contact_pp=LAW,
+        contact_pw=LAW,
+        fixed=[True, True, False],
+    )
     sim.run(2000)
     assert np.array_equal(sim.array("x")[:2], x[:2])
     assert np.all(np.isfinite(sim.array("x"))) and sim.array("x")[2, 2] > R
@@ -100,8 +115,9 @@ def test_bad_fixed_input_is_refused():
     with pytest.raises(ValueError, match="ConvexPolygon or RevolvedSegment"):
         rough_wall_particles(dc.Plane(), 2 * R, np.random.default_rng(0))
     with pytest.raises(ValueError, match="spacing_m"):
-        rough_wall_particles(dc.rectangle((0, 0, 0), (1, 0, 0), (0, 1, 0), 1, 1), 0.0,
-                             np.random.default_rng(0))  # fmt: skip
+        rough_wall_particles(
+            dc.rectangle((0, 0, 0), (1, 0, 0), (0, 1, 0), 1, 1), 0.0, np.random.default_rng(0)
+        )
 
 
 def test_rough_lining_geometry():

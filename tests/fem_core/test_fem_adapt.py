@@ -108,9 +108,16 @@ def test_size_field_rejects_bad_input(kwargs) -> None:
 
 @pytest.mark.parametrize(
     "kwargs",
-    [{"cycles": 0}, {"cycles": 1.5}, {"fraction": 0.0}, {"fraction": 1.2}, {"refine": 1.0},
-     {"min_size_m": 0.0}, {"indicator": "residual"}],
-)  # fmt: skip
+    [
+        {"cycles": 0},
+        {"cycles": 1.5},
+        {"fraction": 0.0},
+        {"fraction": 1.2},
+        {"refine": 1.0},
+        {"min_size_m": 0.0},
+        {"indicator": "residual"},
+    ],
+)
 def test_adapt_settings_reject_bad_values(kwargs) -> None:
     with pytest.raises(ValueError):
         AdaptSettings(**kwargs)
@@ -132,8 +139,9 @@ def test_marking_halves_the_largest_fraction(tmp_path) -> None:
 
 def _fake_result(mesh, velocity) -> SolidResult:
     system = StokesSystem(mesh, {}, lambda x: np.zeros_like(x))
-    return SolidResult(mesh, velocity, np.zeros(system.np_), system, 0, (), (), system.ndofs,
-                       0.0, 0.0, TIGHT)  # fmt: skip
+    return SolidResult(
+        mesh, velocity, np.zeros(system.np_), system, 0, (), (), system.ndofs, 0.0, 0.0, TIGHT
+    )
 
 
 def test_transfer_is_exact_for_a_quadratic_field(tmp_path) -> None:
@@ -202,9 +210,13 @@ def test_bingham_adaptation_refines_the_yield_surface_and_beats_uniform(tmp_path
 
     settings = AdaptSettings(cycles=3, fraction=0.2, indicator="zz_gradient")
     adapted = adaptive_solve(
-        domain, lambda mesh, u0: _solve(mesh, numerics, u0, m_p), numerics.mesh, settings,
-        cache_dir=str(tmp_path), on_solve=record,
-    )  # fmt: skip
+        domain,
+        lambda mesh, u0: _solve(mesh, numerics, u0, m_p),
+        numerics.mesh,
+        settings,
+        cache_dir=str(tmp_path),
+        on_solve=record,
+    )
     eta, y_centre = first
     top = np.argsort(-eta)[: eta.size // 10]
     # the top tenth of the indicator sits within one coarse element of the yield surface

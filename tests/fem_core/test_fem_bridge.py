@@ -72,18 +72,25 @@ def test_tube_case_gas_solve_matches_rom_ergun(tmp_path) -> None:
     case = tube_case("dr_pellet", gas_flow_m3_s=0.05)
     inputs = tube_inputs(case)
     result = solve_gas(
-        inputs.domain, inputs.bed, inputs.gas, inputs.gas_flow_m3_s,
-        GasNumerics(MeshOptions(0.05), cache_dir=str(tmp_path)), axisymmetric=True,
-    )  # fmt: skip
+        inputs.domain,
+        inputs.bed,
+        inputs.gas,
+        inputs.gas_flow_m3_s,
+        GasNumerics(MeshOptions(0.05), cache_dir=str(tmp_path)),
+        axisymmetric=True,
+    )
     assert result.inflow == pytest.approx(inputs.gas_flow_m3_s, rel=1e-12)
     assert abs(result.outflow - result.inflow) < 1e-8 * result.inflow
     (drop,) = result.pressure_drops(inputs.taps).values()
     z = [zt for _, zt in inputs.taps.values()]
     u0 = inputs.gas_flow_m3_s / case.geometry.cross_section_m2
     expected = ergun_pressure_gradient(
-        u0, inputs.bed.particle_diameter_m, inputs.bed.porosity,
-        inputs.gas.density_kg_m3, inputs.gas.viscosity_Pa_s,
-    )  # fmt: skip
+        u0,
+        inputs.bed.particle_diameter_m,
+        inputs.bed.porosity,
+        inputs.gas.density_kg_m3,
+        inputs.gas.viscosity_Pa_s,
+    )
     assert drop / (z[1] - z[0]) == pytest.approx(float(expected), rel=5e-3)
     u = result.cell_velocity()
     assert np.allclose(u[:, 1], u0, rtol=1e-6) and np.allclose(u[:, 0], 0.0, atol=1e-6 * u0)
@@ -126,9 +133,12 @@ def test_descent_profile_mesh_convergence(tmp_path, yield_pressure) -> None:
         )
 
     numerics = SolidNumerics(
-        mesh=MeshOptions(0.07), tolerance=1e-5, max_iterations=1000, cache_dir=str(tmp_path),
+        mesh=MeshOptions(0.07),
+        tolerance=1e-5,
+        max_iterations=1000,
+        cache_dir=str(tmp_path),
         pressure_feedback=yield_pressure == "solved",
-    )  # fmt: skip
+    )
     settings = AdaptSettings(cycles=3, fraction=0.15)
     solve_solid_adaptive(inputs.domain, inputs.solid, numerics, settings, record)
     diffs = []

@@ -23,8 +23,17 @@ def test_solve_writes_summary_and_h5(tmp_path) -> None:
     )
     assert res.exit_code == 0, res.output
     summary = json.loads((out / "summary.json").read_text())
-    for key in ("profiles", "discharge_m3_s", "continuity_error", "rtd_mean_s", "rtd_cv",
-                "dp_Pa", "iterations", "dofs", "wall_s"):  # fmt: skip
+    for key in (
+        "profiles",
+        "discharge_m3_s",
+        "continuity_error",
+        "rtd_mean_s",
+        "rtd_cv",
+        "dp_Pa",
+        "iterations",
+        "dofs",
+        "wall_s",
+    ):
         assert key in summary
     assert summary["continuity_error"] < 0.02
     q = [summary[f"rtd_p{p}_s"] for p in (10, 50, 90)]

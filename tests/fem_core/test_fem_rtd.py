@@ -48,13 +48,14 @@ def test_channel_rtd_matches_the_closed_form(margin_m: float) -> None:
     field = channel_field()
     exact = closed_form(margin_m)
     for n in (10, 160):
-        r = residence_times(field, HEIGHT, -HALF, HALF, n_paths=n, wall_margin_m=margin_m)  # type: ignore[arg-type]
+        r = residence_times(field, HEIGHT, -HALF, HALF, n_paths=n, wall_margin_m=margin_m)
         assert r.arrived_fraction == pytest.approx(1.0)
         assert r.weights.sum() == pytest.approx(1.0, rel=1e-12)
         assert np.all(np.diff(r.start_x_m) > 0.0)
         # every path is exact: straight down with the profile's speed
-        np.testing.assert_allclose(r.times_s, HEIGHT / (V0 * (1 - K * (r.start_x_m / HALF) ** 2)),
-                                   rtol=1e-6)  # fmt: skip
+        np.testing.assert_allclose(
+            r.times_s, HEIGHT / (V0 * (1 - K * (r.start_x_m / HALF) ** 2)), rtol=1e-6
+        )
         err = relative_errors(r, exact)
         # measured: <= 9.2e-4 with 10 cells (refined to 86 near the walls), <= 8.2e-4 with 160
         assert max(err.values()) < (2e-3 if n == 10 else 1.5e-3), (n, err)
@@ -69,15 +70,19 @@ def test_channel_rtd_converges_at_second_order_without_refinement() -> None:
     wall cells, where t changes fastest, are still coarse at 40)."""
     field = channel_field()
     exact = closed_form(0.0)
-    e = [relative_errors(residence_times(field, HEIGHT, -HALF, HALF, n_paths=n, refine_levels=0),  # type: ignore[arg-type]
-                         exact) for n in (40, 160)]  # fmt: skip
+    e = [
+        relative_errors(
+            residence_times(field, HEIGHT, -HALF, HALF, n_paths=n, refine_levels=0), exact
+        )
+        for n in (40, 160)
+    ]
     for key in ("mean", "cv"):
         assert np.log(e[0][key] / e[1][key]) / np.log(4.0) > 1.5, key
 
 
 def test_margin_removes_the_wall_inflow_and_refinement_resolves_the_wall_layer() -> None:
     field = channel_field()
-    r = residence_times(field, HEIGHT, -HALF, HALF, n_paths=20, wall_margin_m=0.03)  # type: ignore[arg-type]
+    r = residence_times(field, HEIGHT, -HALF, HALF, n_paths=20, wall_margin_m=0.03)
     assert r.start_x_m.min() > -HALF + 0.03 and r.start_x_m.max() < HALF - 0.03
     xi = 1.0 - 0.03 / HALF
     assert r.excluded_fraction == pytest.approx(1.0 - (xi - K * xi**3 / 3) / (1 - K / 3), rel=1e-4)
@@ -90,7 +95,7 @@ def test_slow_material_counts_as_stagnant() -> None:
     """Paths slower than the stagnant speed leave the arrived fraction: here the wall layers
     where v < V0 / 2, a flux fraction known in closed form; the arrived times stay exact."""
     field = channel_field()
-    r = residence_times(field, HEIGHT, -HALF, HALF, n_paths=40, stagnant_speed_m_s=0.5 * V0)  # type: ignore[arg-type]
+    r = residence_times(field, HEIGHT, -HALF, HALF, n_paths=40, stagnant_speed_m_s=0.5 * V0)
     xs = np.sqrt(0.5 / K)
     assert r.arrived_fraction == pytest.approx((xs - K * xs**3 / 3) / (1 - K / 3), abs=2e-3)
     ok = np.isfinite(r.times_s)
@@ -98,15 +103,16 @@ def test_slow_material_counts_as_stagnant() -> None:
     # 9.3 % of the inflow is stagnant: the 90 % quantile arrives, the 95 % never does
     assert r.p90_s <= 2 * HEIGHT / V0 and r.quantile(0.95) == np.inf
     with pytest.raises(ValueError, match="stagnant_speed_m_s"):
-        residence_times(field, HEIGHT, -HALF, HALF, stagnant_speed_m_s=-1.0)  # type: ignore[arg-type]
+        residence_times(field, HEIGHT, -HALF, HALF, stagnant_speed_m_s=-1.0)
 
 
 def test_weighted_quantile() -> None:
     v = np.array([3.0, 1.0, 2.0, np.inf])
     w = np.array([1.0, 1.0, 1.0, 1.0])
     # cell midpoints of the sorted sample sit at 1/8, 3/8, 5/8: linear between them
-    np.testing.assert_allclose(weighted_quantile(v, w, np.array([0.125, 0.25, 0.625])),
-                               [1.0, 1.5, 3.0])  # fmt: skip
+    np.testing.assert_allclose(
+        weighted_quantile(v, w, np.array([0.125, 0.25, 0.625])), [1.0, 1.5, 3.0]
+    )
     # a quarter never arrives: quantiles beyond 3/4 are infinite
     assert weighted_quantile(v, w, 0.8) == np.inf
     with pytest.raises(ValueError, match="non-negative"):
@@ -118,11 +124,11 @@ def test_weighted_quantile() -> None:
 def test_bad_arguments_are_refused() -> None:
     field = channel_field(2, 2)
     with pytest.raises(ValueError, match="wall_margin_m"):
-        residence_times(field, HEIGHT, -HALF, HALF, wall_margin_m=HALF)  # type: ignore[arg-type]
+        residence_times(field, HEIGHT, -HALF, HALF, wall_margin_m=HALF)
     with pytest.raises(ValueError, match="n_paths"):
-        residence_times(field, HEIGHT, -HALF, HALF, n_paths=0)  # type: ignore[arg-type]
+        residence_times(field, HEIGHT, -HALF, HALF, n_paths=0)
     with pytest.raises(ValueError, match="above"):
-        residence_times(field, 0.0, -HALF, HALF)  # type: ignore[arg-type]
+        residence_times(field, 0.0, -HALF, HALF)
 
 
 @pytest.mark.slow
@@ -141,11 +147,18 @@ def test_demonstrator_rtd_statistics_converge_in_the_number_of_paths(tmp_path) -
     solid = solve_solid(inp.domain, inp.solid, SolidNumerics(cache_dir=str(tmp_path)))
     hw, holdup = inp.half_width_m, inp.domain.area_m2 / inp.solid.outlet_flux_m2_s
     runs = [
-        residence_times(solid, inp.fill_height_m, -hw, hw, n_paths=n,
-                        wall_margin_m=0.5 * case.material.d50_m, max_time_s=20 * holdup,
-                        stagnant_speed_m_s=0.01 * inp.solid.outlet_flux_m2_s / (2 * hw))
+        residence_times(
+            solid,
+            inp.fill_height_m,
+            -hw,
+            hw,
+            n_paths=n,
+            wall_margin_m=0.5 * case.material.d50_m,
+            max_time_s=20 * holdup,
+            stagnant_speed_m_s=0.01 * inp.solid.outlet_flux_m2_s / (2 * hw),
+        )
         for n in (201, 801)
-    ]  # fmt: skip
+    ]
     a, b = runs
     assert a.arrived_fraction > 0.99 and b.arrived_fraction > 0.99
     assert a.mean_s == pytest.approx(b.mean_s, rel=5e-3)

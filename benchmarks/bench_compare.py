@@ -137,16 +137,7 @@ def main() -> None:
         ],
         "fem_own_discharge_m3_s": fem_own.discharge_m3_s,
         "compare": cmp.summary() | {"provenance": None},
-        "calibration": {
-            "parameters": cal.parameters,
-            "start": cal.start,
-            "error_before": cal.error_before,
-            "error_after": cal.error_after,
-            "sensitivity": cal.sensitivity,
-            "not_identifiable": list(cal.not_identifiable),
-            "n_solves": cal.n_solves,
-            "wall_s": cal.wall_s,
-        },
+        "calibration": cal.summary(),
         "holdout": {
             "opening_m": cases[1].operating.slide_opening_m,
             "error_before": hold_before,

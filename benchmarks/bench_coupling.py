@@ -1,4 +1,4 @@
-"""Gas-solid coupling benchmark (issue #5): tube-rig pressure drop, discharge with air, cost.
+"""Gas-solid coupling benchmark: tube-rig pressure drop, discharge with air, cost.
 
 1. Coupled pressure drop per metre of a settled DEM packing in the 300 mm tube for every
    material with rows in datasets/measured/tube_pressure_drop.csv, against the measurement and

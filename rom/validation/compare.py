@@ -374,6 +374,20 @@ class Calibration:
         fields = {CALIBRATION_PARAMETERS[k][0]: v for k, v in self.parameters.items()}
         return with_rheology(case, **fields)
 
+    def summary(self) -> dict[str, object]:
+        """The calibration block of ``compare.json`` (no history)."""
+        return {
+            "parameters": self.parameters,
+            "start": self.start,
+            "error_before": self.error_before,
+            "error_after": self.error_after,
+            "sensitivity": self.sensitivity,
+            "not_identifiable": list(self.not_identifiable),
+            "n_solves": self.n_solves,
+            "failed_solves": self.failed_solves,
+            "wall_s": self.wall_s,
+        }
+
 
 class _BudgetSpent(Exception):
     """The calibration used its ``max_solves``."""
@@ -705,17 +719,7 @@ def run_comparison(
             max_solves=max_solves,
             progress=calibration_progress,
         )
-        block: dict[str, object] = {
-            "parameters": cal.parameters,
-            "start": cal.start,
-            "error_before": cal.error_before,
-            "error_after": cal.error_after,
-            "sensitivity": cal.sensitivity,
-            "not_identifiable": list(cal.not_identifiable),
-            "n_solves": cal.n_solves,
-            "failed_solves": cal.failed_solves,
-            "wall_s": cal.wall_s,
-        }
+        block = cal.summary()
         if holdout_opening_m is not None:
             op2 = dataclasses.replace(case.operating, slide_opening_m=holdout_opening_m)
             case2 = case.with_(operating=op2)

@@ -421,7 +421,7 @@ def test_epsd_sphere_on_incline_held_below_tan_theta_mu_r(tan_theta, rolls):
 
 def _soft_rolling_sphere(model, v0, eta):
     """A 12 mm wood sphere (750 kg/m^3) launched rolling on a plane with a soft contact
-    (t_c = 4 ms, kappa 0.3, mu_r 0.2): the case of the LAMMPS comparison (issue #4)."""
+    (t_c = 4 ms, kappa 0.3, mu_r 0.2): the case of the LAMMPS comparison."""
     r = 0.006
     law = dc.ContactParameters(
         friction=0.6,

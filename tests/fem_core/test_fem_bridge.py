@@ -100,8 +100,8 @@ def test_tube_case_gas_solve_matches_rom_ergun(tmp_path) -> None:
 @pytest.mark.parametrize("yield_pressure", ["solved", "lithostatic"])
 def test_descent_profile_mesh_convergence(tmp_path, yield_pressure) -> None:
     """Descent profiles on the four levels converge on solution-adapted meshes: the
-    difference between successive meshes falls, the two finest within 1 % (issue 3), with
-    either yield pressure. The solved pressure (the default), BENCHMARKS "third session":
+    difference between successive meshes falls, the two finest within 1 %, with
+    either yield pressure. The solved pressure (the default; docs/validation.md):
     8.1 k, 18.1 k, 38.9 k, 81.1 k unknowns: 2.36 %, 1.27 %, 0.67 %, about 10 minutes.
 
     Sequence: the default h = 0.07 m mesh, then three remeshings that halve the size of the

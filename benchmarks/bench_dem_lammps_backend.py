@@ -7,7 +7,7 @@ a transient) and report the same ``TubeDischarge``. dem_core runs with its own r
 (``constant``, the project default) and with ``epsd``, the law LAMMPS gets (``rolling sds``);
 LAMMPS runs once per seed (both models export to the same deck).
 
-Stage ``shaft`` (the tiny test shaft of tests/rom/test_dem_shaft.py: 0.5 m wide, both
+Stage ``shaft`` (the tiny test shaft of tests/rom/engines/test_dem_shaft.py: 0.5 m wide, both
 cylinders and the Christmas tree, 0.3 m slot, coarse 3, 4 d periodic slab, refill at the top,
 about 780 spheres): ``rom.engines.dem_shaft.run_shaft`` with ``backend="dem_core"`` (rolling
 ``constant`` and ``epsd``) and ``backend="lammps"``, the same ``DemShaftRun`` from the same

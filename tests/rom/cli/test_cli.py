@@ -60,7 +60,7 @@ def test_bad_folder_and_bad_option_exit_2(tmp_path, capsys):
 
 
 def test_demo_main_job_end_to_end_smoke(measured_dir, tmp_path, capsys):
-    spec = Path(__file__).resolve().parents[1] / "data" / "fem_smoke.toml"
+    spec = Path(__file__).resolve().parents[2] / "data" / "fem_smoke.toml"
     argv = ["demo", "--out", str(tmp_path), "--measured", str(measured_dir), "--spec", str(spec),
             "--workers", "2", "--check-n", "4", "--trials", "12", "--max-epochs", "100",
             "--rounds", "1"]  # fmt: skip

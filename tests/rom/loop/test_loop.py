@@ -330,7 +330,7 @@ def test_cli_quantity_without_rows_is_a_usage_error(tmp_path):
 # benchmarks/make_loop_fem_fixture.py): a continuum field, not the loop's kinematic law
 # ---------------------------------------------------------------------------------------------
 
-FEM_FIXTURES = Path(__file__).resolve().parents[1] / "data" / "loop_fem_profiles"
+FEM_FIXTURES = Path(__file__).resolve().parents[2] / "data" / "loop_fem_profiles"
 
 
 def _fem_profile_loop(folder):

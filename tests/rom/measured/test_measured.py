@@ -10,7 +10,7 @@ import pytest
 
 from rom.measured import MeasuredDataError, load_measured
 
-REPO = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[3]
 
 
 def _rewrite(path: Path, edit) -> None:

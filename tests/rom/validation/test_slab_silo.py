@@ -11,7 +11,7 @@ import pytest
 
 from rom.validation import slab_silo
 
-SPEC_DIR = Path(__file__).resolve().parents[3] / "shared" / "bench" / "slab_silo"
+SPEC_DIR = Path(__file__).resolve().parents[4] / "shared" / "bench" / "slab_silo"
 
 
 def test_lattice_matches_spec_generator():

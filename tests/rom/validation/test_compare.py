@@ -121,8 +121,8 @@ def test_calibration_refuses_bad_requests():
 # ---------------------------------------------------------------------------------------------
 
 
-#: tests/rom/test_dem_shaft.py's tiny shaft (0.5 m wide, all internals) at a 0.3 m opening
-TINY_CASE = Path(__file__).resolve().parents[1] / "data" / "tiny_shaft.toml"
+#: tests/rom/engines/test_dem_shaft.py's tiny shaft (0.5 m wide, all internals) at a 0.3 m opening
+TINY_CASE = Path(__file__).resolve().parents[2] / "data" / "tiny_shaft.toml"
 
 
 def _run_compare(tmp_path, *extra):

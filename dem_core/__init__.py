@@ -15,10 +15,11 @@ from .params import (
     TimeStepError,
     time_step,
 )
-from .simulation import ContactCount, Simulation
+from .simulation import DEFAULT_GRAVITY_M_S2, ContactCount, Simulation
 from .walls import Box, ConvexPolygon, Plane, RevolvedSegment, cone, cylinder, rectangle, slide_gate
 
 __all__ = [
+    "DEFAULT_GRAVITY_M_S2",
     "MIN_STEPS_PER_COLLISION",
     "Box",
     "ContactCount",

@@ -37,6 +37,10 @@ _PER_PARTICLE = tuple(
 )
 
 
+#: Magnitude of the default gravity, along -z [m/s^2].
+DEFAULT_GRAVITY_M_S2 = 9.81
+
+
 @dataclass(frozen=True)
 class ContactCount:
     """Contacts in the current state: touching pairs and particle-wall contacts."""
@@ -110,7 +114,7 @@ class Simulation:
         walls: Sequence = (),
         velocities_m_s=None,
         angular_velocities_rad_s=None,
-        gravity_m_s2: tuple[float, float, float] = (0.0, 0.0, -9.81),
+        gravity_m_s2: tuple[float, float, float] = (0.0, 0.0, -DEFAULT_GRAVITY_M_S2),
         numerics: Numerics | None = None,
         removal_box_m=None,
         viscous_damping_time_s: float | None = None,

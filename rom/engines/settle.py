@@ -19,8 +19,6 @@ import dem_core as dc
 #: Mean kinetic energy per particle below which a bed counts as settled, in units of the
 #: potential energy of lifting the particle by its diameter (1e-4: scale-free criterion).
 SETTLED_KE_FRACTION = 1e-4
-#: Gravity of that potential energy [m/s^2] (the engines' default gravity).
-SETTLE_GRAVITY_M_S2 = 9.81
 #: Collapse time of the inserted lattice before the first check [s].
 COLLAPSE_S = 0.3
 #: Interval between two kinetic-energy checks [s].
@@ -56,7 +54,7 @@ class SettleProtocol:
         :data:`COLLAPSE_S`, checks every :data:`CHECK_S`, at most ``max_s`` [s], all rounded
         to steps of ``dt_s`` [s].
         """
-        ke = SETTLED_KE_FRACTION * float(np.mean(mass_kg)) * SETTLE_GRAVITY_M_S2 * diameter_m
+        ke = SETTLED_KE_FRACTION * float(np.mean(mass_kg)) * dc.DEFAULT_GRAVITY_M_S2 * diameter_m
         return cls(
             kinetic_energy_per_particle_J=ke,
             collapse_steps=round(COLLAPSE_S / dt_s),

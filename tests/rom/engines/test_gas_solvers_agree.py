@@ -6,12 +6,8 @@ uniform bed. The FEM (:func:`fem_core.solve_gas`, P2, Newton) is the reference; 
 volumes (:func:`rom.engines.coupling.solve_gas`, cell-centred on a structured grid whose cells
 are cut by the walls and internals) converge towards it at first order in the cell size.
 
-Measured on this case (0.05 m^3/s; FEM default mesh: mean inlet pressure 83.7 Pa, refining the
-FEM to 2.5 cm elements moves it by +0.8 %): the finite-volume inlet pressure lies above the
-FEM's by 24 % (10 cm cells), 11 % (5 cm), 4.9 % (2.5 cm), 2.5 % (1.25 cm); each halving of the
-cells removes about 55 % of the difference. The pressure in the dead hopper below the inlets
-agrees within 1 % on every grid: there the cut-cell cylinders above the inlets leave a bias
-below 1 % that does not shrink on these grids.
+The measured differences and their convergence are recorded in
+benchmarks/results/gas-solvers.json (docs/validation.md); the tests assert the rates and bounds.
 """
 
 from __future__ import annotations

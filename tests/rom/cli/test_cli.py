@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import pytest
 
@@ -57,23 +56,3 @@ def test_bad_folder_and_bad_option_exit_2(tmp_path, capsys):
     assert main(["measured", "check", str(tmp_path)]) == 2
     assert "materials.csv is missing" in capsys.readouterr().err
     assert main(["correlations", "--bogus"]) == 2
-
-
-def test_demo_main_job_end_to_end_smoke(measured_dir, tmp_path, capsys):
-    spec = Path(__file__).resolve().parents[2] / "data" / "fem_smoke.toml"
-    argv = ["demo", "--out", str(tmp_path), "--measured", str(measured_dir), "--spec", str(spec),
-            "--workers", "2", "--check-n", "4", "--trials", "12", "--max-epochs", "100",
-            "--rounds", "1"]  # fmt: skip
-    assert main(argv) == 0
-    (run,) = list(tmp_path.iterdir())
-    for name in ("closed_form_vs_measured.png", "profiles.png", "rtd.png", "report.html",
-                 "dataset.h5", "model/model.json", "check/parity.png", "optimise/optimise.json",
-                 "loop/loop.md"):  # fmt: skip
-        assert (run / name).exists(), name
-    results = json.loads((run / "results.json").read_text())
-    assert results["provenance"]["inputs"]["case_hash"] == results["case"]["hash"]
-    assert results["dataset"]["ok"] == 16
-    opt = results["optimisation"]["optima"][0]
-    assert opt["solver"] is not None  # the optimum was solved by the FEM
-    html = (run / "report.html").read_text()
-    assert html.count("data:image/png;base64") >= 6

@@ -1,4 +1,4 @@
-"""Error types of the heavier toolkit modules, importable without torch or optuna."""
+"""Error types of the toolkit shared by several stages, importable without torch or optuna."""
 
 
 class SurrogateError(ValueError):
@@ -7,3 +7,7 @@ class SurrogateError(ValueError):
 
 class OptimiseError(ValueError):
     """The optimisation request does not fit the model (missing output, unknown parameter)."""
+
+
+class OutputPathError(OSError):
+    """An output file or folder that the command would write cannot be written."""

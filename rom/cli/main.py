@@ -7,14 +7,20 @@ with status 2 and a one-line message; a traceback means a bug.
 
 from __future__ import annotations
 
+import os
+import sys
+import tempfile
+from collections.abc import Callable
+from functools import wraps
 from pathlib import Path
+from typing import Any
 
 import click
 
 from rom._version import __version__
 from rom.case import Case, CaseError
 from rom.case.codec import CaseFormatError
-from rom.errors import OptimiseError, SurrogateError
+from rom.errors import OptimiseError, OutputPathError, SurrogateError
 from rom.measured.reader import load_measured
 from rom.measured.schema import MeasuredDataError
 from rom.provenance import write_json
@@ -28,8 +34,9 @@ from rom.sweeps.spec import SpecError
 from rom.sweeps.store import StoreError
 from rom.validation.compare import CompareError
 
-#: Errors that mean "bad input": reported in one line with exit status 2.
-INPUT_ERRORS = (
+#: Errors that mean "bad input": reported in one line with exit status 2. I/O errors on the
+#: user's paths (missing, unreadable, not UTF-8) are bad input too.
+INPUT_ERRORS: tuple[type[BaseException], ...] = (
     CaseError,
     CaseFormatError,
     MeasuredDataError,
@@ -38,7 +45,142 @@ INPUT_ERRORS = (
     SurrogateError,
     OptimiseError,
     CompareError,
+    OutputPathError,
+    OSError,
+    UnicodeDecodeError,
 )
+#: Error classes of modules that the commands import lazily: (module, class names or "*" for
+#: every exception class the module defines). Looked up only in modules already imported, so a
+#: failure never imports an engine.
+_LAZY_ERRORS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("fem_core.errors", ("*",)),
+    ("dem_core.errors", ("*",)),
+    ("dem_core.params", ("TimeStepError",)),
+    ("rom.engines.coupling.grid", ("CouplingError",)),
+    ("rom.loop.base", ("LoopError",)),
+)
+#: Options that name a file or folder the command writes: checked before the work starts.
+OUTPUT_OPTIONS = ("--out", "--json", "--save")
+
+
+def input_errors() -> tuple[type[BaseException], ...]:
+    """Every error class that the CLI reports as bad input (one line, exit status 2)."""
+    found: list[type[BaseException]] = list(INPUT_ERRORS)
+    for module_name, names in _LAZY_ERRORS:
+        module = sys.modules.get(module_name)
+        if module is None:
+            continue
+        if names == ("*",):
+            found += [
+                v
+                for v in vars(module).values()
+                if isinstance(v, type) and issubclass(v, Exception) and v.__module__ == module_name
+            ]
+        else:
+            found += [getattr(module, n) for n in names if hasattr(module, n)]
+    return tuple(found)
+
+
+class ToolkitFailure(click.ClickException):
+    """A toolkit error shown as ``shaftrom: error: <one line>`` with exit status 2."""
+
+    exit_code = 2
+
+    def show(self, file: Any = None) -> None:
+        """Print the one-line message on stderr."""
+        click.echo(f"shaftrom: error: {self.format_message()}", err=True, file=file)
+
+
+def one_line(exc: BaseException) -> str:
+    """The message of ``exc`` on one line (continuation lines joined with "; ")."""
+    text = str(exc).strip() or type(exc).__name__
+    if isinstance(exc, UnicodeDecodeError):
+        text = f"not UTF-8 text ({exc.reason} at byte {exc.start})"
+    parts = [line.strip() for line in text.splitlines() if line.strip()]
+    return "; ".join(parts)
+
+
+class ToolkitGroup(click.Group):
+    """The root group: every toolkit error of any subcommand becomes one line and exit 2."""
+
+    def invoke(self, ctx: click.Context) -> Any:
+        """Run the subcommand; translate the errors of :func:`input_errors`."""
+        try:
+            return super().invoke(ctx)
+        except click.exceptions.ClickException:
+            raise
+        except Exception as exc:
+            if isinstance(exc, input_errors()):
+                raise ToolkitFailure(one_line(exc)) from exc
+            raise
+
+
+def check_writable(path: str | os.PathLike[str], *, folder: bool, option: str) -> None:
+    """Refuse an output path that cannot be written, before any work is done.
+
+    The nearest existing ancestor must be a folder in which a file can be created (probed with
+    a temporary file, which also catches read-only file systems); an existing ``path`` must be
+    a folder when ``folder`` and a writable non-folder otherwise.
+
+    Raises
+    ------
+    OutputPathError
+        Naming the option, the path and why it cannot be written.
+    """
+    p = Path(path)
+    what = "folder" if folder else "file"
+    if p.exists():
+        if folder and not p.is_dir():
+            raise OutputPathError(f"{option} {p}: exists and is not a folder")
+        if not folder and p.is_dir():
+            raise OutputPathError(f"{option} {p}: is a folder; a {what} path is needed")
+    probe_dir = p if (folder and p.is_dir()) else p.parent
+    while not probe_dir.exists() and probe_dir != probe_dir.parent:
+        probe_dir = probe_dir.parent
+    if not probe_dir.is_dir():
+        raise OutputPathError(f"{option} {p}: {probe_dir} is not a folder")
+    try:
+        with tempfile.TemporaryFile(dir=probe_dir):
+            pass
+    except OSError as exc:
+        raise OutputPathError(
+            f"{option} {p}: cannot write in {probe_dir} ({exc.strerror or exc})"
+        ) from exc
+    if not folder and p.is_file() and not os.access(p, os.W_OK):
+        raise OutputPathError(f"{option} {p}: the existing file is not writable")
+
+
+def _guard_outputs(command: click.Command) -> None:
+    """Wrap ``command``'s callback so that its output options are checked before it runs."""
+    outputs = [
+        (param.name, isinstance(param.type, click.Path) and not param.type.file_okay, opt)
+        for param in command.params
+        if isinstance(param, click.Option)
+        for opt in param.opts
+        if opt in OUTPUT_OPTIONS and param.name
+    ]
+    if not outputs or command.callback is None or getattr(command.callback, "_guarded", False):
+        return
+    callback: Callable[..., Any] = command.callback
+
+    @wraps(callback)
+    def guarded(*args: Any, **kwargs: Any) -> Any:
+        for name, folder, opt in outputs:
+            value = kwargs.get(name)
+            if value is not None:
+                check_writable(value, folder=folder, option=opt)
+        return callback(*args, **kwargs)
+
+    guarded._guarded = True  # type: ignore[attr-defined]
+    command.callback = guarded
+
+
+def _guard_tree(command: click.Command) -> None:
+    if isinstance(command, click.Group):
+        for sub in command.commands.values():
+            _guard_tree(sub)
+    else:
+        _guard_outputs(command)
 
 
 def _load_case(file: str | None) -> Case:
@@ -47,7 +189,7 @@ def _load_case(file: str | None) -> Case:
     return demonstrator_case() if file is None else Case.load(file)
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.group(cls=ToolkitGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="shaftrom")
 def cli() -> None:
     """shaftrom: reduced-order models of direct-reduction shaft furnaces."""
@@ -443,6 +585,7 @@ def _register_engine_commands() -> None:
     cli.add_command(compare_cmd)
     cli.add_command(train_mf)
     cli.add_command(loop)
+    _guard_tree(cli)
 
 
 _register_engine_commands()
@@ -458,12 +601,15 @@ def main(argv: list[str] | None = None) -> int:
     except click.exceptions.ClickException as exc:
         exc.show()
         return exc.exit_code
-    except INPUT_ERRORS as exc:
-        click.echo(f"shaftrom: error: {exc}", err=True)
-        return 2
     except click.exceptions.Exit as exc:
         return exc.exit_code
+    except Exception as exc:
+        if not isinstance(exc, input_errors()):
+            raise
+        # errors raised outside a command (e.g. while click itself reads an argument file)
+        click.echo(f"shaftrom: error: {one_line(exc)}", err=True)
+        return 2
     return 0
 
 
-__all__ = ["cli", "main"]
+__all__ = ["ToolkitFailure", "check_writable", "cli", "input_errors", "main", "one_line"]

@@ -20,11 +20,18 @@ A sweep spec is a TOML file (``datasets/specs/*.toml``)::
 
     [numerics]                      # passed to the solver, validated by it
 
+    [limits]                        # optional: lift the caps on problem size
+    samples = 100000                # most samples of one sweep (default :data:`DEFAULT_LIMITS`)
+    profile_points = 10000          # most points of a solver's profile grid (numerics.nx)
+
 Parameters are SI and named by :data:`PARAMETERS` (the keys say the unit). For ``grid``, each
 ranged parameter needs ``points = n`` and the sample count is the product. The spec is checked
 completely before anything runs: unknown keys, empty ranges, unknown materials, and every
 sample's case is built (so an opening below the arching limit anywhere in the sweep is an
-error that names the sample and the limit).
+error that names the sample and the limit). Solver numerics with a physical meaning are
+range-checked (:data:`NUMERICS_RANGES`), and problem sizes are capped (:data:`DEFAULT_LIMITS`,
+lifted by the spec's ``[limits]`` table) before anything is built, so that a typo cannot
+start a sweep of a billion samples.
 """
 
 from __future__ import annotations
@@ -55,8 +62,20 @@ TOP_KEYS = {
     "fixed",
     "numerics",
     "description",
+    "limits",
 }
 RANGE_KEYS = {"range", "log_range", "values", "points"}
+#: Caps on problem size (lifted by the spec's ``[limits]`` table): samples of one sweep, and
+#: points of a profile grid (``numerics.nx``).
+DEFAULT_LIMITS = {"samples": 100_000, "profile_points": 10_000}
+#: Plausible ranges of solver numerics with a physical meaning: (solver, key) -> (low, high,
+#: what). Beverloo's C is 0.55-0.65 and k 1-3 in the literature (Nedderman 1992, ch. 10); the
+#: kinematic diffusion length B is 1-3 particle diameters (Nedderman & Tuzun 1979).
+NUMERICS_RANGES: dict[tuple[str, str], tuple[float, float, str]] = {
+    ("closed_form", "beverloo_c"): (0.1, 2.0, "Beverloo discharge coefficient C"),
+    ("closed_form", "beverloo_k"): (0.0, 5.0, "Beverloo empty-annulus constant k"),
+    ("kinematic", "b_over_d"): (0.05, 50.0, "kinematic diffusion length B / d"),
+}
 
 
 class SpecError(ValueError):
@@ -232,6 +251,7 @@ class SweepSpec:
     numerics: tuple[tuple[str, object], ...]
     source_text: str = ""
     description: str = ""
+    limits: tuple[tuple[str, int], ...] = ()
 
     @property
     def hash(self) -> str:
@@ -313,6 +333,9 @@ class SweepSpec:
             doc["fixed"] = dict(self.fixed)
         if self.numerics:
             doc["numerics"] = dict(self.numerics)
+        lifted = {k: v for k, v in self.limits if DEFAULT_LIMITS.get(k) != v}
+        if lifted:
+            doc["limits"] = lifted
         return tomli_w.dumps(doc)
 
     def case_for(self, point: dict[str, float | str]) -> Case:
@@ -397,6 +420,46 @@ def _param(name: str, entry: object, sampler: str, where: str) -> Parameter:
     return Parameter(name, low=lo, high=hi, log=log, points=points)
 
 
+def _limits(raw: object, origin: str) -> dict[str, int]:
+    """The caps of a spec: :data:`DEFAULT_LIMITS` updated by its ``[limits]`` table."""
+    if not isinstance(raw, dict):
+        raise SpecError(f"{origin}: limits = {raw!r}: [limits] must be a table")
+    unknown = set(raw) - set(DEFAULT_LIMITS)
+    if unknown:
+        raise SpecError(
+            f"{origin}: limits: unknown key(s) {', '.join(sorted(unknown))}; "
+            f"allowed: {', '.join(DEFAULT_LIMITS)}"
+        )
+    out = dict(DEFAULT_LIMITS)
+    for k, v in raw.items():
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise SpecError(f"{origin}: limits.{k} = {v!r}: a positive integer is needed")
+        out[k] = v
+    return out
+
+
+def _check_numerics_ranges(
+    solver: str, numerics: dict[str, object], limits: dict[str, int], origin: str
+) -> None:
+    """Finite numbers, physical ranges of :data:`NUMERICS_RANGES`, the profile-grid cap."""
+    for k, v in numerics.items():
+        if isinstance(v, float) and not math.isfinite(v):
+            raise SpecError(f"{origin}: numerics.{k} = {v!r}: a finite number is needed")
+        bounds = NUMERICS_RANGES.get((solver, k))
+        if bounds is not None and isinstance(v, int | float) and not isinstance(v, bool):
+            lo, hi, what = bounds
+            if not lo <= v <= hi:
+                raise SpecError(
+                    f"{origin}: numerics.{k} = {v!r} ({what}) is outside [{lo:g}, {hi:g}]"
+                )
+    nx = numerics.get("nx")
+    if isinstance(nx, int) and not isinstance(nx, bool) and nx > limits["profile_points"]:
+        raise SpecError(
+            f"{origin}: numerics.nx = {nx} is more than the cap of {limits['profile_points']} "
+            f"profile points; lift it with [limits] profile_points = {nx} if that is meant"
+        )
+
+
 def parse_spec(
     text: str,
     *,
@@ -454,13 +517,18 @@ def parse_spec(
             case = Case.load(path)
         if "material" in data and case_override is None:
             case = case.with_(material=builtin_material(str(data["material"])))
-    except (CaseError, CaseFormatError) as exc:
+    except UnicodeDecodeError as exc:
+        raise SpecError(f"{origin}: case {data['case']}: not UTF-8 text ({exc.reason})") from exc
+    except (CaseError, CaseFormatError, OSError) as exc:
         raise SpecError(f"{origin}: case: {exc}") from exc
     raw_params = data.get("parameters", {})
     if not isinstance(raw_params, dict) or not raw_params:
         raise SpecError(f"{origin}: [parameters] must vary at least one parameter")
     params = tuple(_param(k, v, sampler, f"{origin}: parameters") for k, v in raw_params.items())
+    limits = _limits(data.get("limits", {}), origin)
     fixed_raw = data.get("fixed", {})
+    if not isinstance(fixed_raw, dict):
+        raise SpecError(f"{origin}: fixed = {fixed_raw!r}: [fixed] must be a table NAME = VALUE")
     fixed: list[tuple[str, float]] = []
     for k, v in fixed_raw.items():
         if k not in PARAMETERS:
@@ -469,11 +537,16 @@ def parse_spec(
             )
         if k in raw_params:
             raise SpecError(f"{origin}: {k} is both varied and fixed")
-        if isinstance(v, bool) or not isinstance(v, int | float):
-            raise SpecError(f"{origin}: fixed.{k} must be a number")
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            raise SpecError(f"{origin}: fixed.{k} = {v!r} must be a finite number")
         fixed.append((k, float(v)))
     if sampler == "grid":
-        n = int(np.prod([len(p.grid()) for p in params]))
+        n = math.prod(len(p.values) if p.categorical else int(p.points or 0) for p in params)
+        if n > limits["samples"]:
+            raise SpecError(
+                f"{origin}: the grid has {n} points, more than the cap of {limits['samples']} "
+                f"samples; lift it with [limits] samples = {n} if that is meant"
+            )
         if "samples" in data and data["samples"] != n:
             raise SpecError(
                 f"{origin}: samples = {data['samples']} but the grid has {n} points; omit samples"
@@ -482,9 +555,15 @@ def parse_spec(
         n = data.get("samples")
         if not isinstance(n, int) or isinstance(n, bool) or n < 1:
             raise SpecError(f"{origin}: samples = {n!r}: a positive integer is needed")
+        if n > limits["samples"]:
+            raise SpecError(
+                f"{origin}: samples = {n} is more than the cap of {limits['samples']}; "
+                f"lift it with [limits] samples = {n} if that is meant"
+            )
     numerics = data.get("numerics", {})
     if not isinstance(numerics, dict):
         raise SpecError(f"{origin}: [numerics] must be a table")
+    _check_numerics_ranges(solver, numerics, limits, origin)
     spec = SweepSpec(
         name=data["name"],
         solver=solver,
@@ -497,6 +576,7 @@ def parse_spec(
         numerics=tuple(sorted(numerics.items())),
         source_text=text,
         description=str(data.get("description", "")),
+        limits=tuple(sorted(limits.items())),
     )
     try:
         SOLVERS[solver].check_numerics(dict(spec.numerics))
@@ -511,7 +591,13 @@ def load_spec(path: str | Path) -> SweepSpec:
     path = Path(path)
     if not path.is_file():
         raise SpecError(f"sweep spec {path} does not exist")
-    return parse_spec(path.read_text(encoding="utf-8"), origin=str(path), base_dir=path.parent)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise SpecError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from exc
+    except OSError as exc:
+        raise SpecError(f"{path}: cannot be read ({exc.strerror or exc})") from exc
+    return parse_spec(text, origin=str(path), base_dir=path.parent)
 
 
 def spec_of_dataset(attrs: dict[str, object]) -> SweepSpec:

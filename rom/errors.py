@@ -11,3 +11,7 @@ class OptimiseError(ValueError):
 
 class OutputPathError(OSError):
     """An output file or folder that the command would write cannot be written."""
+
+
+class ClusterError(ValueError):
+    """A Dask scheduler named by the user cannot be reached or its address is malformed."""

@@ -20,7 +20,7 @@ import click
 from rom._version import __version__
 from rom.case import Case, CaseError
 from rom.case.codec import CaseFormatError
-from rom.errors import OptimiseError, OutputPathError, SurrogateError
+from rom.errors import ClusterError, OptimiseError, OutputPathError, SurrogateError
 from rom.measured.reader import load_measured
 from rom.measured.schema import MeasuredDataError
 from rom.provenance import write_json
@@ -46,6 +46,7 @@ INPUT_ERRORS: tuple[type[BaseException], ...] = (
     OptimiseError,
     CompareError,
     OutputPathError,
+    ClusterError,
     OSError,
     UnicodeDecodeError,
 )

@@ -3,7 +3,10 @@
 The writer (this process) is the only one that touches the file; workers only solve and return
 arrays. Re-running the same command on the same file resumes: only samples not yet computed
 are submitted (failed ones too with ``retry_failed``). One failing sample is recorded with its
-error and the sweep goes on. See :mod:`rom.sweeps.store` for the schema and the crash-safety
+error and the sweep goes on. A solve that returns a non-finite or wrong-signed output is a failed
+sample with that reason (:func:`check_outputs`), never an ok one. One writer per file: an
+exclusive lock on the target (:func:`rom.sweeps.store.writer_lock`) refuses a second
+``generate`` on the same ``--out``. See :mod:`rom.sweeps.store` for the schema and the crash-safety
 argument.
 
 Running on an existing Dask cluster (for example one started by dask-jobqueue on SLURM)::
@@ -33,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from rom.case import Case
+from rom.errors import ClusterError
 from rom.provenance import provenance
 from rom.sweeps.solvers import get_solver
 from rom.sweeps.spec import SweepSpec
@@ -46,6 +50,8 @@ from rom.sweeps.store import (
     load_dataset,
     new_dataset,
     record,
+    remove_stale_temporaries,
+    writer_lock,
 )
 
 #: Threads per worker process for BLAS/OpenMP/numba: one, so N workers use N cores.
@@ -55,6 +61,47 @@ _WORKER_THREAD_VARS = (
     "MKL_NUM_THREADS",
     "NUMBA_NUM_THREADS",
 )
+
+
+#: Scalar outputs that are non-negative by their physics (names or name prefixes): a negative
+#: value is a solver failure, not a result.
+NON_NEGATIVE_OUTPUTS = (
+    "discharge_",
+    "mass_flow_",
+    "rtd_",
+    "dp_",
+    "bed_reynolds",
+    "stagnant_fraction",
+    "continuity_error",
+    "n_particles",
+    "steady_time_s",
+    "averaged_over_s",
+    "wall_s_per_simulated_s",
+)
+#: Seconds to wait for an existing Dask scheduler before giving up.
+SCHEDULER_TIMEOUT_S = 20
+
+
+def check_outputs(values: dict[str, np.ndarray]) -> str:
+    """Why a solve's outputs cannot be stored as ok ("" when they can).
+
+    Scalars must be finite and, for the quantities of :data:`NON_NEGATIVE_OUTPUTS`, not
+    negative; arrays must hold no infinity (NaN marks points outside a profile) and must not be
+    all NaN.
+    """
+    for name, raw in values.items():
+        v = np.asarray(raw, dtype=float)
+        if v.ndim == 0:
+            x = float(v)
+            if not np.isfinite(x):
+                return f"output {name} = {x} is not finite"
+            if x < 0.0 and name.startswith(NON_NEGATIVE_OUTPUTS):
+                return f"output {name} = {x:.6g} is negative (a non-negative quantity)"
+        elif np.isinf(v).any():
+            return f"output {name} holds {int(np.isinf(v).sum())} infinite value(s)"
+        elif v.size and np.isnan(v).all():
+            return f"output {name} is NaN everywhere"
+    return ""
 
 
 def sample_seed(spec_seed: int, index: int) -> int:
@@ -83,6 +130,18 @@ def solve_sample(
     t0 = time.perf_counter()
     try:
         out = get_solver(solver_name).solve(case, numerics, seed)
+        reason = check_outputs(out.values)
+        if reason:
+            return SampleResult(
+                index,
+                FAILED,
+                None,
+                f"rejected: {reason}",
+                time.perf_counter() - t0,
+                platform.node(),
+                case.hash,
+                out.provenance,
+            )
         return SampleResult(
             index,
             OK,
@@ -101,9 +160,12 @@ def solve_sample(
 
 
 def open_or_create(spec: SweepSpec, path: Path) -> Dataset:
-    """The dataset of ``spec`` at ``path``: resumed if the file exists, else laid out anew."""
-    for stale in path.parent.glob(f".{path.name}.*.tmp"):
-        stale.unlink()  # a commit interrupted by a kill; the target file itself is intact
+    """The dataset of ``spec`` at ``path``: resumed if the file exists, else laid out anew.
+
+    Call it holding :func:`rom.sweeps.store.writer_lock`; temporaries of commits interrupted by
+    a kill are removed (only those whose process is gone), the target itself is intact.
+    """
+    remove_stale_temporaries(path)
     if path.exists():
         ds = load_dataset(path)
         if ds.attrs.get("spec_hash") != spec.hash:
@@ -182,6 +244,19 @@ def generate(
     path = Path(out)
     if path.parent and not path.parent.exists():
         path.parent.mkdir(parents=True)
+    with writer_lock(path):
+        return _generate(spec, path, workers, scheduler, retry_failed, progress, log)
+
+
+def _generate(
+    spec: SweepSpec,
+    path: Path,
+    workers: int,
+    scheduler: str | None,
+    retry_failed: bool,
+    progress: bool,
+    log: Callable[[str], None],
+) -> Dataset:
     ds = open_or_create(spec, path)
     todo = [int(i) for i in ds.indices(MISSING)]
     if retry_failed:
@@ -250,7 +325,13 @@ def _run_dask(
         client = Client(cluster)
     else:
         cluster = None
-        client = Client(scheduler)
+        try:
+            client = Client(scheduler, timeout=f"{SCHEDULER_TIMEOUT_S}s")
+        except (OSError, ValueError, TypeError) as exc:
+            raise ClusterError(
+                f"--scheduler {scheduler}: cannot connect ({type(exc).__name__}: {exc}); "
+                f"give the address of a running Dask scheduler, e.g. tcp://HOST:8786"
+            ) from exc
     try:
         futures = [
             client.submit(

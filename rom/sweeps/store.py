@@ -18,6 +18,15 @@ Schema ``shaftrom.dataset`` version 1 (all values SI; read it with plain h5py)::
     /samples/seed           (N,) int64
     /samples/provenance     (N,) strings, JSON of the solver's own provenance (mesh hash, ...)
 
+Integrity: every array carries a ``sha256`` attribute (SHA-256 of its dtype, shape and bytes;
+of its UTF-8 strings for a string array) and the root a ``attrs_sha256`` of its attributes;
+:func:`load_dataset` recomputes them and refuses a file whose content no longer matches (a bit
+flip, an edit). Files written before the checksums were added are read without the check.
+
+Concurrency: :func:`writer_lock` takes an exclusive advisory lock (``fcntl.flock``) on
+``.<name>.lock`` beside the target for the whole run, so a second writer of the same file is
+refused at once; stale temporaries are removed only when the process that wrote them is gone.
+
 Crash safety: the writer (one process, never a worker) keeps the dataset in memory and commits
 it by writing a complete new file next to the target, flushing it to disk and renaming it over
 the target (``os.replace`` is atomic on POSIX). A SIGKILL at any moment therefore leaves either
@@ -27,8 +36,13 @@ kill is in it. Each finished sample is committed before the writer waits for the
 
 from __future__ import annotations
 
+import contextlib
+import errno
+import fcntl
+import hashlib
 import json
 import os
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -42,6 +56,18 @@ MISSING, OK, FAILED = 0, 1, 2
 STATUS_NAMES = {MISSING: "not computed", OK: "ok", FAILED: "failed"}
 
 _STR = h5py.string_dtype("utf-8")
+#: The groups every dataset file has.
+GROUPS = ("inputs", "outputs", "grids", "samples")
+#: Per-sample bookkeeping arrays of /samples: name -> numpy kind(s) allowed.
+SAMPLE_ARRAYS = {
+    "status": "iu",
+    "wall_s": "f",
+    "seed": "iu",
+    "error": "OS",
+    "host": "OS",
+    "case_hash": "OS",
+    "provenance": "OS",
+}
 
 
 class StoreError(ValueError):
@@ -179,32 +205,59 @@ def _attr(value: object) -> object:
     return value
 
 
+def array_sha256(arr: np.ndarray) -> str:
+    """SHA-256 of an array as stored: strings by their UTF-8 text, numbers by dtype and bytes."""
+    h = hashlib.sha256()
+    if arr.dtype.kind in "OSU":
+        h.update(json.dumps([str(v) for v in np.asarray(arr).ravel()]).encode("utf-8"))
+    else:
+        a = np.ascontiguousarray(arr)
+        h.update(f"{a.dtype.str}{a.shape}".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def _attrs_sha256(attrs: dict[str, object]) -> str:
+    items = {k: str(v) for k, v in attrs.items() if k != "attrs_sha256"}
+    return hashlib.sha256(json.dumps(items, sort_keys=True).encode("utf-8")).hexdigest()
+
+
+def _put(group: h5py.Group, name: str, arr: np.ndarray, **kw: Any) -> h5py.Dataset:
+    d = group.create_dataset(name, data=arr, **kw)
+    d.attrs["sha256"] = array_sha256(arr)
+    return d
+
+
 def commit(ds: Dataset, path: str | Path) -> None:
     """Write ``ds`` to ``path`` atomically (complete temporary file, fsync, rename)."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     with h5py.File(tmp, "w") as f:
         for k, v in ds.attrs.items():
-            f.attrs[k] = _attr(v)
+            if k != "attrs_sha256":
+                f.attrs[k] = _attr(v)
+        f.attrs["attrs_sha256"] = _attrs_sha256(
+            {k: (v.item() if isinstance(v, np.generic) else v) for k, v in f.attrs.items()}
+        )
         gi = f.create_group("inputs")
         gi.attrs["order"] = json.dumps(ds.input_order)
         for name in ds.input_order:
             arr = ds.inputs[name]
-            gi.create_dataset(name, data=arr, dtype=_STR if arr.dtype == object else "f8")
+            _put(gi, name, arr, dtype=_STR if arr.dtype == object else "f8")
         go = f.create_group("outputs")
         for name, arr in ds.outputs.items():
-            d = go.create_dataset(name, data=arr)
+            d = _put(go, name, arr)
             for k, v in ds.output_attrs[name].items():
                 d.attrs[k] = v
         gg = f.create_group("grids")
         for name, arr in ds.grids.items():
-            gg.create_dataset(name, data=arr)
+            _put(gg, name, arr)
         gs = f.create_group("samples")
-        gs.create_dataset("status", data=ds.status)
-        gs.create_dataset("wall_s", data=ds.wall_s)
-        gs.create_dataset("seed", data=ds.seed)
+        _put(gs, "status", ds.status)
+        _put(gs, "wall_s", ds.wall_s)
+        _put(gs, "seed", ds.seed)
         for name in ("error", "host", "case_hash", "provenance"):
-            gs.create_dataset(name, data=getattr(ds, name), dtype=_STR)
+            _put(gs, name, getattr(ds, name), dtype=_STR)
         f.flush()
     fd = os.open(tmp, os.O_RDONLY)
     try:
@@ -223,13 +276,103 @@ def _str_array(d: h5py.Dataset) -> np.ndarray:
     return np.array(d.asstr()[...], dtype=object)
 
 
+def _read(path: Path, d: h5py.Dataset, n: int | None, kinds: str) -> np.ndarray:
+    """Read one array, check its kind, its length ``n`` and its checksum."""
+    where = f"{path}: {d.name}"
+    if d.dtype.kind not in kinds:
+        raise StoreError(f"{where} has dtype {d.dtype}; expected kind {kinds!r}")
+    arr = _str_array(d) if d.dtype.kind in ("O", "S") else d[...]
+    if n is not None and (arr.ndim == 0 or arr.shape[0] != n):
+        raise StoreError(f"{where} has shape {arr.shape}; the dataset has {n} samples")
+    stored = d.attrs.get("sha256")
+    if stored is not None and str(stored) != array_sha256(arr):
+        raise StoreError(f"{where}: checksum mismatch: the file is corrupt or was edited")
+    return arr
+
+
+def _group(path: Path, f: h5py.File, name: str) -> h5py.Group:
+    g = f.get(name)
+    if not isinstance(g, h5py.Group):
+        raise StoreError(f"{path}: group /{name} is missing; groups: {', '.join(GROUPS)}")
+    return g
+
+
+def _load(path: Path, f: h5py.File) -> Dataset:
+    if f.attrs.get("schema") != SCHEMA:
+        raise StoreError(f"{path}: not a shaftrom dataset (schema attribute missing)")
+    try:
+        version = int(f.attrs["schema_version"])
+        n = int(f.attrs["n_samples"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise StoreError(f"{path}: attribute schema_version or n_samples missing or bad") from exc
+    if version != SCHEMA_VERSION:
+        raise StoreError(f"{path}: schema version {version}; this code reads {SCHEMA_VERSION}")
+    if n < 0:
+        raise StoreError(f"{path}: attribute n_samples = {n} is negative")
+    attrs = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in f.attrs.items()}
+    stored = attrs.get("attrs_sha256")
+    if stored is not None and str(stored) != _attrs_sha256(attrs):
+        raise StoreError(f"{path}: root attributes: checksum mismatch (corrupt or edited)")
+    gi, go, gg, gs = (_group(path, f, g) for g in GROUPS)
+    try:
+        order = json.loads(gi.attrs["order"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise StoreError(f"{path}: /inputs attribute order missing or not JSON") from exc
+    if not isinstance(order, list) or not all(isinstance(o, str) for o in order):
+        raise StoreError(f"{path}: /inputs attribute order must be a list of names")
+    inputs = {}
+    for name in order:
+        if not isinstance(gi.get(name), h5py.Dataset):
+            raise StoreError(f"{path}: /inputs/{name} (listed in order) is missing")
+        inputs[name] = _read(path, gi[name], n, "fOS")
+    outputs, output_attrs = {}, {}
+    for k, d in go.items():
+        if not isinstance(d, h5py.Dataset):
+            raise StoreError(f"{path}: /outputs/{k} is not an array")
+        outputs[k] = _read(path, d, n, "f")
+        output_attrs[k] = {a: str(v) for a, v in d.attrs.items() if a != "sha256"}
+    grids = {}
+    for k, d in gg.items():
+        if not isinstance(d, h5py.Dataset):
+            raise StoreError(f"{path}: /grids/{k} is not an array")
+        grids[k] = _read(path, d, None, "f")
+    samples = {}
+    for name, kinds in SAMPLE_ARRAYS.items():
+        if not isinstance(gs.get(name), h5py.Dataset):
+            raise StoreError(f"{path}: /samples/{name} is missing")
+        samples[name] = _read(path, gs[name], n, kinds)
+    bad = set(np.unique(samples["status"]).tolist()) - set(STATUS_NAMES)
+    if bad:
+        raise StoreError(
+            f"{path}: /samples/status holds {sorted(bad)}; allowed: 0 (not computed), 1, 2"
+        )
+    return Dataset(
+        attrs=attrs,
+        inputs=inputs,
+        input_order=order,
+        outputs=outputs,
+        output_attrs=output_attrs,
+        grids=grids,
+        status=samples["status"].astype(np.int8),
+        error=samples["error"],
+        wall_s=samples["wall_s"],
+        host=samples["host"],
+        case_hash=samples["case_hash"],
+        seed=samples["seed"].astype(np.int64),
+        provenance=samples["provenance"],
+    )
+
+
 def load_dataset(path: str | Path) -> Dataset:
     """Read a dataset file into numpy arrays (see the module docstring for the layout).
+
+    Structure, lengths, dtypes and checksums are checked; the error names file and field.
 
     Raises
     ------
     StoreError
-        Not a shaftrom dataset, or of a schema version this code does not read.
+        Not a shaftrom dataset, of a schema version this code does not read, incomplete,
+        inconsistent, or corrupt (a checksum does not match).
     """
     path = Path(path)
     if not path.is_file():
@@ -238,37 +381,68 @@ def load_dataset(path: str | Path) -> Dataset:
         f = h5py.File(path, "r")
     except OSError as exc:
         raise StoreError(f"{path}: not a readable HDF5 file: {exc}") from exc
-    with f:
-        if f.attrs.get("schema") != SCHEMA:
-            raise StoreError(f"{path}: not a shaftrom dataset (schema attribute missing)")
-        version = int(f.attrs["schema_version"])
-        if version != SCHEMA_VERSION:
-            raise StoreError(f"{path}: schema version {version}; this code reads {SCHEMA_VERSION}")
-        attrs = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in f.attrs.items()}
-        order = json.loads(f["inputs"].attrs["order"])
-        inputs = {}
-        for name in order:
-            d = f["inputs"][name]
-            inputs[name] = _str_array(d) if d.dtype.kind in ("O", "S") else d[...]
-        outputs = {k: d[...] for k, d in f["outputs"].items()}
-        output_attrs = {k: {a: str(v) for a, v in d.attrs.items()} for k, d in f["outputs"].items()}
-        grids = {k: d[...] for k, d in f["grids"].items()}
-        s = f["samples"]
-        return Dataset(
-            attrs=attrs,
-            inputs=inputs,
-            input_order=order,
-            outputs=outputs,
-            output_attrs=output_attrs,
-            grids=grids,
-            status=s["status"][...],
-            error=_str_array(s["error"]),
-            wall_s=s["wall_s"][...],
-            host=_str_array(s["host"]),
-            case_hash=_str_array(s["case_hash"]),
-            seed=s["seed"][...],
-            provenance=_str_array(s["provenance"]),
-        )
+    try:
+        with f:
+            return _load(path, f)
+    except StoreError:
+        raise
+    except (OSError, KeyError, ValueError, TypeError, RuntimeError) as exc:
+        # h5py reports damaged metadata or chunks with these
+        raise StoreError(f"{path}: damaged HDF5 content: {exc}") from exc
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_stale_temporaries(path: str | Path) -> list[Path]:
+    """Delete the commit temporaries of ``path`` whose writing process is gone (or is us)."""
+    path = Path(path)
+    removed = []
+    for tmp in path.parent.glob(f".{path.name}.*.tmp"):
+        pid_text = tmp.name[len(path.name) + 2 : -len(".tmp")]
+        if not pid_text.isdigit():
+            continue
+        pid = int(pid_text)
+        if pid == os.getpid() or not _pid_alive(pid):
+            tmp.unlink(missing_ok=True)
+            removed.append(tmp)
+    return removed
+
+
+@contextlib.contextmanager
+def writer_lock(path: str | Path) -> Iterator[Path]:
+    """Hold an exclusive lock on the dataset ``path`` for one writer (see the module docstring).
+
+    Raises
+    ------
+    StoreError
+        Another process holds the lock: it is writing the same file.
+    """
+    path = Path(path)
+    lock = path.with_name(f".{path.name}.lock")
+    fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+                raise StoreError(
+                    f"{path} is being written by another process (lock {lock} is held); "
+                    f"wait for it to finish or use another --out"
+                ) from exc
+            raise
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        yield lock
+    finally:
+        os.close(fd)
 
 
 def to_xarray(ds: Dataset) -> Any:

@@ -17,7 +17,6 @@ Stages (each is also a CLI command for users who run it at scale):
 from __future__ import annotations
 
 import datetime as _dt
-import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -29,7 +28,7 @@ from rom.case import Case
 from rom.measured.baselines import BaselineReport, compare_closed_form
 from rom.measured.reader import load_measured
 from rom.measured.schema import MeasuredData, MeasuredDataError
-from rom.provenance import REPO_ROOT, file_sha256, provenance
+from rom.provenance import REPO_ROOT, file_sha256, provenance, write_json
 from rom.reporting.tables import baseline_table, case_summary, findings_table
 
 DEFAULT_MEASURED = REPO_ROOT / "datasets" / "measured"
@@ -323,11 +322,9 @@ def run_main_job(
     }
     lo = dict(zip(model.space.numeric, model.space.low, strict=True))
     hi = dict(zip(model.space.numeric, model.space.high, strict=True))
-    fixed = tuple(
-        (k, float(min(max(v, lo[k]), hi[k])))
-        for k, v in base_fixed.items()
-        if k in lo and v is not None
-    )
+    fixed, clamped = _into_training_box(base_fixed, lo, hi)
+    for note in clamped:
+        echo(f"note: {note}")
     goal = Goal(
         objectives=("uniformity",),
         level=cfg.level,
@@ -356,7 +353,13 @@ def run_main_job(
     final_model = Surrogate.load(opt.model_dir)
     point = {**dict(fixed), **best.params}
     gas_mid = float(np.median(ds.inputs["gas_flow_m3_s"]))
-    opening_default = min(max(op.slide_opening_m, lo["slide_opening_m"]), hi["slide_opening_m"])
+    opening_fixed, opening_note = _into_training_box(
+        {"slide_opening_m": op.slide_opening_m}, lo, hi
+    )
+    opening_default = opening_fixed[0][1]
+    clamped += opening_note
+    for note in opening_note:
+        echo(f"note: {note} (default operating point of the comparison)")
     case_opt = spec.case_for(point)
     case_default = spec.case_for(
         {**dict(fixed), "slide_opening_m": opening_default, "gas_flow_m3_s": gas_mid}
@@ -410,6 +413,7 @@ def run_main_job(
         },
         "optimisation": opt.to_json(),
         "pareto": pareto.to_json(),
+        "held_in_training_box": clamped,
         "fem_at_optimum": {
             "rtd_mean_s": fem_opt.rtd_mean_s,
             "rtd_cv": fem_opt.rtd_cv,
@@ -426,9 +430,7 @@ def run_main_job(
             settings=cfg.__dict__,
         ),
     }
-    (run / "results.json").write_text(
-        json.dumps(results, indent=2, default=str) + "\n", encoding="utf-8"
-    )
+    write_json(run / "results.json", results, default=str)
     sections = _sections(
         case,
         data,
@@ -455,6 +457,29 @@ def run_main_job(
         f"({time.perf_counter() - t_start:.0f} s in all)"
     )
     return run
+
+
+def _into_training_box(
+    values: dict[str, float | None], lo: dict[str, float], hi: dict[str, float]
+) -> tuple[tuple[tuple[str, float], ...], list[str]]:
+    """Case values held fixed in the optimisation, moved into the surrogate's training box.
+
+    A value outside the box is moved to the nearest bound; each move is returned as a sentence
+    (printed and stored in results.json), never made silently. Values of inputs the model does
+    not have, and unset values, are left out.
+    """
+    fixed, notes = [], []
+    for k, v in values.items():
+        if k not in lo or v is None:
+            continue
+        held = float(min(max(v, lo[k]), hi[k]))
+        if held != v:
+            notes.append(
+                f"the case's {k} = {v:.6g} lies outside the surrogate's training box "
+                f"[{lo[k]:.6g}, {hi[k]:.6g}]; held at {held:.6g}"
+            )
+        fixed.append((k, held))
+    return tuple(fixed), notes
 
 
 def _sections(

@@ -5,9 +5,12 @@ from __future__ import annotations
 import datetime as _dt
 import hashlib
 import json
+import math
 import platform
 import subprocess
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from rom._version import __version__
 
@@ -53,9 +56,34 @@ def provenance(**inputs: object) -> dict[str, object]:
     }
 
 
-def write_json(path: str | Path, payload: object) -> Path:
-    """Write ``payload`` as indented JSON (NaN and infinity refused), creating parent folders."""
+def json_safe(value: object) -> object:
+    """``value`` with every non-finite float (NaN, infinity) replaced by None (JSON null).
+
+    Mappings, lists, tuples and numpy arrays and scalars are walked; a missing number is
+    null in JSON, never the non-standard ``NaN``/``Infinity`` tokens.
+    """
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_safe(v) for v in value]
+    tolist = getattr(value, "tolist", None)
+    if callable(tolist) and type(value).__module__ == "numpy":
+        return json_safe(tolist())
+    return value
+
+
+def write_json(
+    path: str | Path, payload: object, *, default: Callable[[Any], Any] | None = None
+) -> Path:
+    """Write ``payload`` as indented JSON, creating parent folders.
+
+    Non-finite numbers are written as null (:func:`json_safe`), never as JSON numbers;
+    ``default`` converts objects that JSON does not know (as in :func:`json.dumps`).
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(payload, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+    text = json.dumps(json_safe(payload), indent=2, allow_nan=False, default=default)
+    path.write_text(text + "\n", encoding="utf-8")
     return path

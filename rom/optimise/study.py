@@ -17,10 +17,18 @@ objective over the ensemble members times the conformal factor of the underlying
 solver lies outside that interval the point is added to the training data, the surrogate is
 retrained and the study is run again (a simple active-learning loop) until they agree or the
 budget of rounds ends; the report says which.
+
+Studies are named from the model (SHA-256 of its files), the whole goal and the seed, so a
+second model or another goal never continues a study of the first. Running the same request
+again into the same storage resumes its study and says so; the study then gets only the trials
+still missing to ``trials`` (a rerun finds the same optimum instead of adding trials). The
+search stays inside the surrogate's training box: fixed values outside it are refused, and a
+trial the model flags as out of domain is recorded as such.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from collections.abc import Callable
@@ -30,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from rom.errors import OptimiseError
+from rom.provenance import write_json
 from rom.surrogate.check import primary_output, training_spec
 from rom.surrogate.ensemble import Surrogate, SurrogateError, TrainConfig, member_outputs, train
 from rom.sweeps.solvers import get_solver
@@ -48,6 +57,31 @@ class Goal:
     dp_max_Pa: float | None = None
     vary: tuple[str, ...] = ()
     fixed: tuple[tuple[str, float], ...] = ()
+
+    def __post_init__(self) -> None:
+        t = self.target_throughput_m3_s
+        if t is not None and not (math.isfinite(t) and t > 0.0):
+            raise OptimiseError(f"target throughput {t!r} m3/s: a positive finite value is needed")
+        dp = self.dp_max_Pa
+        if dp is not None and not (math.isfinite(dp) and dp > 0.0):
+            raise OptimiseError(f"dp_max_Pa = {dp!r}: a positive finite pressure drop is needed")
+        for name, v in self.fixed:
+            if not math.isfinite(v):
+                raise OptimiseError(f"fixed {name} = {v!r}: a finite value is needed")
+        if not self.objectives:
+            raise OptimiseError(f"no objective given; choose from {', '.join(OBJECTIVES)}")
+
+    def key(self) -> str:
+        """Content hash of the whole goal (objectives, level, target, limit, search space)."""
+        doc = {
+            "objectives": list(self.objectives),
+            "level": self.level,
+            "target_throughput_m3_s": self.target_throughput_m3_s,
+            "dp_max_Pa": self.dp_max_Pa,
+            "vary": sorted(self.vary),
+            "fixed": sorted([n, repr(float(v))] for n, v in self.fixed),
+        }
+        return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
 
     def directions(self) -> list[str]:
         out = []
@@ -149,6 +183,17 @@ class _Problem:
         for n in (*vary, *dict(goal.fixed)):
             if n not in sp.names:
                 raise OptimiseError(f"parameter {n!r} is not a model input ({', '.join(sp.names)})")
+        for n, v in goal.fixed:
+            lo, hi = bounds[n]
+            tol = 1e-9 * max(abs(lo), abs(hi), 1.0)
+            if not lo - tol <= v <= hi + tol:
+                raise OptimiseError(
+                    f"fixed {n} = {v:.6g} lies outside the surrogate's training box "
+                    f"[{lo:.6g}, {hi:.6g}]: the model would extrapolate; fix it inside the box "
+                    f"or train on data that covers it"
+                )
+        if not vary:
+            raise OptimiseError("nothing to vary: every model input is fixed")
         self.bounds = {n: bounds[n] for n in vary}
         self.fixed = {
             n: dict(goal.fixed).get(n, 0.5 * (bounds[n][0] + bounds[n][1]))
@@ -177,6 +222,11 @@ class _Problem:
     def inputs(self, params: dict[str, float]) -> dict[str, np.ndarray]:
         return {n: np.array([v]) for n, v in {**self.fixed, **params}.items()}
 
+    def in_domain(self, params: dict[str, float]) -> bool:
+        """Whether the model's domain guard accepts the point (fixed values included)."""
+        _, inside = self.model.space.encode(self.inputs(params))
+        return bool(inside.all())
+
     def evaluate(self, params: dict[str, float]) -> tuple[np.ndarray, np.ndarray, float | None]:
         """Objectives (k,), their interval (k, 2), pressure drop (if constrained)."""
         x, _ = self.model.space.encode(self.inputs(params))
@@ -202,7 +252,51 @@ class _Problem:
         return self.names["profile"] if objective == "uniformity" else self.names[objective]
 
 
-def _study(model: Surrogate, goal: Goal, rnd: int, storage: str, seed: int, trials: int):
+def study_name(model_key: str, goal: Goal, seed: int, rnd: int) -> str:
+    """Name of a study: objectives, then hashes of the goal (with the seed) and of the model."""
+    goal_key = hashlib.sha256(f"{goal.key()}|seed={seed}".encode()).hexdigest()
+    return f"shaftrom-{'-'.join(goal.objectives)}-g{goal_key[:12]}-m{model_key[:12]}-round{rnd}"
+
+
+def model_files_sha256(folder: str | Path) -> str:
+    """One SHA-256 over a model folder's model.json and weights.pt."""
+    from rom.provenance import file_sha256
+
+    folder = Path(folder)
+    parts = [file_sha256(folder / n) for n in ("model.json", "weights.pt")]
+    return hashlib.sha256("".join(parts).encode()).hexdigest()
+
+
+def _create_study(name: str, storage: str, directions: list[str], sampler: object):
+    import optuna
+
+    try:
+        return optuna.create_study(
+            study_name=name,
+            storage=storage,
+            directions=directions,
+            sampler=sampler,
+            load_if_exists=True,
+        )
+    except (ImportError, ValueError, TypeError, OSError, KeyError) as exc:
+        raise OptimiseError(f"--storage {storage}: cannot open the study ({exc})") from exc
+    except Exception as exc:
+        # SQLAlchemy's errors share no base with the built-in ones
+        if type(exc).__module__.startswith(("sqlalchemy", "optuna")):
+            raise OptimiseError(f"--storage {storage}: cannot open the study ({exc})") from exc
+        raise
+
+
+def _study(
+    model: Surrogate,
+    goal: Goal,
+    rnd: int,
+    storage: str,
+    seed: int,
+    trials: int,
+    model_key: str,
+    log: Callable[[str], None] = print,
+):
     """Run one optuna study on the surrogate; return the study and the problem."""
     import optuna
 
@@ -213,15 +307,14 @@ def _study(model: Surrogate, goal: Goal, rnd: int, storage: str, seed: int, tria
         sampler = optuna.samplers.NSGAIISampler(seed=seed + rnd)
     else:
         sampler = optuna.samplers.TPESampler(seed=seed + rnd)
-    tag = model.meta.get("training", {}).get("dataset_hash", "")
-    name = f"shaftrom-{'-'.join(goal.objectives)}-{str(tag)[:12]}-round{rnd}"
-    study = optuna.create_study(
-        study_name=name,
-        storage=storage,
-        directions=directions,
-        sampler=sampler,
-        load_if_exists=True,
-    )
+    name = study_name(model_key, goal, seed, rnd)
+    study = _create_study(name, storage, directions, sampler)
+    done = sum(t.state == optuna.trial.TrialState.COMPLETE for t in study.trials)
+    if study.trials:
+        log(
+            f"resuming the existing study {name} ({done} of {trials} trials done, "
+            f"{len(study.trials)} recorded) in {storage}"
+        )
 
     def objective(trial: optuna.Trial) -> float | tuple[float, ...]:
         params = {n: trial.suggest_float(n, lo, hi) for n, (lo, hi) in prob.bounds.items()}
@@ -232,11 +325,18 @@ def _study(model: Surrogate, goal: Goal, rnd: int, storage: str, seed: int, tria
             trial.set_constraint("pressure_drop_above_limit_Pa", violation)
         # one attribute write per trial: each write is a database round trip
         trial.set_user_attr(
-            "eval", {"constraint": [violation], "interval": interval.tolist(), "dp": dp}
+            "eval",
+            {
+                "constraint": [violation],
+                "interval": interval.tolist(),
+                "dp": dp,
+                "in_domain": prob.in_domain(params),
+            },
         )
         return tuple(float(v) for v in mean) if multi else float(mean[0])
 
-    study.optimize(objective, n_trials=trials, show_progress_bar=True)
+    if trials > done:
+        study.optimize(objective, n_trials=trials - done, show_progress_bar=True)
     return study, prob
 
 
@@ -263,10 +363,12 @@ def optimise(
     out.mkdir(parents=True, exist_ok=True)
     storage = storage or f"sqlite:///{(out / 'study.db').resolve()}"
     model = Surrogate.load(model_dir)
+    model_key = model_files_sha256(model_dir)
+    _Problem(model, goal)  # refuse a goal that does not fit the model before any study opens
     result = OptimiseResult(goal=goal, model_dir=str(model_dir))
     data = load_dataset(dataset) if dataset is not None else None
     for rnd in range(1, rounds + 1):
-        study, prob = _study(model, goal, rnd, storage, seed, trials)
+        study, prob = _study(model, goal, rnd, storage, seed, trials, model_key, log)
         chosen = _best_feasible(study, goal, n_verify)
         optima = [
             Optimum(
@@ -307,17 +409,22 @@ def optimise(
         )
         model_dir = out / f"model_round{rnd + 1}"
         model.save(model_dir)
+        model_key = model_files_sha256(model_dir)
         result.model_dir = str(model_dir)
         log(f"retrained with {len(new_points)} verified point(s) -> {model_dir}")
-    text = json.dumps(result.to_json(), indent=2, default=float) + "\n"
-    (out / "optimise.json").write_text(text, encoding="utf-8")
+    write_json(out / "optimise.json", result.to_json(), default=float)
     return result
 
 
 def _best_feasible(study, goal: Goal, n_verify: int) -> list:
     """Best feasible trial (one objective) or up to n_verify of the feasible Pareto front."""
     done = [t for t in study.trials if t.values is not None]
-    feasible = [t for t in done if max(t.user_attrs["eval"]["constraint"]) <= 0.0]
+    feasible = [
+        t
+        for t in done
+        if max(t.user_attrs["eval"]["constraint"]) <= 0.0
+        and t.user_attrs["eval"].get("in_domain", True)
+    ]
     if not feasible:
         raise OptimiseError("no trial satisfies the pressure-drop constraint; relax dp_max_Pa")
     sign = np.array([1.0 if d == "minimize" else -1.0 for d in goal.directions()])

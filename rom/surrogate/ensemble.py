@@ -540,33 +540,59 @@ class Surrogate:
 
     @classmethod
     def load(cls, folder: str | Path) -> Surrogate:
-        """Load a saved surrogate (no dataset needed; weights loaded with weights_only=True)."""
+        """Load a saved surrogate (no dataset needed; weights loaded with weights_only=True).
+
+        The folder is checked completely (:mod:`rom.surrogate.modelfile`); every tensor must
+        have the shape its network or codec needs.
+
+        Raises
+        ------
+        SurrogateError
+            Naming the file and field that are missing, malformed or inconsistent.
+        """
+        from rom.surrogate.modelfile import read_model_folder
+
         folder = Path(folder)
-        try:
-            doc = json.loads((folder / "model.json").read_text(encoding="utf-8"))
-            tensors = torch.load(folder / "weights.pt", weights_only=True)
-        except FileNotFoundError as exc:
-            raise SurrogateError(f"{folder} is not a saved surrogate: {exc}") from exc
-        if doc.get("format") != MODEL_FORMAT or doc.get("version") != MODEL_VERSION:
-            raise SurrogateError(
-                f"{folder}: format {doc.get('format')} v{doc.get('version')} not readable"
-            )
+        doc, tensors = read_model_folder(folder, MODEL_FORMAT, MODEL_VERSION)
         space = InputSpace.from_json(doc["inputs"])
         cfg = doc["config"]
         heads = {}
         n_in = len(space.numeric) + sum(len(levels) for _, levels in space.categorical)
         for name, hm in doc["outputs"].items():
+            where = f"{folder / 'weights.pt'}: output {name}"
             arrays = {
                 k.split("/")[-1]: v for k, v in tensors.items() if k.startswith(f"{name}/codec/")
             }
+            missing = {"mask", "mean", "scale"} - set(arrays)
+            if missing:
+                raise SurrogateError(
+                    f"{where}: codec tensor(s) {', '.join(sorted(missing))} missing"
+                )
             codec = OutputCodec.restore(hm, arrays)
+            n_mask = int(np.prod(codec.shape)) if codec.shape else 1
+            k = int(codec.mask.sum())
+            if codec.mask.size != n_mask or codec.mean.shape != (k,) or codec.scale.shape != (k,):
+                raise SurrogateError(
+                    f"{where}: codec shapes mask {codec.mask.shape}, mean {codec.mean.shape}, "
+                    f"scale {codec.scale.shape} do not fit the output shape {codec.shape}"
+                )
+            if codec.design == "pod" and (
+                codec.basis is None or codec.basis.shape != (hm["n_targets"], k)
+            ):
+                raise SurrogateError(f"{where}: POD basis missing or not ({hm['n_targets']}, {k})")
             nets = []
             for i in range(hm["members"]):
                 net = _mlp(n_in, hm["n_targets"], cfg["width"], cfg["depth"])
                 prefix = f"{name}/member{i}/"
-                net.load_state_dict(
-                    {k[len(prefix) :]: v for k, v in tensors.items() if k.startswith(prefix)}
-                )
+                try:
+                    net.load_state_dict(
+                        {k[len(prefix) :]: v for k, v in tensors.items() if k.startswith(prefix)}
+                    )
+                except RuntimeError as exc:
+                    first = str(exc).strip().splitlines()[0]
+                    raise SurrogateError(
+                        f"{where}: member {i} does not fit the network in model.json ({first})"
+                    ) from exc
                 net.eval()
                 nets.append(net)
             heads[name] = _Head(codec, nets, float(hm["q"]))

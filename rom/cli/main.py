@@ -101,8 +101,47 @@ def one_line(exc: BaseException) -> str:
     return "; ".join(parts)
 
 
+def report(exc: click.ClickException | click.exceptions.Abort) -> int:
+    """Print a click-level failure as one line on stderr; return the exit status.
+
+    Usage errors (a bad option, a missing argument) name the command whose ``--help`` shows
+    the allowed usage, instead of click's several-line usage block.
+    """
+    if isinstance(exc, click.exceptions.Abort):
+        click.echo("shaftrom: aborted", err=True)
+        return 1
+    if isinstance(exc, click.UsageError):
+        hint = f" (see {exc.ctx.command_path} --help)" if exc.ctx is not None else ""
+        text = "; ".join(ln.strip() for ln in exc.format_message().splitlines() if ln.strip())
+        click.echo(f"shaftrom: error: {text}{hint}", err=True)
+        return exc.exit_code
+    if isinstance(exc, ToolkitFailure):
+        exc.show()
+        return exc.exit_code
+    text = "; ".join(ln.strip() for ln in exc.format_message().splitlines() if ln.strip())
+    click.echo(f"shaftrom: error: {text}", err=True)
+    return exc.exit_code
+
+
 class ToolkitGroup(click.Group):
     """The root group: every toolkit error of any subcommand becomes one line and exit 2."""
+
+    def main(  # type: ignore[override]
+        self,
+        args: Any = None,
+        prog_name: str | None = None,
+        complete_var: str | None = None,
+        standalone_mode: bool = True,
+        **extra: Any,
+    ) -> Any:
+        """Click's entry point; in standalone mode failures are reported by :func:`report`."""
+        if not standalone_mode:
+            return super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        try:
+            code = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        except (click.ClickException, click.exceptions.Abort) as exc:
+            sys.exit(report(exc))
+        sys.exit(code if isinstance(code, int) else 0)
 
     def invoke(self, ctx: click.Context) -> Any:
         """Run the subcommand; translate the errors of :func:`input_errors`."""
@@ -595,13 +634,9 @@ _register_engine_commands()
 def main(argv: list[str] | None = None) -> int:
     """Console entry point: bad input -> one line on stderr and exit status 2."""
     try:
-        cli.main(args=argv, prog_name="shaftrom", standalone_mode=False)
-    except click.exceptions.Abort:
-        click.echo("aborted", err=True)
-        return 1
-    except click.exceptions.ClickException as exc:
-        exc.show()
-        return exc.exit_code
+        code = cli.main(args=argv, prog_name="shaftrom", standalone_mode=False)
+    except (click.exceptions.ClickException, click.exceptions.Abort) as exc:
+        return report(exc)
     except click.exceptions.Exit as exc:
         return exc.exit_code
     except Exception as exc:
@@ -610,7 +645,15 @@ def main(argv: list[str] | None = None) -> int:
         # errors raised outside a command (e.g. while click itself reads an argument file)
         click.echo(f"shaftrom: error: {one_line(exc)}", err=True)
         return 2
-    return 0
+    return code if isinstance(code, int) else 0
 
 
-__all__ = ["ToolkitFailure", "check_writable", "cli", "input_errors", "main", "one_line"]
+__all__ = [
+    "ToolkitFailure",
+    "check_writable",
+    "cli",
+    "input_errors",
+    "main",
+    "one_line",
+    "report",
+]

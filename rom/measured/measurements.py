@@ -14,6 +14,7 @@ from typing import Any
 from rom.case import Material
 from rom.measured.schema import (
     DP_STD_REPORTED_TO_PA_M,
+    KELVIN_IN_CELSIUS_K,
     TEXT_UNITS,
     DescentProfilePoint,
     DescentSummary,
@@ -151,6 +152,13 @@ def read_pressure_drop(
             extra=row["_extra"],
         )
         bad = _implausible_state(p.gas_temperature_K, p.gas_pressure_Pa)
+        header = t.header_of("gas_temperature")
+        lo_k, hi_k = KELVIN_IN_CELSIUS_K
+        if header.endswith(("_C", "_degC")) and lo_k <= p.gas_temperature_K <= hi_k:
+            bad.append(
+                f"{header} = {p.gas_temperature_K - 273.15:g} degC on an ambient rig: "
+                f"a Kelvin value in a Celsius column?"
+            )
         if p.gas != "air":
             bad.append(f"gas {p.gas!r}: only air properties are implemented")
         if p.dp_per_m_Pa_m <= 0.0 or p.gas_flow_m3_s <= 0.0:
@@ -238,7 +246,10 @@ def read_discharge(
         if p.mass_flow_kg_s <= 0.0:
             bad.append("mass flow must be positive")
         if p.orifice_diameter_m >= p.container_diameter_m:
-            bad.append("orifice is not smaller than the container")
+            bad.append(
+                f"orifice {p.orifice_diameter_m * 1e3:g} mm is not smaller than the container "
+                f"{p.container_diameter_m * 1e3:g} mm"
+            )
         mat = materials.get(p.material)
         if mat is not None and p.orifice_shape in ("circle", "slot"):
             limit, how = mat.minimum_opening_m(p.orifice_shape)
@@ -420,6 +431,12 @@ def read_descent_profiles(
             bad.append("x_m < 0: profiles are folded at the symmetry axis (distance from it)")
         if not -0.05 <= p.v_m_s <= 0.5:
             bad.append(f"descent velocity {p.v_m_s:g} m/s outside -0.05-0.5 m/s")
+        elif p.v_m_s < 0.0 and -p.v_m_s > (p.v_std_m_s or 0.0):
+            # a bed only moves down; an upward reading beyond its own spread is a sign error
+            bad.append(
+                f"upward descent velocity {p.v_m_s:g} m/s (beyond its spread "
+                f"{p.v_std_m_s or 0.0:g} m/s): downward is positive"
+            )
         if p.v_std_m_s is not None and p.v_std_m_s < 0.0:
             bad.append("v_std_m_s is negative")
         for msg in bad:

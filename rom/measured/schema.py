@@ -32,6 +32,49 @@ UNITS: dict[str, dict[str, tuple[float, float]]] = {
     "time": {"s": (1.0, 0.0), "ms": (1e-3, 0.0)},
 }
 
+#: Physically possible SI values per dimension (inclusive), applied to every numeric column:
+#: a value outside is a unit or transcription error and its row is skipped with a warning.
+#: Wide on purpose (a lab rig to an industrial shaft); plausibility is judged later per kind.
+PHYSICAL_RANGE: dict[str, tuple[float, float]] = {
+    "length": (0.0, 100.0),
+    "velocity": (-10.0, 10.0),
+    "mass_flow": (0.0, 1e4),
+    "volume_flow": (0.0, 100.0),
+    "pressure": (0.0, 1e8),
+    "pressure_gradient": (0.0, 1e8),
+    "temperature": (0.0, 5000.0),
+    "density": (0.0, 3e4),
+    "time": (0.0, 1e6),
+}
+#: Columns whose value must be strictly positive (sizes, densities, absolute gas state, the
+#: measured discharge and pressure drop that errors are relative to): a zero would divide the
+#: models or the relative errors by zero.
+POSITIVE_COLUMNS = frozenset(
+    {
+        "d50",
+        "d10",
+        "d90",
+        "d32",
+        "particle_density",
+        "bulk_density",
+        "container_diameter",
+        "bed_height",
+        "orifice_diameter",
+        "minimum_orifice_diameter",
+        "gas_temperature",
+        "gas_pressure",
+        "collision_time",
+        "level_height",
+        "mass_flow",
+        "dp_per_m",
+    }
+)
+#: Largest magnitude of a dimensionless column (porosity, sphericity, friction, ...).
+DIMENSIONLESS_MAX = 1e6
+#: Readings of a ``_C``/``_degC`` gas-temperature column in this window (K) look like Kelvin
+#: values: the rig runs at ambient temperature, 250-350 degC air is not plausible there.
+KELVIN_IN_CELSIUS_K = (250.0 + 273.15, 350.0 + 273.15)
+
 #: Units used in the free-text ``unit`` column of shaft_descent_summary.csv.
 TEXT_UNITS: dict[str, tuple[str, float]] = {
     "m/s": ("m/s", 1.0),

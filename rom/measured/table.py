@@ -9,7 +9,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from rom.measured.schema import KINDS, UNITS, Column, Finding, MeasuredDataError
+from rom.measured.schema import (
+    DIMENSIONLESS_MAX,
+    KINDS,
+    PHYSICAL_RANGE,
+    POSITIVE_COLUMNS,
+    UNITS,
+    Column,
+    Finding,
+    MeasuredDataError,
+)
 
 #: One read row: base column name -> SI value or text, plus ``_line`` and ``_extra``.
 Row = dict[str, Any]
@@ -17,8 +26,30 @@ Row = dict[str, Any]
 
 @dataclass(frozen=True)
 class Table:
+    """Rows of one CSV file (base name -> SI value or text, plus ``_line`` and ``_extra``);
+    ``columns`` maps each base name read to the header it came from (its unit suffix)."""
+
     file: str
-    rows: tuple[Row, ...]  # base name -> SI value / text, plus "_line", "_extra"
+    rows: tuple[Row, ...]
+    columns: tuple[tuple[str, str], ...] = ()
+
+    def header_of(self, base: str) -> str:
+        """The header of the column read for ``base`` ("" when absent)."""
+        return dict(self.columns).get(base, "")
+
+
+def _out_of_range(col: Column, si: float) -> str:
+    """Why an SI value cannot be a value of ``col`` ("" when it can)."""
+    if col.dimension is None:
+        if abs(si) > DIMENSIONLESS_MAX:
+            return f"magnitude above {DIMENSIONLESS_MAX:g}"
+        return ""
+    lo, hi = PHYSICAL_RANGE[col.dimension]
+    if col.base in POSITIVE_COLUMNS and si <= 0.0:
+        return "not positive"
+    if not lo <= si <= hi:
+        return f"outside the possible {col.dimension} range [{lo:g}, {hi:g}] (SI)"
+    return ""
 
 
 def _match_columns(file: str, header: list[str], spec: tuple[Column, ...]) -> dict[str, tuple]:
@@ -161,11 +192,25 @@ def read_table(
                     )
                 )
                 continue
-            row[col.base] = value * factor + offset
+            si = value * factor + offset
+            why = _out_of_range(col, si)
+            if why:
+                ok = False
+                findings.append(
+                    Finding(
+                        "warning",
+                        "implausible",
+                        file,
+                        f"line {lineno}",
+                        f"{name} = {text} is {why}: a unit or transcription error; row skipped",
+                    )
+                )
+                continue
+            row[col.base] = si
         row["_extra"] = tuple((h, raw[h]) for h in extras)
         if ok:
             rows.append(row)
-    return Table(file, tuple(rows))
+    return Table(file, tuple(rows), tuple((k, v[0]) for k, v in mapping.items()))
 
 
 def row_where(row: Mapping[str, Any]) -> str:

@@ -213,8 +213,17 @@ class _Problem:
     def _level_index(self) -> int:
         if "uniformity" not in self.goal.objectives:
             return 0
+        profile = self.names["profile"]
+        if len(self.model.heads[profile].codec.shape) != 2:
+            raise OptimiseError(
+                f"objective uniformity needs descent profiles per level; the model's outputs "
+                f"are {', '.join(self.model.outputs)}"
+            )
         spec = training_spec(self.model)
-        names = [lv.name for lv in spec.case.geometry.evaluation_levels]
+        levels = getattr(spec.case.geometry, "evaluation_levels", None)
+        if not levels:
+            raise OptimiseError("objective uniformity needs a shaft case with evaluation levels")
+        names = [lv.name for lv in levels]
         if self.goal.level not in names:
             raise OptimiseError(f"level {self.goal.level!r} is not one of {', '.join(names)}")
         return names.index(self.goal.level)

@@ -1,7 +1,7 @@
 """Write the FEM descent-profile fixtures of the measured-data loop tests.
 
 ``tests/data/loop_fem_profiles/<variant>/`` holds materials.csv and descent_profile.csv in the
-exchange format, made by the FEM continuum solver (rom.loop.synthetic.write_fem_profile_folder),
+exchange format, made by the FEM continuum solver (benchmarks/loop_synthetic.py, write_fem_profile_folder),
 and provenance.json (generator, solver settings, slip length, seed, git commit). Two variants:
 ``wall_friction`` (nearly no-slip walls) and ``free_slip`` (walls that slip freely). The fast
 tests read these files; a slow test regenerates them with the FEM and runs the same checks.
@@ -15,7 +15,7 @@ import json
 import subprocess
 from pathlib import Path
 
-from rom.loop.synthetic import write_fem_profile_folder
+from loop_synthetic import write_fem_profile_folder
 from rom.provenance import git_commit
 
 ROOT = Path(__file__).resolve().parents[1] / "tests" / "data" / "loop_fem_profiles"

@@ -8,9 +8,14 @@
 - :mod:`rom.loop.profiles`: the kinematic (Nedderman-Tuzun) baseline of descent profiles;
 - :mod:`rom.loop.effects`: the effects library (model extensions with a rationale, a reference
   and a category);
-- :mod:`rom.loop.engine`: calibrate, residual structure, trace, add, refit, held-out check;
-- :mod:`rom.loop.report`: markdown, JSON and residual plots;
-- :mod:`rom.loop.synthetic`: measured-like folders with hidden effects, for the tests.
+- :mod:`rom.loop.engine`: fits, held-out checks, residual structure, trace scores, acceptance;
+- :mod:`rom.loop.select`: calibration before physics, greedy selection of effects, the outer
+  cross-validation that judges the selection;
+- :mod:`rom.loop.verdict`: what the final model leaves (``unexplained``, discrepancy check);
+- :mod:`rom.loop.report`: markdown, JSON and residual plots.
+
+Measured-like folders with hidden effects for testing the loop are written by
+``benchmarks/loop_synthetic.py``, outside the package, with functional forms of their own.
 """
 
 from __future__ import annotations
@@ -18,9 +23,10 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from rom.loop.base import LoopError
-from rom.loop.effects import CATEGORIES, Effect, effects_for, library
-from rom.loop.engine import LoopResult, LoopSettings, run_loop
+from rom.loop.effects import CATEGORIES, NON_PHYSICAL, Effect, effects_for, library
+from rom.loop.engine import LoopSettings
 from rom.loop.models import QUANTITIES, available_quantities, baseline_model, observations
+from rom.loop.select import LoopResult, run_loop
 from rom.measured.schema import MeasuredData
 
 
@@ -52,6 +58,7 @@ __all__ = [
     "LoopError",
     "LoopResult",
     "LoopSettings",
+    "NON_PHYSICAL",
     "QUANTITIES",
     "effects_for",
     "library",

@@ -8,7 +8,7 @@ with the inputs a model needs), a baseline model (:class:`QuantityModel`) with f
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
@@ -35,6 +35,9 @@ class Parameter:
     owner : str or None
         The material (or case) this parameter belongs to; a held-out point whose owner has no
         training point cannot be predicted by such a parameter.
+    plausible : tuple of (float, float) or None
+        Range of physically plausible values, inside the fit bounds; a fitted value outside it
+        is reported as implausible and the effect is rejected (None: the fit bounds).
     """
 
     name: str
@@ -43,6 +46,7 @@ class Parameter:
     upper: float
     unit: str = "-"
     owner: str | None = None
+    plausible: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         if not self.lower <= self.initial <= self.upper:
@@ -50,6 +54,15 @@ class Parameter:
                 f"parameter {self.name}: initial {self.initial} outside [{self.lower}, "
                 f"{self.upper}]"
             )
+
+    def implausible(self, value: float) -> str | None:
+        """None if ``value`` lies in the plausible range, else why not."""
+        if self.plausible is None:
+            return None
+        lo, hi = self.plausible
+        if lo <= value <= hi:
+            return None
+        return f"{self.name} = {value:.4g} outside the plausible range [{lo:g}, {hi:g}]"
 
 
 @dataclass(frozen=True)
@@ -84,6 +97,8 @@ class Observations:
     owners : tuple of str
         Owner of each point's calibration parameters (the material, or the case of a profile);
         empty: the material.
+    text : dict of str to tuple of str, length n each
+        Text inputs per point (``source``: the measurement file or table of the row).
     """
 
     quantity: str
@@ -99,6 +114,11 @@ class Observations:
     notes: tuple[str, ...] = ()
     residual: str = "log"
     owners: tuple[str, ...] = ()
+    text: dict[str, tuple[str, ...]] = field(default_factory=dict)
+
+    def inputs_text(self, name: str) -> tuple[str, ...]:
+        """Text input ``name`` per point (empty strings where the quantity has none)."""
+        return self.text.get(name, ("",) * self.n)
 
     @property
     def owner_of(self) -> tuple[str, ...]:
@@ -128,6 +148,7 @@ class Observations:
             notes=self.notes,
             residual=self.residual,
             owners=pick(self.owners) if self.owners else (),
+            text={k: pick(v) for k, v in self.text.items()},
         )
 
 
@@ -146,7 +167,12 @@ class BedTerms:
     wall_thickness : numpy.ndarray
         Thickness of the wall layer in equivalent particle diameters [-].
     factor : numpy.ndarray
-        Multiplier of the pressure gradient [-].
+        Multiplier of the pressure gradient [-] (calibration scale, shape resistance).
+    viscous, inertial : numpy.ndarray
+        Ergun's constants of the linear and the quadratic term [-] (calibrated, and modified by
+        wall corrections).
+    extra_gradient : numpy.ndarray
+        Pressure gradient that does not belong to the bed (inlet, distributor, screen) [Pa/m].
     """
 
     d_eff: np.ndarray
@@ -154,6 +180,9 @@ class BedTerms:
     wall_excess: np.ndarray
     wall_thickness: np.ndarray
     factor: np.ndarray
+    viscous: np.ndarray
+    inertial: np.ndarray
+    extra_gradient: np.ndarray
 
 
 @dataclass(frozen=True)

@@ -8,11 +8,19 @@ so the baseline is the effect's null model. Parameters are bounded to the sign i
 mechanism acts (a wall layer is more open, wear shrinks particles, counterflow slows the
 discharge), so the loop cannot use an effect as a free correction in the opposite direction.
 An effect only exists for quantities where it is meaningful, and says when the data cannot
-identify it (``applicable``).
+identify it (``applicable``). Fitted values outside a parameter's plausible range (or an
+effect's own plausibility check, such as the total size loss of wear) make the effect
+implausible: the loop rejects it and says so.
+
+Two categories are not physics of the bed: ``calibration`` (the instrument: a drifting offset)
+and ``non_bed_loss`` (a loss in the inlet, distributor or screen). The loop prefers them to a
+physical effect that explains no more (:mod:`rom.loop.select`). Further categories (solver
+effects such as ``geometry``) are added to :data:`CATEGORIES` with their effects.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 
@@ -30,13 +38,21 @@ CATEGORIES = (
     "front_back_friction",
     "gas_counterflow",
     "particle_wear",
+    "calibration",
+    "non_bed_loss",
 )
+#: Categories that are not a property of the particles or the bed.
+NON_PHYSICAL = ("calibration", "non_bed_loss")
 
 #: Smallest relative spread of a descriptor for an effect driven by it to be identifiable [-].
 MIN_DESCRIPTOR_SPREAD = 1e-3
 #: Lower limit of the counterflow correction ``1 - beta G / (rho_b g)``: the law describes a
 #: slowed discharge, not the fluidised state where it would reach zero.
 MIN_GAS_FACTOR = 0.01
+#: Largest plausible relative size loss by wear over the trials of a data set [-]: abrasion
+#: of pellets in handling tests removes a few per cent of the mass (a third of the diameter
+#: would leave dust, not pellets).
+MAX_WEAR_LOSS = 0.15
 
 
 @dataclass(frozen=True)
@@ -59,6 +75,9 @@ class Effect:
         The descriptor of the residual structure it is expected to trace.
     rationale, reference : str
         Why the effect exists and where its law comes from.
+    plausibility : callable or None
+        ``plausibility(obs, phi) -> str | None``: a check beyond the parameters' own plausible
+        ranges (None: none).
     """
 
     name: str
@@ -69,6 +88,20 @@ class Effect:
     descriptor: str
     rationale: str
     reference: str
+    plausibility: Callable[[Observations, np.ndarray], str | None] | None = None
+
+    @property
+    def physical(self) -> bool:
+        """Whether the effect is a property of the particles or the bed."""
+        return self.category not in NON_PHYSICAL
+
+    def implausible(self, obs: Observations, phi: np.ndarray) -> str | None:
+        """None if the fitted parameters ``phi`` are plausible on ``obs``, else why not."""
+        for p, v in zip(self.parameters, phi, strict=True):
+            why = p.implausible(float(v))
+            if why:
+                return why
+        return self.plausibility(obs, phi) if self.plausibility else None
 
     def __post_init__(self) -> None:
         if self.category not in CATEGORIES:
@@ -173,6 +206,121 @@ def apply_wear_bed(terms: Terms, obs: Observations, phi: np.ndarray) -> Terms:
     """
     assert isinstance(terms, BedTerms)
     return replace(terms, d_eff=terms.d_eff * np.exp(-float(phi[0]) * obs.inputs["trial_index"]))
+
+
+def wear_plausibility(obs: Observations, phi: np.ndarray) -> str | None:
+    """The size loss ``1 - exp(-w t_max)`` over the data's trials is at most MAX_WEAR_LOSS."""
+    t_max = float(np.nanmax(obs.inputs["trial_index"]))
+    loss = 1.0 - math.exp(-float(phi[0]) * t_max)
+    if loss <= MAX_WEAR_LOSS:
+        return None
+    return (
+        f"wear would shrink the particles by {100.0 * loss:.0f} % over {t_max:g} trials "
+        f"(plausible: <= {100.0 * MAX_WEAR_LOSS:.0f} %)"
+    )
+
+
+def apply_mehta_hawley_wall(terms: Terms, obs: Observations, phi: np.ndarray) -> Terms:
+    """Wall friction: the tube wall adds wetted surface, ``M = 1 + a 2 d / (3 (1 - eps) D)``.
+
+    Ergun's viscous term is multiplied by ``M^2`` and the inertial one by ``M`` (``a = 1``:
+    Mehta & Hawley's wall factor, the ratio of the wetted surface of bed and wall to that of
+    the bed, Ind. Eng. Chem. Process Des. Dev. 8 (1969) 280, doi:10.1021/i260030a021; the same
+    ``A_w`` is in Reichelt's and in Eisfeld & Schnitzlein's correlation, Chem. Eng. Sci. 56
+    (2001) 4321, doi:10.1016/S0009-2509(00)00533-9). Rationale: at small D/d the wall surface
+    adds friction, mostly at low Reynolds numbers; it raises the pressure drop, whereas the
+    more open wall layer (:func:`apply_wall_layer`) lowers it.
+
+    Parameters
+    ----------
+    phi : numpy.ndarray, shape (1,)
+        ``a``, strength of the wall surface [-] (1: Mehta & Hawley).
+    """
+    assert isinstance(terms, BedTerms)
+    m = 1.0 + float(phi[0]) * 2.0 * terms.d_eff / (
+        3.0 * (1.0 - terms.eps) * obs.inputs["container_diameter"]
+    )
+    return replace(terms, viscous=terms.viscous * m**2, inertial=terms.inertial * m)
+
+
+def apply_wall_zone_inertial(terms: Terms, obs: Observations, phi: np.ndarray) -> Terms:
+    """Wall channelling at high Reynolds numbers: the inertial term falls with the wall zone.
+
+    The inertial term is multiplied by ``(1 - d/D)^(2 a)``, the area fraction of the core
+    outside a wall zone half a particle diameter wide, to the power ``a``. Rationale: in
+    turbulent flow the more open wall zone carries more of the gas and the inertial loss of a
+    tube falls as d/D grows, while the viscous loss rises with the wall surface
+    (:func:`apply_mehta_hawley_wall`): the inertial wall functions of Reichelt, Chem. Ing. Tech.
+    44 (1972) 1068, doi:10.1002/cite.330441806, of Eisfeld & Schnitzlein, Chem. Eng. Sci. 56
+    (2001) 4321, doi:10.1016/S0009-2509(00)00533-9, and of Foumeny et al., Int. J. Heat Mass
+    Transfer 36 (1993) 536, doi:10.1016/0017-9310(93)80028-R, disagree on how fast it falls,
+    hence the free exponent.
+
+    Parameters
+    ----------
+    phi : numpy.ndarray, shape (1,)
+        ``a``, strength of the wall zone [-].
+    """
+    assert isinstance(terms, BedTerms)
+    core = np.clip(1.0 - terms.d_eff / obs.inputs["container_diameter"], 1e-6, 1.0)
+    return replace(terms, inertial=terms.inertial * core ** (2.0 * float(phi[0])))
+
+
+def apply_non_bed_loss(terms: Terms, obs: Observations, phi: np.ndarray) -> Terms:
+    """Non-bed loss: an inlet, distributor or screen loss, ``K rho u0^2 / (2 H)``.
+
+    Rationale: a differential pressure taken across more than the bed includes the loss of the
+    gas distributor or support screen, quadratic in the superficial velocity and independent
+    of the particles (a loss coefficient K as for perforated plates and screens: Idelchik,
+    Handbook of Hydraulic Resistance, 3rd ed. (1994), ch. 8); spread over the bed height H it
+    looks like a bed property unless the particles vary.
+
+    Parameters
+    ----------
+    phi : numpy.ndarray, shape (1,)
+        ``K``, loss coefficient on the superficial dynamic pressure [-].
+    """
+    assert isinstance(terms, BedTerms)
+    u0, rho, h = obs.inputs["u0"], obs.inputs["rho_gas"], obs.inputs["bed_height"]
+    return replace(
+        terms, extra_gradient=terms.extra_gradient + float(phi[0]) * rho * u0**2 / (2.0 * h)
+    )
+
+
+def apply_offset_drift(terms: Terms, obs: Observations, phi: np.ndarray) -> Terms:
+    """Calibration drift: the instrument's scale drifts with the trial index, ``exp(c t)``.
+
+    Rationale: the zero and span of a differential-pressure transducer or a load cell drift
+    slowly with time and temperature (ISO 5167-1:2022, uncertainty of differential-pressure
+    devices; the reference data's trial index is the order of the trials, against which wear
+    and drift both show up). A drift is a property of the instrument, not of the bed: a uniform
+    relative factor, where wear acts through the particle size and so changes the viscous and
+    inertial terms (or the empty annulus) by different amounts. A constant offset is absorbed
+    by the baseline's calibration terms.
+
+    Parameters
+    ----------
+    phi : numpy.ndarray, shape (1,)
+        ``c``, relative drift per trial [-].
+    """
+    factor = np.exp(float(phi[0]) * obs.inputs["trial_index"])
+    if isinstance(terms, OrificeTerms):
+        return replace(terms, factor=terms.factor * factor)
+    assert isinstance(terms, BedTerms)
+    return replace(terms, factor=terms.factor * factor)
+
+
+#: Largest plausible total drift of an instrument over the trials of a data set [-].
+MAX_DRIFT = 0.3
+
+
+def drift_plausibility(obs: Observations, phi: np.ndarray) -> str | None:
+    """The total drift ``|c| t_max`` over the data's trials is at most MAX_DRIFT."""
+    t_max = float(np.nanmax(obs.inputs["trial_index"]))
+    total = abs(float(phi[0])) * t_max
+    if total <= MAX_DRIFT:
+        return None
+    return f"the instrument would drift by {100.0 * total:.0f} % over {t_max:g} trials"
 
 
 # --------------------------------------------------------------------------------------------
@@ -325,6 +473,7 @@ def _effect(
     params: tuple[Parameter, ...],
     apply: Callable[[Terms, Observations, np.ndarray], Terms],
     descriptor: str,
+    plausibility: Callable[[Observations, np.ndarray], str | None] | None = None,
 ) -> Effect:
     return Effect(
         name=name,
@@ -335,6 +484,7 @@ def _effect(
         descriptor=descriptor,
         rationale=_first_line(apply),
         reference=_reference(apply),
+        plausibility=plausibility,
     )
 
 
@@ -345,15 +495,48 @@ def library() -> tuple[Effect, ...]:
             "wall_layer_porosity",
             "wall_channelling",
             "pressure_drop",
-            (Parameter("wall_porosity_excess", 0.0, 0.0, 0.45),),
+            (Parameter("wall_porosity_excess", 0.0, 0.0, 0.45, plausible=(0.0, 0.35)),),
             apply_wall_layer,
             "d_over_D",
+        ),
+        _effect(
+            "wall_surface_mehta_hawley",
+            "wall_friction",
+            "pressure_drop",
+            (Parameter("wall_surface_strength", 0.0, 0.0, 5.0, plausible=(0.0, 2.5)),),
+            apply_mehta_hawley_wall,
+            "d_over_D",
+        ),
+        _effect(
+            "wall_zone_inertial",
+            "wall_channelling",
+            "pressure_drop",
+            (Parameter("wall_zone_strength", 0.0, 0.0, 20.0, plausible=(0.0, 8.0)),),
+            apply_wall_zone_inertial,
+            "d_over_D",
+        ),
+        _effect(
+            "distributor_loss",
+            "non_bed_loss",
+            "pressure_drop",
+            (Parameter("loss_coefficient", 0.0, 0.0, 5000.0),),
+            apply_non_bed_loss,
+            "superficial_velocity_m_s",
+        ),
+        _effect(
+            "transducer_drift",
+            "calibration",
+            "pressure_drop",
+            (Parameter("drift_per_trial", 0.0, -0.05, 0.05),),
+            apply_offset_drift,
+            "trial_index",
+            drift_plausibility,
         ),
         _effect(
             "sauter_diameter",
             "size_distribution",
             "pressure_drop",
-            (Parameter("sauter_exponent", 0.0, 0.0, 3.0),),
+            (Parameter("sauter_exponent", 0.0, 0.0, 3.0, plausible=(0.0, 1.5)),),
             apply_sauter_diameter,
             "size_spread",
         ),
@@ -361,7 +544,7 @@ def library() -> tuple[Effect, ...]:
             "shape_resistance",
             "particle_shape",
             "pressure_drop",
-            (Parameter("sphericity_exponent", 0.0, 0.0, 10.0),),
+            (Parameter("sphericity_exponent", 0.0, 0.0, 10.0, plausible=(0.0, 4.0)),),
             apply_shape_resistance,
             "sphericity",
         ),
@@ -372,12 +555,13 @@ def library() -> tuple[Effect, ...]:
             (Parameter("size_loss_per_trial", 0.0, 0.0, 0.05),),
             apply_wear_bed,
             "trial_index",
+            wear_plausibility,
         ),
         _effect(
             "counterflow_gradient",
             "gas_counterflow",
             "discharge",
-            (Parameter("orifice_gradient_ratio", 0.0, 0.0, 5.0),),
+            (Parameter("orifice_gradient_ratio", 0.0, 0.0, 5.0, plausible=(0.0, 3.0)),),
             apply_gas_counterflow,
             "gas_load",
         ),
@@ -385,7 +569,7 @@ def library() -> tuple[Effect, ...]:
             "shape_annulus",
             "particle_shape",
             "discharge",
-            (Parameter("annulus_shape_coefficient", 0.0, 0.0, 20.0),),
+            (Parameter("annulus_shape_coefficient", 0.0, 0.0, 20.0, plausible=(0.0, 8.0)),),
             apply_shape_annulus,
             "sphericity",
         ),
@@ -414,12 +598,22 @@ def library() -> tuple[Effect, ...]:
             "size_spread",
         ),
         _effect(
+            "transducer_drift",
+            "calibration",
+            "discharge",
+            (Parameter("drift_per_trial", 0.0, -0.05, 0.05),),
+            apply_offset_drift,
+            "trial_index",
+            drift_plausibility,
+        ),
+        _effect(
             "wear_size_drift",
             "particle_wear",
             "discharge",
             (Parameter("size_loss_per_trial", 0.0, 0.0, 0.05),),
             apply_wear_orifice,
             "trial_index",
+            wear_plausibility,
         ),
     )
 
@@ -429,4 +623,4 @@ def effects_for(quantity: str) -> tuple[Effect, ...]:
     return tuple(e for e in library() if e.quantity == quantity)
 
 
-__all__ = ["CATEGORIES", "Effect", "effects_for", "library"]
+__all__ = ["CATEGORIES", "NON_PHYSICAL", "Effect", "effects_for", "library"]

@@ -1,4 +1,4 @@
-"""The measured-data loop: calibrate, residual structure, trace, add, refit, held-out check.
+"""Fits, held-out checks, residual structure, trace scores and acceptance of the loop.
 
 For one quantity (:mod:`rom.loop.models`) and its candidate effects (:mod:`rom.loop.effects`):
 
@@ -10,14 +10,16 @@ For one quantity (:mod:`rom.loop.models`) and its candidate effects (:mod:`rom.l
 3. **trace**: each applicable effect is ranked by the share of the current residual that its
    linearised signature explains once the directions of the parameters already free are
    projected out (a score test; :func:`trace_scores`);
-4. **add and refit**: the effects are refitted together with everything already free, in rank
-   order; the first that passes all checks of :func:`accept` is added, and the round repeats
-   until none pays. The checks: the held-out error (leave-one-out, or condition-grouped k-fold
-   stratified by material or case for larger sets; never the fitted points) falls by at least
-   ``min_cv_gain``; the per-point fall of the held-out squared error is significant
-   (paired z >= ``min_paired_z``); where the noise is known, the held-out misfit of the
-   current model is beyond what the noise explains (chi-square, ``noise_p``); and AICc falls
-   by at least ``min_delta_ic``.
+4. **acceptance** (:func:`accept`): an effect refitted with everything already free pays if
+   the held-out error (leave-one-out, or condition-grouped k-fold stratified by material or
+   case for larger sets; never the fitted points) falls by at least ``min_cv_gain``; the
+   per-point fall of the held-out squared error is significant (paired z >=
+   ``min_paired_z``); where the noise is known, the held-out misfit of the current model is
+   beyond what the noise explains (chi-square, ``noise_p``); and AICc falls by at least
+   ``min_delta_ic``.
+
+The search over effects and its outer cross-validation are in :mod:`rom.loop.select`, the
+verdict on what remains in :mod:`rom.loop.verdict`.
 
 All fits are seeded and deterministic.
 """
@@ -26,7 +28,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from scipy import optimize, stats
@@ -56,9 +58,16 @@ class LoopSettings:
     Attributes
     ----------
     max_loo : int
-        Up to this many points the held-out check is leave-one-out, beyond it grouped k-fold.
+        Up to this many points the (inner) held-out check is leave-one-out, beyond it grouped
+        k-fold.
     n_folds : int
-        Folds of the grouped k-fold.
+        Folds of the inner grouped k-fold.
+    outer_folds : int
+        Folds of the outer cross-validation that judges the whole selection (grouped by
+        material where there are at least ``min_outer_materials`` materials; else as the inner
+        scheme).
+    min_outer_materials : int
+        Fewest materials for the outer folds to hold out whole materials.
     seed : int
         Seed of the fold assignment.
     min_cv_gain : float
@@ -72,16 +81,46 @@ class LoopSettings:
         Smallest fall of AICc [-].
     max_effects : int
         At most this many effects are added.
+    min_trace_score : float
+        Candidates whose trace score is below this share of the residual are not refitted [-].
+    max_refits : int
+        At most this many candidates, by trace score, are refitted in each round.
+    physical_margin : float
+        A physical effect is preferred to a passing non-physical one (calibration, non-bed loss)
+        only if its held-out error is lower by this fraction [-].
+    min_calibration_gain : float
+        Smallest relative fall of the held-out error for a richer calibration level [-].
+    form_p : float
+        p-value below which the residual's correlation with an added effect's own descriptor
+        says that the effect's form does not fit [-].
+    unexplained_alpha : float
+        Family-wise level of the descriptor tests of the ``unexplained`` verdict [-].
+    n_permutations : int
+        Permutations of the generic discrepancy check.
+    nested : bool
+        Whether the selection is repeated inside an outer cross-validation (False: the outer
+        errors are those of the baseline and the selected model refitted per outer fold,
+        without repeating the selection; quicker, not an honest held-out figure).
     """
 
     max_loo: int = 30
-    n_folds: int = 10
+    n_folds: int = 5
+    outer_folds: int = 5
+    min_outer_materials: int = 4
     seed: int = 0
     min_cv_gain: float = 0.10
     min_paired_z: float = 2.0
     noise_p: float = 0.01
     min_delta_ic: float = 2.0
     max_effects: int = 3
+    min_trace_score: float = 0.02
+    max_refits: int = 4
+    physical_margin: float = 0.10
+    min_calibration_gain: float = 0.05
+    form_p: float = 0.01
+    unexplained_alpha: float = 0.05
+    n_permutations: int = 200
+    nested: bool = True
 
 
 # --------------------------------------------------------------------------------------------
@@ -103,7 +142,7 @@ def predict(
     model: QuantityModel, effects: Sequence[Effect], obs: Observations, theta: np.ndarray
 ) -> np.ndarray:
     """Prediction of ``model`` extended by ``effects`` at parameters ``theta`` (obs.unit)."""
-    n_cal = len(model.parameters(obs))
+    n_cal = len(theta) - sum(len(e.parameters) for e in effects)
     terms = model.terms(obs, theta[:n_cal])
     pos = n_cal
     for e in effects:
@@ -228,9 +267,9 @@ def fit(
             bounds=(lower, upper),
             method="trf",
             x_scale="jac",
-            xtol=1e-12,
-            ftol=1e-12,
-            gtol=1e-12,
+            xtol=1e-10,
+            ftol=1e-10,
+            gtol=1e-10,
             max_nfev=400,
         )
         # the optimiser keeps iterates strictly inside the bounds: snap those at a bound onto it
@@ -313,23 +352,35 @@ def cross_validate(
         train = np.setdiff1d(np.arange(obs.n), test)
         if train.size == 0:
             continue
-        tr = obs.subset(train)
-        f = fit(model, effects, tr, start)
-        te = obs.subset(test)
-        # the parameters are named, so the training fit transfers to the test points by name
-        by_name = dict(zip(f.names, f.theta, strict=True))
-        params_te = all_parameters(model, effects, te)
-        ok = np.ones(test.size, dtype=bool)
-        theta_te = []
-        for p in params_te:
-            if p.name in by_name:
-                theta_te.append(by_name[p.name])
-            else:
-                theta_te.append(p.initial)
-                ok &= np.array([m != p.owner for m in te.owner_of])
-        pred = predict(model, effects, te, np.array(theta_te))
-        out[test] = np.where(ok, pred, math.nan)
+        f = fit(model, effects, obs.subset(train), start)
+        out[test] = held_out_prediction(model, effects, f, obs.subset(test))
     return out
+
+
+def held_out_prediction(
+    model: QuantityModel, effects: Sequence[Effect], f: Fit, te: Observations
+) -> np.ndarray:
+    """Prediction of the fit ``f`` (made on other points) at the points ``te``; NaN where not.
+
+    The parameters are named, so the training fit transfers to the test points by name; a
+    parameter of the test points that the fit lacks (the porosity of a material without
+    training points) leaves its owner's points unpredicted, and a calibration term without an
+    owner (the scale of a file without training points) all of them.
+    """
+    by_name = dict(zip(f.names, f.theta, strict=True))
+    ok = np.ones(te.n, dtype=bool)
+    theta_te = []
+    for p in all_parameters(model, effects, te):
+        if p.name in by_name:
+            theta_te.append(by_name[p.name])
+        else:
+            theta_te.append(p.initial)
+            if p.owner is None:
+                ok[:] = False
+            else:
+                ok &= np.array([m != p.owner for m in te.owner_of])
+    pred = predict(model, effects, te, np.array(theta_te))
+    return np.where(ok, pred, math.nan)
 
 
 def error(pred: np.ndarray, obs: Observations) -> float:
@@ -476,99 +527,11 @@ def trace_scores(
 
 
 # --------------------------------------------------------------------------------------------
-# The loop
+# Acceptance
 # --------------------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class Trial:
-    """One effect tried in one round.
-
-    Attributes
-    ----------
-    round : int
-        Round of the loop (1: on the baseline).
-    name, category : str
-        The effect.
-    score : float
-        Trace score on the current residual.
-    error, cv_error : float
-        In-sample and held-out error with the effect (NaN when not fitted).
-    delta_aicc : float
-        AICc with the effect minus without.
-    paired_z : float
-        z of the per-point fall of the held-out squared error.
-    parameters : dict of str to (value, std)
-        The effect's fitted parameters.
-    accepted : bool
-        Whether it was added.
-    reason : str
-        Why it was or was not added.
-    """
-
-    round: int
-    name: str
-    category: str
-    score: float
-    error: float
-    cv_error: float
-    delta_aicc: float
-    paired_z: float
-    parameters: dict[str, tuple[float, float]]
-    accepted: bool
-    reason: str
-
-
-@dataclass(frozen=True)
-class LoopResult:
-    """Outcome of the loop for one quantity."""
-
-    quantity: str
-    unit: str
-    obs: Observations
-    settings: LoopSettings
-    cv_scheme: str
-    baseline_fit: Fit
-    final_fit: Fit
-    baseline_cv: np.ndarray
-    final_cv: np.ndarray
-    added: tuple[Effect, ...]
-    trials: tuple[Trial, ...]
-    not_applicable: tuple[tuple[str, str, str], ...]
-    structure_before: tuple[Dependence, ...]
-    structure_after: tuple[Dependence, ...]
-    stop_reason: str
-    noise_chi2_p_before: float
-    noise_chi2_p_after: float
-    notes: tuple[str, ...] = field(default=())
-
-    @property
-    def error_before(self) -> float:
-        """In-sample error of the calibrated baseline."""
-        return error(self.baseline_fit.predicted, self.obs)
-
-    @property
-    def error_after(self) -> float:
-        """In-sample error of the final model."""
-        return error(self.final_fit.predicted, self.obs)
-
-    @property
-    def cv_error_before(self) -> float:
-        """Held-out error of the baseline."""
-        return error(self.baseline_cv, self.obs)
-
-    @property
-    def cv_error_after(self) -> float:
-        """Held-out error of the final model."""
-        return error(self.final_cv, self.obs)
-
-    def parameters(self) -> dict[str, tuple[float, float]]:
-        """All fitted parameters of the final model: name -> (value, std)."""
-        f = self.final_fit
-        return {n: (float(v), float(s)) for n, v, s in zip(f.names, f.theta, f.std, strict=True)}
-
-
-def _noise_p(obs: Observations, cv_pred: np.ndarray) -> float:
+def noise_p(obs: Observations, cv_pred: np.ndarray) -> float:
     """Chi-square p-value of the held-out misfit given the stated noise (NaN if unknown)."""
     if obs.noise is None:
         return math.nan
@@ -577,7 +540,7 @@ def _noise_p(obs: Observations, cv_pred: np.ndarray) -> float:
     return float(stats.chi2.sf(float(z @ z), int(ok.sum())))
 
 
-def _paired_z(obs: Observations, cv_cur: np.ndarray, cv_new: np.ndarray) -> float:
+def paired_z(obs: Observations, cv_cur: np.ndarray, cv_new: np.ndarray) -> float:
     ok = np.isfinite(cv_cur) & np.isfinite(cv_new)
     if ok.sum() < 3:
         return math.nan
@@ -619,116 +582,16 @@ def accept(
     )
 
 
-def run_loop(
-    obs: Observations,
-    model: QuantityModel,
-    candidates: Sequence[Effect],
-    settings: LoopSettings | None = None,
-) -> LoopResult:
-    """Run the loop for one quantity; see the module docstring."""
-    settings = settings or LoopSettings()
-    folds = make_folds(obs, settings)
-    scheme = (
-        "leave-one-out"
-        if obs.n <= settings.max_loo
-        else f"{len(folds)}-fold, condition groups stratified by owner (seed {settings.seed})"
-    )
-    not_applicable = []
-    pool = []
-    for e in candidates:
-        why = e.applicable(obs)
-        if why is None:
-            pool.append(e)
-        else:
-            not_applicable.append((e.name, e.category, why))
-    base_fit = fit(model, [], obs)
-    base_cv = cross_validate(model, [], obs, folds)
-    current: list[Effect] = []
-    cur_fit, cur_cv = base_fit, base_cv
-    trials: list[Trial] = []
-    stop = "no applicable effect"
-    rnd = 0
-    while pool and len(current) < settings.max_effects:
-        rnd += 1
-        cur_err = error(cur_cv, obs)
-        noise_p = _noise_p(obs, cur_cv)
-        scores = trace_scores(model, current, cur_fit, pool, obs)
-        ranked = sorted(pool, key=lambda e: -scores[e.name][0])
-        start = dict(zip(cur_fit.names, cur_fit.theta, strict=True))
-        chosen: tuple[Effect, Fit, np.ndarray] | None = None
-        for e in ranked:
-            ext = [*current, e]
-            f = fit(model, ext, obs, start)
-            cv = cross_validate(model, ext, obs, folds, start)
-            cv_err = error(cv, obs)
-            dz = _paired_z(obs, cur_cv, cv)
-            d_ic = f.aicc - cur_fit.aicc
-            k0 = len(f.names) - len(e.parameters)
-            pars = {
-                n: (float(v), float(s))
-                for n, v, s in zip(f.names[k0:], f.theta[k0:], f.std[k0:], strict=True)
-            }
-            if chosen is None:
-                ok, why = accept(settings, cur_err, cv_err, dz, d_ic, noise_p)
-            else:
-                ok, why = False, f"not needed in this round: {chosen[0].name} was added"
-            if scores[e.name][1]:
-                why = f"{scores[e.name][1]}; {why}"
-            trials.append(
-                Trial(
-                    rnd,
-                    e.name,
-                    e.category,
-                    scores[e.name][0],
-                    error(f.predicted, obs),
-                    cv_err,
-                    d_ic,
-                    dz,
-                    pars,
-                    ok,
-                    why,
-                )
-            )
-            if ok:
-                chosen = (e, f, cv)
-        if chosen is None:
-            stop = f"round {rnd}: no effect passes the held-out and information-criterion checks"
-            break
-        e, cur_fit, cur_cv = chosen
-        current.append(e)
-        pool.remove(e)
-        stop = "all applicable effects added" if not pool else f"maximum of {len(current)} effects"
-    final_cv = cur_cv
-    return LoopResult(
-        quantity=obs.quantity,
-        unit=obs.unit,
-        obs=obs,
-        settings=settings,
-        cv_scheme=scheme,
-        baseline_fit=base_fit,
-        final_fit=cur_fit,
-        baseline_cv=base_cv,
-        final_cv=final_cv,
-        added=tuple(current),
-        trials=tuple(trials),
-        not_applicable=tuple(not_applicable),
-        structure_before=tuple(residual_structure(obs, base_fit.predicted)),
-        structure_after=tuple(residual_structure(obs, cur_fit.predicted)),
-        stop_reason=stop,
-        noise_chi2_p_before=_noise_p(obs, base_cv),
-        noise_chi2_p_after=_noise_p(obs, final_cv),
-        notes=obs.notes,
-    )
-
-
 __all__ = [
     "ERROR_METRICS",
     "Dependence",
     "Fit",
-    "LoopResult",
     "LoopSettings",
-    "Trial",
     "accept",
+    "all_parameters",
+    "held_out_prediction",
+    "noise_p",
+    "paired_z",
     "cross_validate",
     "fit",
     "make_folds",
@@ -736,6 +599,6 @@ __all__ = [
     "residual_structure",
     "error",
     "error_metric",
-    "run_loop",
     "trace_scores",
+    "weighted_residual",
 ]

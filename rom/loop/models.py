@@ -23,7 +23,7 @@ measurement errors of pressure drops and mass flows are relative.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -42,10 +42,12 @@ from rom.measured.baselines import bed_porosity
 from rom.measured.schema import MeasuredData
 from rom.physics.constants import G
 from rom.physics.correlations import (
+    ERGUN_INERTIAL,
+    ERGUN_VISCOUS,
     bed_reynolds_bfi,
     beverloo_circular,
+    ergun_coefficients,
     ergun_pressure_gradient,
-    ergun_superficial_velocity,
 )
 from rom.physics.gas import air_density, air_viscosity
 
@@ -82,7 +84,10 @@ def wall_layer_pressure_gradient(
     mu: np.ndarray,
     *,
     thickness: np.ndarray | float = 0.5,
-    iterations: int = 60,
+    viscous: np.ndarray | float = ERGUN_VISCOUS,
+    inertial: np.ndarray | float = ERGUN_INERTIAL,
+    rtol: float = 1e-13,
+    max_iterations: int = 60,
 ) -> np.ndarray:
     """Ergun pressure gradient of a tube with a more open wall layer, parallel flow.
 
@@ -94,6 +99,10 @@ def wall_layer_pressure_gradient(
     This is the multi-region (channelling) model of Cohen & Metzner, AIChE J. 27 (1981) 705,
     doi:10.1002/aic.690270502, with the Ergun law in each region (Ergun, Chem. Eng. Prog. 48
     (1952) 89). The extra wall friction of the tube surface is not included.
+
+    The flow is concave and increasing in ``G``, so Newton's method started from the smaller
+    of the two single-region gradients (where the flow falls short of ``u0``) rises
+    monotonically to the root.
 
     Parameters
     ----------
@@ -109,8 +118,12 @@ def wall_layer_pressure_gradient(
         Gas density [kg/m^3] and viscosity [Pa s].
     thickness : numpy.ndarray or float
         Layer thickness ``t`` in particle diameters [-].
-    iterations : int
-        Bisection steps on ``ln G`` (60 give machine precision for any plausible bracket).
+    viscous, inertial : numpy.ndarray or float
+        Ergun's constants [-].
+    rtol : float
+        Relative change of ``G`` at which the iteration stops.
+    max_iterations : int
+        Newton steps at most.
 
     Returns
     -------
@@ -118,22 +131,37 @@ def wall_layer_pressure_gradient(
         Pressure gradient [Pa/m].
     """
     f_w = 1.0 - (1.0 - np.clip(2.0 * thickness * d / container_diameter, 0.0, 1.0)) ** 2
+    coef = {"viscous": viscous, "inertial": inertial}
+    a_c, b_c = ergun_coefficients(d, eps_core, rho, mu, **coef)
+    a_w, b_w = ergun_coefficients(d, eps_wall, rho, mu, **coef)
+    g = np.minimum(a_c * u0 + b_c * u0**2, a_w * u0 + b_w * u0**2)
+    for _ in range(max_iterations):
+        u_c = 2.0 * g / (a_c + np.sqrt(a_c**2 + 4.0 * b_c * g))
+        u_w = 2.0 * g / (a_w + np.sqrt(a_w**2 + 4.0 * b_w * g))
+        flow = (1.0 - f_w) * u_c + f_w * u_w - u0
+        slope = (1.0 - f_w) / (a_c + 2.0 * b_c * u_c) + f_w / (a_w + 2.0 * b_w * u_w)
+        step = -flow / slope
+        g = g + step
+        if np.all(np.abs(step) <= rtol * np.abs(g)):
+            break
+    return g
 
-    def flow(g: np.ndarray) -> np.ndarray:
-        u_c = ergun_superficial_velocity(g, d, eps_core, rho, mu)
-        u_w = ergun_superficial_velocity(g, d, eps_wall, rho, mu)
-        return (1.0 - f_w) * u_c + f_w * u_w
 
-    g_a = ergun_pressure_gradient(u0, d, eps_core, rho, mu)
-    g_b = ergun_pressure_gradient(u0, d, eps_wall, rho, mu)
-    lo = np.log(np.maximum(np.minimum(g_a, g_b), 1e-300))
-    hi = np.log(np.maximum(np.maximum(g_a, g_b), 1e-300))
-    for _ in range(iterations):
-        mid = 0.5 * (lo + hi)
-        too_much = flow(np.exp(mid)) > u0
-        hi = np.where(too_much, mid, hi)
-        lo = np.where(too_much, lo, mid)
-    return np.exp(0.5 * (lo + hi))
+#: Fewest points of a file for Ergun's two constants to be calibrated; below, one scale.
+MIN_POINTS_FOR_CONSTANTS = 12
+#: Fit bounds and plausible ranges of Ergun's constants as calibration parameters [-]:
+#: measured values lie within 150-180 and 1.75-4.0 (Macdonald et al., Ind. Eng. Chem. Fundam.
+#: 18 (1979) 199, doi:10.1021/i160071a001).
+ERGUN_VISCOUS_BOUNDS, ERGUN_VISCOUS_PLAUSIBLE = (30.0, 600.0), (100.0, 300.0)
+ERGUN_INERTIAL_BOUNDS, ERGUN_INERTIAL_PLAUSIBLE = (0.3, 8.0), (0.9, 4.5)
+#: Calibration levels of the pressure-drop baseline, simplest first.
+CALIBRATION_LEVELS = ("none", "scale", "constants")
+#: Fit bounds and plausible range of the overall scale of a file [-].
+SCALE_BOUNDS, SCALE_PLAUSIBLE = (0.2, 5.0), (0.7, 1.4)
+
+
+#: Parameters by observations (identity) and level: the fit asks for them at every evaluation.
+_PARAMETER_CACHE: dict[tuple[int, str], tuple[Observations, tuple[Parameter, ...]]] = {}
 
 
 @dataclass(frozen=True)
@@ -141,10 +169,17 @@ class PressureDropModel:
     """Ergun's law for the tube pressure drop per unit bed height (tube_pressure_drop.csv).
 
     Baseline: ``dp/H`` from Ergun (Ergun, Chem. Eng. Prog. 48 (1952) 89) with the equivalent
-    diameter ``sphericity x d50`` and the measured porosity, both as given. The only free
-    parameters are the porosities that were not measured, one per such material. The size
-    distribution, the wall layer, shape beyond the equivalent diameter and wear are effects
-    (:mod:`rom.loop.effects`), not part of the baseline.
+    diameter ``sphericity x d50`` and the measured porosity, both as given. Free are the
+    calibration terms and the porosities that were not measured, one per such material:
+
+    - calibration terms (:meth:`calibration`, level ``calibration_level``): one overall scale,
+      or Ergun's two constants shared by all materials (they are known only within ranges,
+      150-180 and 1.75-4); each further measurement file (``source``) gets its own scale.
+      Never a scale per material: that would absorb the size and shape effects the loop looks
+      for. The level: :meth:`calibration_variants`.
+
+    The size distribution, the wall corrections, shape beyond the equivalent diameter, wear
+    and a non-bed loss are effects (:mod:`rom.loop.effects`), not part of the baseline.
 
     The closed-form check of :mod:`rom.measured.baselines` (``Material.effective_diameter_m``) uses
     the reference form ``sphericity x d32``; the loop starts one step simpler on purpose, with d50,
@@ -153,42 +188,124 @@ class PressureDropModel:
     """
 
     quantity: str = "pressure_drop"
+    calibration_level: str = "scale"
+
+    def __post_init__(self) -> None:
+        if self.calibration_level not in CALIBRATION_LEVELS:
+            raise LoopError(
+                f"calibration level {self.calibration_level!r}; allowed: {CALIBRATION_LEVELS}"
+            )
+
+    def calibration_variants(self, obs: Observations) -> tuple[PressureDropModel, ...]:
+        """The calibration levels the loop chooses from on ``obs``, simplest first.
+
+        With at least :data:`MIN_POINTS_FOR_CONSTANTS` points only ``constants``: like
+        Beverloo's C and k, Ergun's constants are known only within ranges and are always
+        calibrated where the data can carry them (a physical effect then has to explain what
+        two shared constants cannot). With fewer points every level, chosen by held-out error.
+        """
+        if obs.n >= MIN_POINTS_FOR_CONSTANTS:
+            return (replace(self, calibration_level="constants"),)
+        return tuple(replace(self, calibration_level=c) for c in CALIBRATION_LEVELS)
+
+    def calibration(self, obs: Observations) -> tuple[Parameter, ...]:
+        """The calibration terms of the level: Ergun's constants or one scale, a scale per file.
+
+        ``none``: nothing; ``scale``: one overall scale; ``constants``: Ergun's two constants.
+        With a calibration, each further measurement file (``source``) gets its own scale.
+        The terms depend on the level only, never on the number of points, so that a fit on
+        some points transfers to others by name.
+        """
+        if self.calibration_level == "none":
+            return ()
+        sources = list(dict.fromkeys(obs.inputs_text("source")))
+        out = []
+        if self.calibration_level == "constants":
+            out.append(
+                Parameter(
+                    "ergun_viscous",
+                    ERGUN_VISCOUS,
+                    *ERGUN_VISCOUS_BOUNDS,
+                    plausible=ERGUN_VISCOUS_PLAUSIBLE,
+                )
+            )
+            out.append(
+                Parameter(
+                    "ergun_inertial",
+                    ERGUN_INERTIAL,
+                    *ERGUN_INERTIAL_BOUNDS,
+                    plausible=ERGUN_INERTIAL_PLAUSIBLE,
+                )
+            )
+        else:
+            out.append(Parameter("scale", 1.0, *SCALE_BOUNDS, plausible=SCALE_PLAUSIBLE))
+        for src in sources[1:]:
+            out.append(Parameter(f"scale[{src}]", 1.0, *SCALE_BOUNDS, plausible=SCALE_PLAUSIBLE))
+        return tuple(out)
 
     def parameters(self, obs: Observations) -> tuple[Parameter, ...]:
-        """One porosity per material whose porosity was not measured."""
+        """The calibration terms, then one porosity per material whose porosity was not measured."""
+        key = (id(obs), self.calibration_level)
+        hit = _PARAMETER_CACHE.get(key)
+        if hit is not None and hit[0] is obs:
+            return hit[1]
+        params = self._parameters(obs)
+        if len(_PARAMETER_CACHE) > 512:
+            _PARAMETER_CACHE.clear()
+        _PARAMETER_CACHE[key] = (obs, params)
+        return params
+
+    def _parameters(self, obs: Observations) -> tuple[Parameter, ...]:
         eps = obs.inputs["eps_measured"]
         start = obs.inputs["eps_estimate"]
-        out: list[Parameter] = []
-        for mat in dict.fromkeys(obs.materials):
-            idx = [i for i, m in enumerate(obs.materials) if m == mat]
-            if np.isnan(eps[idx[0]]):
-                lo, hi = POROSITY_BOUNDS
-                out.append(
-                    Parameter(
-                        f"porosity[{mat}]", float(np.clip(start[idx[0]], lo, hi)), lo, hi, "-", mat
-                    )
-                )
+        out: list[Parameter] = list(self.calibration(obs))
+        first: dict[str, int] = {}
+        for i, m in enumerate(obs.materials):
+            first.setdefault(m, i)
+        lo, hi = POROSITY_BOUNDS
+        for mat, i in first.items():
+            if np.isnan(eps[i]):
+                e0 = float(np.clip(start[i], lo, hi))
+                out.append(Parameter(f"porosity[{mat}]", e0, lo, hi, "-", mat))
         return tuple(out)
 
     def terms(self, obs: Observations, theta: np.ndarray) -> BedTerms:
-        """Equivalent diameter sphericity x d50, porosity measured or calibrated."""
+        """Equivalent diameter sphericity x d50, porosity measured or calibrated, constants."""
         eps = obs.inputs["eps_measured"].copy()
-        for p, value in zip(self.parameters(obs), theta, strict=True):
-            eps[np.array([m == p.owner for m in obs.materials])] = value
         n = obs.n
+        viscous, inertial, factor = (
+            np.full(n, ERGUN_VISCOUS),
+            np.full(n, ERGUN_INERTIAL),
+            np.ones(n),
+        )
+        source = np.array(obs.inputs_text("source"))
+        for p, value in zip(self.parameters(obs), theta, strict=True):
+            if p.name == "ergun_viscous":
+                viscous[:] = value
+            elif p.name == "ergun_inertial":
+                inertial[:] = value
+            elif p.name == "scale":
+                factor = factor * value
+            elif p.name.startswith("scale["):
+                factor = np.where(source == p.name[6:-1], factor * value, factor)
+            else:
+                eps[np.array([m == p.owner for m in obs.materials])] = value
         return BedTerms(
             d_eff=obs.inputs["sphericity"] * obs.inputs["d50"],
             eps=eps,
             wall_excess=np.zeros(n),
             wall_thickness=np.full(n, 0.5),
-            factor=np.ones(n),
+            factor=factor,
+            viscous=viscous,
+            inertial=inertial,
+            extra_gradient=np.zeros(n),
         )
 
     def evaluate(self, obs: Observations, terms: Terms) -> np.ndarray:
         """Pressure gradient [Pa/m]: Ergun, or the wall-layer model where a layer is set."""
         assert isinstance(terms, BedTerms)
         u0, rho, mu = obs.inputs["u0"], obs.inputs["rho_gas"], obs.inputs["mu_gas"]
-        base = ergun_pressure_gradient(u0, terms.d_eff, terms.eps, rho, mu)
+        coef = {"viscous": terms.viscous, "inertial": terms.inertial}
         if np.any(terms.wall_excess != 0.0):
             eps_wall = np.clip(terms.eps + terms.wall_excess, 0.2, 0.95)
             base = wall_layer_pressure_gradient(
@@ -200,8 +317,34 @@ class PressureDropModel:
                 rho,
                 mu,
                 thickness=terms.wall_thickness,
+                **coef,
             )
-        return terms.factor * base
+        else:
+            base = ergun_pressure_gradient(u0, terms.d_eff, terms.eps, rho, mu, **coef)
+        return terms.factor * (base + terms.extra_gradient)
+
+
+#: Kinds of reader findings that keep a row out of the loop's calibration.
+FLAGGED_KINDS = ("implausible", "unit", "conflict")
+
+
+def flagged_rows(data: MeasuredData, file: str) -> dict[str, str]:
+    """Rows of ``file`` that the reader flagged (warnings of :data:`FLAGGED_KINDS`): id -> why."""
+    out: dict[str, str] = {}
+    for f in data.findings:
+        if f.severity == "warning" and f.kind in FLAGGED_KINDS and f.file == file:
+            out.setdefault(f.where, f"flagged by the reader ({f.kind}): {f.message}")
+    return out
+
+
+def _positive_finite(**values: float | None) -> str | None:
+    """None if every given value is finite and > 0, else which is not."""
+    for name, v in values.items():
+        if v is None:
+            continue
+        if not (math.isfinite(v) and v > 0.0):
+            return f"{name} = {v!r}: a finite positive value is needed"
+    return None
 
 
 def pressure_drop_observations(data: MeasuredData) -> Observations:
@@ -211,14 +354,37 @@ def pressure_drop_observations(data: MeasuredData) -> Observations:
     ``sphericity``, ``reynolds`` (BFI bed Reynolds number with the measured or estimated
     porosity), ``superficial_velocity_m_s`` and ``trial_index``.
     """
-    rows = [p for p in data.pressure_drop if p.material in data.materials]
-    skipped = tuple(
-        (p.case_id, f"material {p.material!r} unknown")
-        for p in data.pressure_drop
-        if p.material not in data.materials
-    )
+    flagged = flagged_rows(data, "tube_pressure_drop.csv")
+    rows, skipped_l = [], []
+    for p in data.pressure_drop:
+        mat = data.materials.get(p.material)
+        why = None
+        if mat is None:
+            why = f"material {p.material!r} unknown"
+        elif p.case_id in flagged:
+            why = flagged[p.case_id]
+        else:
+            why = _positive_finite(
+                dp_per_m_Pa_m=p.dp_per_m_Pa_m,
+                gas_flow_m3_s=p.gas_flow_m3_s,
+                container_diameter_m=p.container_diameter_m,
+                bed_height_m=p.bed_height_m,
+                gas_density_kg_m3=p.gas_density_kg_m3,
+                gas_viscosity_Pa_s=p.gas_viscosity_Pa_s,
+                d50_m=mat.d50_m,
+                sphericity=mat.sphericity,
+            )
+        if why:
+            skipped_l.append((p.case_id, why))
+        else:
+            rows.append(p)
+    skipped = tuple(skipped_l)
     if not rows:
-        raise LoopError(f"{data.folder}: no usable rows in tube_pressure_drop.csv")
+        reasons = "; ".join(f"{c}: {w}" for c, w in skipped[:3])
+        raise LoopError(
+            f"{data.folder}: no usable rows in tube_pressure_drop.csv"
+            + (f" ({len(skipped)} excluded, e.g. {reasons})" if skipped else "")
+        )
     notes: list[str] = []
     cols: dict[str, list[float]] = {
         k: []
@@ -233,6 +399,7 @@ def pressure_drop_observations(data: MeasuredData) -> Observations:
             "eps_measured",
             "eps_estimate",
             "trial_index",
+            "bed_height",
         )
     }
     noise: list[float] = []
@@ -252,8 +419,10 @@ def pressure_drop_observations(data: MeasuredData) -> Observations:
         cols["eps_measured"].append(math.nan if mat.bulk_porosity is None else mat.bulk_porosity)
         cols["eps_estimate"].append(eps_est)
         cols["trial_index"].append(math.nan if p.trial_index is None else float(p.trial_index))
+        cols["bed_height"].append(p.bed_height_m)
         noise.append(math.nan if p.dp_std_Pa_m is None else p.dp_std_Pa_m / p.dp_per_m_Pa_m)
     inputs = {k: np.asarray(v, dtype=float) for k, v in cols.items()}
+    sources = [p.source for p in rows]
     rel = np.asarray(noise)
     if np.any(~np.isfinite(rel) | (rel <= 0.0)):
         if np.any(np.isfinite(rel)):
@@ -299,6 +468,7 @@ def pressure_drop_observations(data: MeasuredData) -> Observations:
         descriptors=descriptors,
         skipped=skipped,
         notes=tuple(notes),
+        text={"source": tuple(sources)},
     )
 
 
@@ -375,6 +545,7 @@ def discharge_observations(data: MeasuredData) -> Observations:
     skipped: list[tuple[str, str]] = []
     rows = []
     bulk: dict[str, float] = {}
+    flagged = flagged_rows(data, "tube_discharge.csv")
     for q in data.discharge:
         mat: Material | None = data.materials.get(q.material)
         if mat is None:
@@ -382,6 +553,26 @@ def discharge_observations(data: MeasuredData) -> Observations:
             continue
         if q.orifice_shape != "circle":
             skipped.append((q.case_id, "slot orifice: its length is not in the exchange format"))
+            continue
+        if q.case_id in flagged:
+            skipped.append((q.case_id, flagged[q.case_id]))
+            continue
+        why = _positive_finite(
+            mass_flow_kg_s=q.mass_flow_kg_s,
+            orifice_diameter_m=q.orifice_diameter_m,
+            container_diameter_m=q.container_diameter_m,
+            d50_m=mat.d50_m,
+            sphericity=mat.sphericity,
+        )
+        if why is None and q.orifice_diameter_m >= q.container_diameter_m:
+            why = (
+                f"orifice {q.orifice_diameter_m:g} m not smaller than the container "
+                f"{q.container_diameter_m:g} m"
+            )
+        if why is None and not (math.isfinite(q.gas_flow_m3_s) and q.gas_flow_m3_s >= 0.0):
+            why = f"gas_flow_m3_s = {q.gas_flow_m3_s!r}: a finite value >= 0 is needed"
+        if why:
+            skipped.append((q.case_id, why))
             continue
         if q.material not in bulk:
             rho_b = mat.bulk_density_kg_m3
@@ -392,13 +583,17 @@ def discharge_observations(data: MeasuredData) -> Observations:
                         f"{q.material}: bulk density not measured; {rho_b:.4g} kg/m3 implied by "
                         "mass flow / (descent rate x tube area) of its discharge rows"
                     )
-            if rho_b is None:
+            if rho_b is None or not (math.isfinite(rho_b) and rho_b > 0.0):
                 skipped.append((q.case_id, "bulk density neither measured nor implied"))
                 continue
             bulk[q.material] = rho_b
         rows.append((q, mat))
     if not rows:
-        raise LoopError(f"{data.folder}: no usable rows in tube_discharge.csv")
+        reasons = "; ".join(f"{c}: {w}" for c, w in skipped[:3])
+        raise LoopError(
+            f"{data.folder}: no usable rows in tube_discharge.csv"
+            + (f" ({len(skipped)} excluded, e.g. {reasons})" if skipped else "")
+        )
     rho_g = air_density(DISCHARGE_AIR_TEMPERATURE_K, DISCHARGE_AIR_PRESSURE_PA)
     mu_g = air_viscosity(DISCHARGE_AIR_TEMPERATURE_K)
     if any(q.gas_flow_m3_s > 0.0 for q, _ in rows):
@@ -451,6 +646,7 @@ def discharge_observations(data: MeasuredData) -> Observations:
         descriptors=descriptors,
         skipped=tuple(skipped),
         notes=tuple(notes),
+        text={"source": tuple(q.source for q, _ in rows)},
     )
 
 
@@ -489,12 +685,15 @@ def available_quantities(data: MeasuredData) -> tuple[str, ...]:
 
 
 __all__ = [
+    "CALIBRATION_LEVELS",
+    "FLAGGED_KINDS",
     "DischargeModel",
     "PressureDropModel",
     "QUANTITIES",
     "available_quantities",
     "baseline_model",
     "discharge_observations",
+    "flagged_rows",
     "observations",
     "pressure_drop_observations",
     "wall_layer_pressure_gradient",

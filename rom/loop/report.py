@@ -11,7 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from rom.loop.engine import Dependence, LoopResult, error_metric, relative_residual
+from rom.loop.engine import Dependence, error_metric, relative_residual
+from rom.loop.select import LoopResult
 from rom.measured.schema import MeasuredData
 from rom.provenance import write_json
 
@@ -48,30 +49,64 @@ def quantity_json(r: LoopResult) -> dict[str, object]:
         n: (float(v), float(s)) for n, v, s in zip(base.names, base.theta, base.std, strict=True)
     }
     final = r.parameters()
+    checks = {c.effect: c for c in r.selection.form_checks}
     added = []
     for e in r.added:
+        c = checks.get(e.name)
         added.append(
             {
                 "name": e.name,
                 "category": e.category,
+                "physical": e.physical,
                 "parameters": _pars({p.name: final[p.name] for p in e.parameters}),
                 "rationale": e.rationale,
                 "reference": e.reference,
+                "form_check": None
+                if c is None
+                else {
+                    "descriptor": c.descriptor,
+                    "r": _num(c.r),
+                    "p_value": _num(c.p_value),
+                    "form_fits": c.fits,
+                },
             }
         )
     obs = r.obs
+    sel = r.selection
+    cal_names = [p.name for p in sel.model.parameters(obs) if p.owner is None]
+    calibration = {
+        "level": sel.calibration_level,
+        "levels_tried": [
+            {"level": lv, "cv_error": _num(e), "chosen": ok, "reason": why}
+            for lv, e, ok, why in sel.calibration_trials
+        ],
+        "terms": [
+            {
+                "name": n,
+                "category": "calibration",
+                "value": _num(final[n][0]),
+                "std": _num(final[n][1]),
+            }
+            for n in cal_names
+        ],
+    }
+    disc = r.discrepancy
     metric, definition = error_metric(obs)
     return {
         "error_metric": metric,
         "error_metric_definition": definition,
         "unit": r.unit,
         "n_points": obs.n,
-        "cv_scheme": r.cv_scheme,
+        "cv_scheme": r.outer_scheme,
+        "inner_cv_scheme": r.cv_scheme,
         "error_before": _num(r.error_before),
         "error_after": _num(r.error_after),
         "cv_error_before": _num(r.cv_error_before),
         "cv_error_after": _num(r.cv_error_after),
+        "inner_cv_error_before": _num(r.inner_cv_error_before),
+        "inner_cv_error_after": _num(r.inner_cv_error_after),
         "cv_points": int(np.isfinite(r.baseline_cv).sum()),
+        "fold_selections": [list(f) for f in r.fold_selections],
         "noise": "relative standard deviation from the file"
         if obs.noise is not None
         else "not given in the file",
@@ -79,6 +114,7 @@ def quantity_json(r: LoopResult) -> dict[str, object]:
         "noise_chi2_p_after": _num(r.noise_chi2_p_after),
         "baseline_parameters": _pars(base_pars),
         "final_parameters": _pars(final),
+        "calibration": calibration,
         "effects_added": added,
         "effects_tried": [
             {
@@ -92,10 +128,32 @@ def quantity_json(r: LoopResult) -> dict[str, object]:
                 "paired_z": _num(t.paired_z),
                 "parameters": _pars(t.parameters),
                 "accepted": t.accepted,
+                "passed": t.passed,
                 "reason": t.reason,
             }
             for t in r.trials
         ],
+        "unexplained": [
+            {
+                "descriptor": u.descriptor,
+                "partial_r": _num(u.partial_r),
+                "p_value": _num(u.p_value),
+                "significant": u.significant,
+                "controls": list(u.controls),
+                "suggestion": u.suggestion,
+            }
+            for u in r.unexplained
+        ],
+        "unexplained_reason": r.unexplained_reason,
+        "discrepancy": None
+        if disc is None
+        else {
+            "method": disc.method,
+            "terms": list(disc.terms),
+            "loo_r2": _num(disc.loo_r2),
+            "p_value": _num(disc.p_value),
+            "verdict": disc.verdict,
+        },
         "not_applicable": [
             {"name": n, "category": c, "reason": why} for n, c, why in r.not_applicable
         ],
@@ -151,12 +209,29 @@ def quantity_markdown(r: LoopResult, plot: str | None) -> list[str]:
     obs = r.obs
     lines = [f"## {r.quantity} ({obs.n} points, {r.unit})", ""]
     lines += _table(
-        ["", "in-sample", f"held-out ({r.cv_scheme})"],
+        ["", "in-sample", f"outer held-out ({r.outer_scheme})", f"inner ({r.cv_scheme})"],
         [
-            ["baseline (calibrated)", _pct(r.error_before), _pct(r.cv_error_before)],
-            ["after the loop", _pct(r.error_after), _pct(r.cv_error_after)],
+            [
+                "baseline (calibrated)",
+                _pct(r.error_before),
+                _pct(r.cv_error_before),
+                _pct(r.inner_cv_error_before),
+            ],
+            [
+                "after the loop",
+                _pct(r.error_after),
+                _pct(r.cv_error_after),
+                _pct(r.inner_cv_error_after),
+            ],
         ],
     )
+    lines += [
+        "",
+        "The outer folds repeat the whole selection without seeing their points; the inner "
+        "figures are those of the selection on all points. Selections in the outer folds: "
+        + "; ".join(" + ".join(f) for f in r.fold_selections)
+        + ".",
+    ]
     noise = (
         f"noise from the file; chi-square p of the held-out misfit {_g(r.noise_chi2_p_before)} "
         f"before, {_g(r.noise_chi2_p_after)} after"
@@ -177,16 +252,44 @@ def quantity_markdown(r: LoopResult, plot: str | None) -> list[str]:
         )
     else:
         lines.append("Baseline calibration: nothing free (all inputs measured).")
+    lines.append(
+        f"Calibration level: {r.selection.calibration_level} ("
+        + "; ".join(f"{lv}: {why}" for lv, _, _, why in r.selection.calibration_trials)
+        + ")."
+    )
     lines += ["", "### Effects added", ""]
+    checks = {c.effect: c for c in r.selection.form_checks}
     if r.added:
         final = r.parameters()
         for e in r.added:
             pars = ", ".join(
                 f"{p.name} = {_g(final[p.name][0])} +- {_g(final[p.name][1])}" for p in e.parameters
             )
-            lines.append(f"- **{e.name}** (`{e.category}`): {pars}. {e.rationale}")
+            c = checks.get(e.name)
+            form = (
+                ""
+                if c is None or c.fits
+                else f" Its form does not fit: the residual still correlates r = {c.r:+.2f} "
+                f"(p = {c.p_value:.2g}) with {c.descriptor}."
+            )
+            lines.append(f"- **{e.name}** (`{e.category}`): {pars}. {e.rationale}{form}")
     else:
         lines.append("None.")
+    lines += ["", "### What remains", "", f"{r.unexplained_reason}."]
+    if r.unexplained:
+        lines += [""] + _table(
+            ["descriptor", "partial r", "p", "significant", "could be"],
+            [
+                [
+                    u.descriptor,
+                    f"{u.partial_r:+.2f}",
+                    f"{u.p_value:.2g}",
+                    "yes" if u.significant else "no",
+                    u.suggestion,
+                ]
+                for u in r.unexplained
+            ],
+        )
     lines += ["", f"Stop: {r.stop_reason}.", "", "### Effects tried", ""]
     if r.trials:
         lines += _table(
@@ -349,10 +452,11 @@ def summary_lines(results: Mapping[str, LoopResult]) -> list[str]:
     out = []
     for q, r in results.items():
         added = ", ".join(f"{e.name} ({e.category})" for e in r.added) or "none"
+        left = ", ".join(u.descriptor for u in r.unexplained) or "nothing beyond the noise"
         out.append(
             f"{q}: {r.obs.n} points; {error_metric(r.obs)[0]} in-sample {_pct(r.error_before)} -> "
             f"{_pct(r.error_after)}, held-out {_pct(r.cv_error_before)} -> "
-            f"{_pct(r.cv_error_after)}; effects added: {added}"
+            f"{_pct(r.cv_error_after)}; effects added: {added}; unexplained: {left}"
         )
     return out
 

@@ -26,7 +26,7 @@ from rom.loop.models import (
     wall_layer_pressure_gradient,
 )
 from rom.loop.profiles import _mean_retardation
-from rom.loop.synthetic import (
+from loop_synthetic import (
     kinematic_fd,
     write_discharge_folder,
     write_pressure_drop_folder,
@@ -366,7 +366,7 @@ def test_profile_loop_on_fem_data_finds_wall_friction():
 
 @pytest.mark.slow
 def test_profile_loop_on_fresh_fem_data_finds_wall_friction(tmp_path):
-    from rom.loop.synthetic import write_fem_profile_folder
+    from loop_synthetic import write_fem_profile_folder
 
     write_fem_profile_folder(tmp_path / "w", ("wall_friction",), seed=8)
     write_fem_profile_folder(tmp_path / "f", (), seed=8)
@@ -378,7 +378,7 @@ def test_profile_loop_on_fem_data_with_the_solved_yield_pressure(tmp_path):
     """FEM data with the solved yield pressure (arching): the wall friction is still found and
     lowers the held-out error, but less than half of it goes: what remains is arching the
     kinematic baseline cannot form."""
-    from rom.loop.synthetic import write_fem_profile_folder
+    from loop_synthetic import write_fem_profile_folder
 
     write_fem_profile_folder(tmp_path / "w", ("wall_friction",), seed=8, yield_pressure="solved")
     write_fem_profile_folder(tmp_path / "f", (), seed=8, yield_pressure="solved")
@@ -391,7 +391,7 @@ def test_profile_loop_on_fem_data_with_the_solved_yield_pressure(tmp_path):
 
 
 def test_fem_profile_folder_refuses_an_unknown_yield_pressure(tmp_path):
-    from rom.loop.synthetic import write_fem_profile_folder
+    from loop_synthetic import write_fem_profile_folder
 
     with pytest.raises(ValueError, match="allowed are 'lithostatic' and 'solved'"):
         write_fem_profile_folder(tmp_path, yield_pressure="janssen")

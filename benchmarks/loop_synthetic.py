@@ -1,4 +1,4 @@
-"""Measured-like data with hidden effects, in the exchange format, for testing the loop.
+"""Measured-like data with hidden effects, in the exchange format, for testing the loop (rom.loop).
 
 The generators write ``materials.csv`` and ``tube_pressure_drop.csv`` or ``tube_discharge.csv``
 into a folder, from a "true" model that may contain effects the loop's baselines lack, with
@@ -11,13 +11,23 @@ exists, so the loop has to recognise an effect, not re-fit its own formula:
 - ``wall_channelling``: a radial porosity profile near the tube wall (damped oscillation, after
   de Klerk, AIChE J. 49 (2003) 2022, doi:10.1002/aic.690490812) with Ergun's law in each of
   many annular rings at a common pressure gradient (the loop's effect has a single wall layer);
-- ``size_distribution``: Ergun with the Sauter diameter of the log-normal distribution through
-  d10, d50, d90 written to materials.csv;
+- ``size_distribution``: Ergun's viscous term on the Sauter diameter of the log-normal through
+  d10, d50, d90 written to materials.csv, the inertial term on ``sqrt(d32 d50)`` (the loop's
+  effect moves one diameter for both);
+- ``wall_correction``: Foumeny et al.'s wall-corrected law (the loop's wall effects are Mehta &
+  Hawley's surface factor, a wall-zone bypass of the inertial term and a wall layer);
+- ``offset``, ``drift``: the pressure transducer reads 5 % high, or drifts linearly with the
+  trial index (the loop's drift is exponential);
+- ``non_bed_loss``: a support screen with a laminar and a quadratic part (the loop's is
+  quadratic only);
+- ``ergun_form``: Macdonald's constants 180 and 1.8 instead of Ergun's (a model-form error that
+  no effect should take);
 - ``particle_shape``: shape-dependent Ergun constants, ``150 psi^-1.5`` for the viscous and
   ``1.75 psi^-4/3`` for the inertial term (after the trend reported by Nemec & Levec, Chem.
   Eng. Sci. 60 (2005) 6947, doi:10.1016/j.ces.2005.05.068; the loop's effect is a single power
   of the sphericity); for discharge, a wider empty annulus ``k (1 + 3 (1 - psi))``;
-- ``particle_wear``: the diameter shrinks linearly with the trial index;
+- ``particle_wear``: the diameter shrinks linearly with the trial index (the loop's effect:
+  exponentially);
 - ``gas_counterflow``: Beverloo times ``sqrt(1 - 1.5 G / (rho_b g))`` with the Ergun gradient
   ``G`` of the counter-flowing air in the bed (Crewdson et al., Powder Technol. 16 (1977) 197,
   doi:10.1016/0032-5910(77)87007-7).
@@ -40,19 +50,38 @@ from rom.physics.correlations import (
     ERGUN_VISCOUS,
     beverloo_circular,
     de_klerk_wall_porosity,
+    ergun_coefficients,
     ergun_pressure_gradient,
     ergun_superficial_velocity,
 )
 from rom.physics.gas import air_density, air_viscosity
 
-PRESSURE_DROP_EFFECTS = ("wall_channelling", "size_distribution", "particle_shape", "particle_wear")
+PRESSURE_DROP_EFFECTS = (
+    "wall_channelling",
+    "wall_correction",
+    "size_distribution",
+    "particle_shape",
+    "particle_wear",
+    "offset",
+    "drift",
+    "non_bed_loss",
+    "ergun_form",
+)
 DISCHARGE_EFFECTS = ("gas_counterflow", "particle_wear", "particle_shape")
 
 #: Gas state of the synthetic pressure-drop runs [K], [Pa].
 GAS_TEMPERATURE_K = 293.15
 GAS_PRESSURE_PA = 100500.0
-#: True relative size loss per trial of the wear effect [-].
-WEAR_PER_TRIAL = 0.006
+#: True relative size loss per trial of the wear effect [-] (linear in the trial index).
+WEAR_PER_TRIAL = 0.003
+#: Constant relative offset of the pressure transducer [-].
+TRUE_OFFSET = 0.05
+#: Relative drift of the pressure transducer per trial [-] (linear in the trial index).
+TRUE_DRIFT_PER_TRIAL = 0.003
+#: Screen below the bed: loss coefficient and its low-Reynolds part on a 1 mm wire [-], [m].
+SCREEN_K, SCREEN_LAMINAR, SCREEN_WIRE_M = 300.0, 20.0, 1e-3
+#: Ergun constants of a packing that follows Macdonald et al. rather than Ergun [-].
+MACDONALD_VISCOUS, MACDONALD_INERTIAL = 180.0, 1.8
 #: True ratio of the orifice gas gradient to the bed gradient of the counterflow effect [-].
 COUNTERFLOW_BETA = 1.5
 #: True Beverloo constants of the synthetic discharge [-].
@@ -202,25 +231,68 @@ def _ring_gradient(
     return math.sqrt(lo * hi)
 
 
+def foumeny_constants(d: float, container: float) -> tuple[float, float]:
+    """Viscous and inertial constants of Foumeny et al.'s wall-corrected packed-bed law [-].
+
+    ``f = 130 / Re_m + k / (0.335 k + 2.28)`` with ``k = D / d`` (Foumeny, Benyahia, Castro,
+    Moallemi & Roshani, Int. J. Heat Mass Transfer 36 (1993) 536,
+    doi:10.1016/0017-9310(93)80028-R, as compared by Eisfeld & Schnitzlein, Chem. Eng. Sci. 56
+    (2001) 4321): in Ergun's notation a viscous constant 130 and an inertial one that falls
+    from about 3 in wide tubes as d/D grows. The loop's wall effects have other forms.
+    """
+    k = container / d
+    return 130.0, k / (0.335 * k + 2.28)
+
+
+def screen_gradient(u0: float, rho: float, mu: float, bed_height: float) -> float:
+    """Loss of a support screen spread over the bed height [Pa/m]: ``(K + K_l / Re_w) rho u^2/2``."""
+    re_w = rho * u0 * SCREEN_WIRE_M / mu
+    return (SCREEN_K + SCREEN_LAMINAR / re_w) * 0.5 * rho * u0**2 / bed_height
+
+
 def true_pressure_gradient(
-    m: SyntheticMaterial, u0: float, container: float, trial: int, effects: tuple[str, ...]
+    m: SyntheticMaterial,
+    u0: float,
+    container: float,
+    trial: int,
+    effects: tuple[str, ...],
+    bed_height: float = 1.0,
 ) -> float:
-    """The generator's true pressure gradient [Pa/m] with the given effects."""
+    """The generator's true (measured-as) pressure gradient [Pa/m] with the given effects.
+
+    Forms differ from the loop's effects: the size distribution puts the viscous term on the
+    Sauter diameter and the inertial one on ``sqrt(d32 d50)``; wear shrinks the diameter
+    linearly; the wall correction is Foumeny et al.'s; a drift is linear in the trial index;
+    the screen loss has a laminar part.
+    """
     rho = air_density(GAS_TEMPERATURE_K, GAS_PRESSURE_PA)
     mu = air_viscosity(GAS_TEMPERATURE_K)
-    d = m.d32_m if "size_distribution" in effects else m.d50_m
-    d *= m.sphericity
-    if "particle_wear" in effects:
-        d *= 1.0 - WEAR_PER_TRIAL * trial
+    d_v = m.d32_m if "size_distribution" in effects else m.d50_m
+    d_i = math.sqrt(m.d32_m * m.d50_m) if "size_distribution" in effects else m.d50_m
+    shrink = 1.0 - WEAR_PER_TRIAL * trial if "particle_wear" in effects else 1.0
+    d_v, d_i = d_v * m.sphericity * shrink, d_i * m.sphericity * shrink
     viscous, inertial = ERGUN_VISCOUS, ERGUN_INERTIAL
+    if "ergun_form" in effects:
+        viscous, inertial = MACDONALD_VISCOUS, MACDONALD_INERTIAL
+    if "wall_correction" in effects:
+        viscous, inertial = foumeny_constants(d_v, container)
     if "particle_shape" in effects:
         viscous *= m.sphericity**-1.5
         inertial *= m.sphericity ** (-4.0 / 3.0)
     if "wall_channelling" in effects:
-        return _ring_gradient(u0, d, m.porosity, container, rho, mu, viscous, inertial)
-    return float(
-        ergun_pressure_gradient(u0, d, m.porosity, rho, mu, viscous=viscous, inertial=inertial)
-    )
+        grad = _ring_gradient(u0, d_v, m.porosity, container, rho, mu, viscous, inertial)
+    else:
+        # Ergun's two terms, each on its own diameter (equal unless the size distribution acts)
+        a, _ = ergun_coefficients(d_v, m.porosity, rho, mu, viscous=viscous, inertial=inertial)
+        _, b = ergun_coefficients(d_i, m.porosity, rho, mu, viscous=viscous, inertial=inertial)
+        grad = float(a * u0 + b * u0 * u0)
+    if "non_bed_loss" in effects:
+        grad += screen_gradient(u0, rho, mu, bed_height)
+    if "offset" in effects:
+        grad *= 1.0 + TRUE_OFFSET
+    if "drift" in effects:
+        grad *= 1.0 + TRUE_DRIFT_PER_TRIAL * trial
+    return grad
 
 
 def write_pressure_drop_folder(

@@ -36,7 +36,7 @@ UNITS: dict[str, dict[str, tuple[float, float]]] = {
 #: a value outside is a unit or transcription error and its row is skipped with a warning.
 #: Wide on purpose (a lab rig to an industrial shaft); plausibility is judged later per kind.
 PHYSICAL_RANGE: dict[str, tuple[float, float]] = {
-    "length": (0.0, 100.0),
+    "length": (-100.0, 100.0),  # positions may be signed; sizes are in POSITIVE_COLUMNS
     "velocity": (-10.0, 10.0),
     "mass_flow": (0.0, 1e4),
     "volume_flow": (0.0, 100.0),

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import warnings
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -176,3 +177,64 @@ def test_optimise_verifies_the_optimum(tiny, tmp_path):
         )
     with pytest.raises(OptimiseError, match="level 'level_9' is not one of"):
         optimise(folder, Goal(level="level_9"), tmp_path / "o3", trials=2, log=lambda m: None)
+
+
+def test_rerun_resumes_the_same_study_and_says_so(tiny, tmp_path):
+    """The same request into the same --out resumes its study (said in the log) without adding
+    trials, so the optimum is the same; another goal or another model opens a study of its own."""
+    from rom.optimise import Goal, optimise
+
+    ds, model = tiny
+    folder = model.save(tmp_path / "m")
+    goal = Goal(objectives=("uniformity",), level="level_2")
+    first_log: list[str] = []
+    first = optimise(folder, goal, tmp_path / "opt", trials=4, rounds=1, log=first_log.append)
+    second_log: list[str] = []
+    second = optimise(folder, goal, tmp_path / "opt", trials=4, rounds=1, log=second_log.append)
+    assert not any("resuming" in m for m in first_log)
+    assert any("resuming the existing study" in m and "4 of 4" in m for m in second_log)
+    assert second.rounds[0]["trials"] == 4
+    assert second.optima[0].params == first.optima[0].params
+    assert second.rounds[0]["study"] == first.rounds[0]["study"]
+    # a wider goal (another level) and a second model trained on the same data: new studies
+    other_goal = optimise(
+        folder, Goal(level="level_1"), tmp_path / "opt", trials=2, rounds=1, log=lambda m: None
+    )
+    assert other_goal.rounds[0]["study"] != first.rounds[0]["study"]
+    quick = replace(FAST, seed=2, members=2, max_epochs=10, lbfgs_steps=1, patience=1)
+    model2 = train(ds, config=quick, design="direct", dataset_hash="test")
+    folder2 = model2.save(tmp_path / "m2")
+    log2: list[str] = []
+    res2 = optimise(folder2, goal, tmp_path / "opt", trials=2, rounds=1, log=log2.append)
+    assert res2.rounds[0]["study"] != first.rounds[0]["study"]
+    assert not any("resuming" in m for m in log2)
+
+
+def test_optimiser_refuses_requests_outside_the_model(tiny, tmp_path):
+    """Fixed values outside the training box and non-positive targets are refused up front;
+    every trial the study ran lies in the domain the model was trained on."""
+    from rom.errors import OptimiseError
+    from rom.optimise import Goal, optimise
+
+    _, model = tiny
+    folder = model.save(tmp_path / "m")
+    hi = dict(zip(model.space.numeric, model.space.high, strict=True))
+    name = model.space.numeric[0]
+    with pytest.raises(OptimiseError, match="outside the surrogate's training box"):
+        optimise(
+            folder,
+            Goal(fixed=((name, 2.0 * hi[name]),)),
+            tmp_path / "o",
+            trials=2,
+            log=lambda m: None,
+        )
+    for bad in (-3e-3, 0.0, float("nan")):
+        with pytest.raises(OptimiseError, match="target throughput"):
+            Goal(objectives=("throughput",), target_throughput_m3_s=bad)
+    res = optimise(folder, Goal(level="level_2"), tmp_path / "o2", trials=4, rounds=1, log=print)
+    import optuna
+
+    study = optuna.load_study(
+        study_name=res.rounds[0]["study"], storage=f"sqlite:///{tmp_path / 'o2' / 'study.db'}"
+    )
+    assert all(t.user_attrs["eval"]["in_domain"] for t in study.trials)

@@ -207,3 +207,59 @@ def test_sigkill_loses_no_finished_sample(tmp_path, workers, tiny_spec, generate
     assert not list(tmp_path.glob(".d.h5.*.tmp"))
     ref = generate_quietly(parse_spec(text), tmp_path / "ref.h5")
     np.testing.assert_array_equal(done.outputs["dp_per_m_Pa_m"], ref.outputs["dp_per_m_Pa_m"])
+
+
+def test_nonfinite_and_negative_outputs_are_failed_samples(spec, tmp_path, monkeypatch):
+    """A solver that returns an infinite pressure drop or a negative discharge for some samples
+    (fault injected around the real closed-form solver): those samples are failed with the
+    reason, their outputs NaN, the others ok and equal to the real solver's."""
+    from dataclasses import replace
+
+    from rom.sweeps import solvers
+
+    real = solvers.ClosedFormSolver.solve
+
+    def faulty(self, case, numerics, seed):
+        out = real(self, case, numerics, seed)
+        values = dict(out.values)
+        if case.operating.gas_flow_m3_s > 0.09:
+            values["dp_per_m_Pa_m"] = np.asarray(np.inf)
+        elif case.operating.slide_opening_m > 0.125:
+            values["discharge_m3_s"] = np.asarray(-1e-3)
+        return replace(out, values=values)
+
+    monkeypatch.setattr(solvers.ClosedFormSolver, "solve", faulty)
+    s = spec()
+    ds = jobs.generate(s, tmp_path / "d.h5", workers=0, progress=False, log=lambda m: None)
+    gas, opening = ds.inputs["gas_flow_m3_s"], ds.inputs["slide_opening_m"]
+    inf_rows = gas > 0.09
+    neg_rows = ~inf_rows & (opening > 0.125)
+    assert inf_rows.any() and neg_rows.any() and (~inf_rows & ~neg_rows).any()
+    np.testing.assert_array_equal(ds.status == FAILED, inf_rows | neg_rows)
+    assert all("dp_per_m_Pa_m = inf is not finite" in e for e in ds.error[inf_rows])
+    assert all("discharge_m3_s = -0.001 is negative" in e for e in ds.error[neg_rows])
+    assert np.isnan(ds.outputs["discharge_m3_s"][inf_rows | neg_rows]).all()
+    monkeypatch.setattr(solvers.ClosedFormSolver, "solve", real)
+    ok = np.flatnonzero(ds.status == OK)
+    cases = s.cases()
+    for i in ok[:3]:
+        want = real(get_solver("closed_form"), cases[i], {}, 0).values["discharge_m3_s"]
+        assert ds.outputs["discharge_m3_s"][i] == float(want)
+
+
+def test_spec_caps_and_ranges_name_the_field_that_lifts_them(spec, tiny_spec):
+    """Problem-size caps say the cap and the [limits] field; lifting it admits the spec;
+    physical numerics outside their range are refused at parse time."""
+    with pytest.raises(
+        SpecError, match=r"cap of 100000; lift it with \[limits\] samples = 100000000"
+    ):
+        parse_spec(tiny_spec("closed_form", samples=10**8))
+    with pytest.raises(SpecError, match="samples = 8 is more than the cap of 4"):
+        parse_spec(tiny_spec("closed_form", samples=8) + "\n[limits]\nsamples = 4\n")
+    ok = parse_spec(tiny_spec("closed_form", samples=8) + "\n[limits]\nsamples = 8\n")
+    assert ok.samples == 8 and dict(ok.limits)["samples"] == 8
+    assert "[limits]" not in parse_spec(tiny_spec("closed_form")).to_toml()
+    with pytest.raises(SpecError, match=r"Beverloo discharge coefficient C\) is outside"):
+        parse_spec(tiny_spec("closed_form") + "\n[numerics]\nbeverloo_c = 5.0\n")
+    with pytest.raises(SpecError, match=r"\[fixed\] must be a table"):
+        parse_spec(tiny_spec("closed_form", samples=16).replace("seed = 3", "seed = 3\nfixed = 3"))

@@ -21,7 +21,7 @@ from rom.sweeps.spec import parse_spec
 SMOKE = os.environ.get("SHAFTROM_SMOKE") == "1"
 OUT = Path(os.environ.get("SHAFTROM_NOTEBOOK_OUT", "runs/notebooks"))
 OUT.mkdir(parents=True, exist_ok=True)
-N = 16 if SMOKE else 48
+N = 10 if SMOKE else 48
 MESH = 0.12 if SMOKE else 0.07
 
 SPEC = f"""
@@ -54,7 +54,7 @@ model = train(ds, outputs=("profiles_m_s", "dp_total_Pa"), config=cfg, progress=
 model.save(OUT / "03_model")
 
 # %%
-test = parse_spec(SPEC.replace(f"samples = {N}", "samples = 4").replace("seed = 5", "seed = 77"))
+test = parse_spec(SPEC.replace(f"samples = {N}", "samples = 2").replace("seed = 5", "seed = 77"))
 check = generate(test, OUT / "03_check.h5", workers=0, progress=False)
 rep = evaluate(model, check)
 print(

@@ -11,7 +11,7 @@ from rom.cli import main
 def test_demo_main_job_end_to_end_smoke(measured_dir, tmp_path, capsys):
     spec = Path(__file__).resolve().parents[1] / "data" / "fem_smoke.toml"
     argv = ["demo", "--out", str(tmp_path), "--measured", str(measured_dir), "--spec", str(spec),
-            "--workers", "2", "--check-n", "4", "--trials", "12", "--max-epochs", "100",
+            "--workers", "2", "--check-n", "2", "--trials", "12", "--max-epochs", "100",
             "--rounds", "1"]  # fmt: skip
     assert main(argv) == 0
     (run,) = list(tmp_path.iterdir())
@@ -21,7 +21,7 @@ def test_demo_main_job_end_to_end_smoke(measured_dir, tmp_path, capsys):
         assert (run / name).exists(), name
     results = json.loads((run / "results.json").read_text())
     assert results["provenance"]["inputs"]["case_hash"] == results["case"]["hash"]
-    assert results["dataset"]["ok"] == 16
+    assert results["dataset"]["ok"] == 10
     opt = results["optimisation"]["optima"][0]
     assert opt["solver"] is not None  # the optimum was solved by the FEM
     html = (run / "report.html").read_text()

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import pickle
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -88,10 +89,16 @@ def read_model_folder(
     if w_path.stat().st_size == 0:
         raise _fail(w_path, "the weights file is empty")
     try:
-        tensors = torch.load(w_path, weights_only=True)
+        with warnings.catch_warnings():
+            # torch warns about pickle protocols of foreign files; the refusal below says it all
+            warnings.simplefilter("ignore", UserWarning)
+            tensors = torch.load(w_path, weights_only=True)
     except (pickle.UnpicklingError, EOFError, RuntimeError, ValueError, OSError) as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise _fail(w_path, f"not a weights file written by shaftrom ({first})") from exc
+        raise _fail(
+            w_path,
+            f"not a tensor file written by shaftrom ({type(exc).__name__}: it is damaged or "
+            f"holds objects other than tensors, which are never loaded)",
+        ) from exc
     if not isinstance(tensors, dict) or not all(
         isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in tensors.items()
     ):

@@ -291,8 +291,9 @@ def apply_offset_drift(terms: Terms, obs: Observations, phi: np.ndarray) -> Term
     """Calibration drift: the instrument's scale drifts with the trial index, ``exp(c t)``.
 
     Rationale: the zero and span of a differential-pressure transducer or a load cell drift
-    slowly with time and temperature (ISO 5167-1:2022, uncertainty of differential-pressure
-    devices; the reference data's trial index is the order of the trials, against which wear
+    slowly with time and temperature (the systematic and drift errors of measurement systems:
+    Bentley, Principles of Measurement Systems, 4th ed., Pearson (2005), ch. 2-3; the reference
+    data's trial index is the order of the trials, against which wear
     and drift both show up). A drift is a property of the instrument, not of the bed: a uniform
     relative factor, where wear acts through the particle size and so changes the viscous and
     inertial terms (or the empty annulus) by different amounts. A constant offset is absorbed
@@ -585,7 +586,7 @@ def library() -> tuple[Effect, ...]:
             "plate_friction_lag",
             "front_back_friction",
             "descent_profile",
-            (Parameter("plate_velocity_loss", 0.0, 0.0, 0.9),),
+            (Parameter("plate_velocity_loss", 0.0, 0.0, 0.9, plausible=(0.0, 0.85)),),
             apply_plate_friction,
             "level_height_m",
         ),
@@ -593,7 +594,7 @@ def library() -> tuple[Effect, ...]:
             "sauter_diffusion_length",
             "size_distribution",
             "descent_profile",
-            (Parameter("sauter_exponent", 0.0, 0.0, 3.0),),
+            (Parameter("sauter_exponent", 0.0, 0.0, 3.0, plausible=(0.0, 2.5)),),
             apply_sauter_diffusion,
             "size_spread",
         ),

@@ -339,11 +339,13 @@ def make_outer_folds(obs: Observations, settings: LoopSettings) -> tuple[list[np
     shuffle, dealt to ``outer_folds`` folds), so that a claim must transfer to a new material;
     a material with a calibrated property of its own (an unmeasured porosity) then has no
     held-out prediction. With fewer materials, the inner scheme (:func:`make_folds`) with
-    ``outer_folds`` folds.
+    ``outer_folds`` folds; so too where calibration parameters belong to cases (descent
+    profiles: a held-out case would have no mean velocity).
     """
     mats = list(dict.fromkeys(obs.materials))
     rng = np.random.default_rng(settings.seed + 1)
-    if len(mats) >= settings.min_outer_materials:
+    # whole materials only where the calibration parameters are not per case (profiles)
+    if len(mats) >= settings.min_outer_materials and not obs.owners:
         k = min(settings.outer_folds, len(mats))
         order = rng.permutation(len(mats))
         fold_of = {mats[i]: j % k for j, i in enumerate(order)}

@@ -111,7 +111,9 @@ def held_out_residual(obs: Observations, pred: np.ndarray) -> tuple[np.ndarray, 
 
 
 def _descriptors(obs: Observations, idx: np.ndarray) -> dict[str, np.ndarray]:
-    out = {}
+    out: dict[str, np.ndarray] = {}
+    if idx.size == 0:
+        return out
     for k, v in obs.descriptors.items():
         x = v[idx]
         if np.all(np.isfinite(x)) and np.ptp(x) > 1e-12 * max(float(np.max(np.abs(x))), 1e-300):

@@ -8,10 +8,10 @@ Two checks on the outer held-out residual of the final model (:mod:`rom.loop.sel
   permutation p-value below ``unexplained_alpha`` says a missing term; otherwise the residual
   is exchangeable noise as far as the descriptors can tell.
 - :func:`unexplained`: where the held-out misfit exceeds the stated noise (chi-square,
-  ``noise_p``; where no noise is stated, where the generic check finds a missing term), the
-  descriptors that still carry the residual, each with its partial correlation (the other
-  descriptors regressed out) and p-value, and a suggestion of the kind of effect that could
-  carry it.
+  ``noise_p``; where no noise is stated, always, since the misfit cannot then be called
+  noise), the descriptors that still carry the residual, each with its partial correlation
+  (the other descriptors regressed out) and p-value, and a suggestion of the kind of effect
+  that could carry it.
 """
 
 from __future__ import annotations
@@ -268,11 +268,13 @@ def unexplained(
         f"{u.descriptor} (partial r = {u.partial_r:+.2f}, p = {u.p_value:.2g}): {u.suggestion}"
         for u in named
     )
-    lead = (
-        "structure remains that no library effect explains"
-        if sig
-        else ("misfit beyond the noise, no descriptor significant after Bonferroni; the strongest")
-    )
+    if sig:
+        lead = "structure remains that no library effect explains"
+    elif math.isfinite(p_chi):
+        lead = "misfit beyond the noise, no descriptor significant after Bonferroni; the strongest"
+    else:
+        lead = "no descriptor significant after Bonferroni; the strongest"
+
     return out, f"{lead} ({basis}): {what}"
 
 

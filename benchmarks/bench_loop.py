@@ -162,7 +162,6 @@ def main() -> None:
     if args.cases:
         wanted = set(args.cases.split(","))
         cases = [c for c in cases if ("+".join(c) or "control") in wanted]
-    store = json.loads(OUT.read_text()) if OUT.exists() else {"rows": {}}
     for hidden in cases:
         label = "+".join(hidden) or "control"
         runs = [one(args.quantity, hidden, s, args.n_materials) for s in range(args.seeds)]
@@ -177,6 +176,8 @@ def main() -> None:
             git=git_commit()[:12],
             runs=runs,
         )
+        # read just before writing: several runs (one per quantity) may share the file
+        store = json.loads(OUT.read_text()) if OUT.exists() else {"rows": {}}
         store["rows"][f"{args.quantity}:{label}"] = row
         OUT.write_text(json.dumps(store, indent=1, allow_nan=False) + "\n")
         print(

@@ -138,6 +138,76 @@ def descent_profile(
     return DescentProfile(name=name, z_m=float(z_m), x_m=x, v_m_s=folded)
 
 
+def _shear_rate_of_stress(
+    tau: np.ndarray, tau_y: np.ndarray, mu_p: float, m_p: float
+) -> np.ndarray:
+    """Invert ``tau = tau_y (1 - exp(-m_p g)) + mu_p g`` for the shear rate ``g`` >= 0 (1/s).
+
+    The residual is increasing and concave in ``g``: Newton from ``g = 0`` increases
+    monotonically to the root (each tangent lies above the curve, so no step overshoots).
+    """
+    g = np.zeros_like(tau)
+    for _ in range(80):
+        e = np.exp(-m_p * g)
+        f = tau_y * (1.0 - e) + mu_p * g - tau
+        g = np.maximum(g - f / (tau_y * m_p * e + mu_p), 0.0)
+    return g
+
+
+def front_plate_factor(
+    pressure_Pa: np.ndarray,
+    speed_m_s: np.ndarray,
+    rheology,
+    plate_friction_coefficient: float,
+    gap_m: float,
+    n_points: int = 24,
+) -> np.ndarray:
+    """Velocity of the layer at a plate over the depth-averaged velocity of a quasi-2D cell (-).
+
+    Across the gap of width ``W`` between two plates, each carrying the Coulomb traction
+    ``tau_w = mu_w p`` of the depth-averaged friction law, local equilibrium makes the shear
+    stress linear in the distance from the mid-plane, ``tau(y) = tau_w 2 y / W`` (the stress
+    distribution behind the depth-averaged Hele-Shaw friction term). The bulk rheology (here
+    Bingham-Papanastasiou with the yield stress of the same pressure; the in-plane shear is
+    neglected in the gap direction) gives the shear rate ``g(tau)``, the velocity drop from the
+    mid-plane to a plate and so, with ``u`` the depth average,
+    ``u_plate = u - (W / 2) int_0^1 xi g(xi tau_w) d xi``. Where ``mu_w`` is below
+    ``sin(phi)`` the bed does not yield across the gap and slides along the plates almost as a
+    plug (``u_plate`` close to ``u``); above it the bed shears next to the plates and the plate
+    layer is slower. Clipped at 0 (a layer does not move backwards).
+
+    Parameters
+    ----------
+    pressure_Pa : ndarray
+        Mean pressure (Pa) at the points (negative values count as 0).
+    speed_m_s : ndarray
+        Depth-averaged speed (m/s) at the points, same shape.
+    rheology : BinghamPapanastasiou
+        Bulk rheology.
+    plate_friction_coefficient : float
+        Plate friction ``mu_w`` (-).
+    gap_m : float
+        Gap ``W`` between the plates (m).
+    n_points : int
+        Gauss-Legendre points across the half gap.
+    """
+    p = np.maximum(np.asarray(pressure_Pa, dtype=float), 0.0)
+    speed = np.abs(np.asarray(speed_m_s, dtype=float))
+    xi, w = np.polynomial.legendre.leggauss(n_points)
+    xi, w = 0.5 * (xi + 1.0), 0.5 * w
+    tau_y = rheology.yield_stress(p)
+    tau_w = plate_friction_coefficient * p
+    g = _shear_rate_of_stress(
+        xi[:, None] * tau_w.ravel()[None],
+        tau_y.ravel()[None],
+        rheology.plastic_viscosity_Pa_s,
+        rheology.papanastasiou_m_s,
+    )
+    drop = 0.5 * gap_m * np.sum(w[:, None] * xi[:, None] * g, axis=0).reshape(p.shape)
+    safe = np.where(speed > 0.0, speed, 1.0)
+    return np.where(speed > 0.0, np.maximum(1.0 - drop / safe, 0.0), 1.0)
+
+
 def level_flux(
     evaluator: VelocityEvaluator, z_m: float, x_min_m: float, x_max_m: float, n: int = 4000
 ) -> float:

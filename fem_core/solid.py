@@ -18,7 +18,12 @@ viscosity ``mu = mu_p + tau_y (1 - exp(-m_p gamma_dot)) / gamma_dot``,
 * optional depth-averaged friction of front and back plates of a quasi-2D rig,
   ``f = -2 mu_w max(p, 0) u / (W |u|)`` (the usual quasi-2D Hele-Shaw-cell wall-friction term,
   e.g. Jop, Forterre & Pouliquen 2006 Nature 441:727 (doi:10.1038/nature04801) with a Coulomb
-  wall), linearised by Picard.
+  wall), regularised at small speeds and linearised by Picard (its coefficient is part of
+  the accelerated fixed point);
+* optional Coulomb walls per tag (``SolidParams.wall_friction``): traction ``mu_w sigma_n``
+  against the slip, regularised over the slip length, with ``sigma_n`` the (clipped, filtered)
+  solved mean pressure at the wall (a wall stress ratio K = 1, as in the plate friction);
+* optional gas drag: ``-grad p_gas`` of a gas solve on the same mesh as a body force.
 
 Iteration: Picard on the viscosity, i.e. the fixed point
 ``log mu -> log mu_app(u(mu))``, relaxed in log-viscosity and accelerated by Anderson mixing
@@ -55,6 +60,7 @@ from skfem import MeshTri
 
 from fem_core.domain import OUTLET, TOP, Domain2D
 from fem_core.errors import ConvergenceError
+from fem_core.gas import GasResult
 from fem_core.mesh import MeshOptions, build_mesh
 from fem_core.rheology import BinghamPapanastasiou, shear_rate_from_strain
 from fem_core.stokes import BoundaryCondition, SlipWall, StokesSystem, VelocityBC
@@ -104,6 +110,11 @@ class SolidParams:
         Optional quasi-2D plate friction.
     slip_viscosity : {"slip_layer", "bulk"}
         Viscosity of the Navier slip law, see :class:`fem_core.stokes.SlipWall`.
+    wall_friction : tuple of (str, float)
+        Coulomb wall friction coefficients ``mu_w`` per boundary tag: those tags get the
+        regularised Coulomb law of :class:`fem_core.stokes.SlipWall` (``viscosity="coulomb"``)
+        with ``slip_length_m`` as the regularisation length; other wall tags keep the Navier
+        slip law. Empty (default): Navier slip everywhere.
     """
 
     rheology: BinghamPapanastasiou
@@ -113,8 +124,14 @@ class SolidParams:
     gravity_m_s2: float = G_STANDARD
     plate_friction: PlateFriction | None = None
     slip_viscosity: str = "slip_layer"
+    wall_friction: tuple[tuple[str, float], ...] = ()
 
     def __post_init__(self) -> None:
+        for tag, mu_w in self.wall_friction:
+            if not 0.0 <= mu_w < np.inf:
+                raise ValueError(f"wall friction of {tag!r} must be finite and >= 0, got {mu_w}")
+        if self.wall_friction and not 0.0 < self.slip_length_m < np.inf:
+            raise ValueError("Coulomb walls need a finite regularisation length slip_length_m > 0")
         if not self.bulk_density_kg_m3 > 0.0:
             raise ValueError("bulk_density_kg_m3 must be positive")
         if not self.outlet_flux_m2_s > 0.0:
@@ -178,13 +195,21 @@ class SolidNumerics:
         about 7 diameters of 13 mm particles); on a closed-form Janssen column the default
         biases the pressure by about 1 % (filter slope zero at the boundaries).
     friction_velocity_floor : float
-        Regularisation of ``|u|`` in the plate friction, as a fraction of the mean surface
-        descent (-).
+        Regularisation speed ``u_r`` of the plate friction, ``|u| -> sqrt(|u|^2 + u_r^2)``, as
+        a fraction of the mean surface descent (-). The smooth form needs about a third fewer
+        Picard iterations than ``max(|u|, u_r)`` on the demonstrator (129 against 197 at 0.1 m
+        elements) and converges with the gas drag on, where the kinked form stalls.
     reuse_factorisation : bool
         Precondition GMRES with the previous LU factorisation and refactorise only when it
         stalls (see :meth:`fem_core.stokes.StokesSystem.solve`).
     cache_dir : str or None
         Mesh cache folder (None: the default of :func:`fem_core.mesh.default_cache_dir`).
+    plateau_tolerance, plateau_window : float, int
+        The last stage also ends when, after ``2 plateau_window`` iterations, the median change
+        of the last ``plateau_window`` iterations is below ``plateau_tolerance`` (-): the
+        iteration then fluctuates at that level (Coulomb walls and plates on coarse meshes:
+        medians of 2e-4 to 4e-4 with single changes up to 3e-3) instead of contracting
+        further. ``SolidResult.plateau`` records the median.
     """
 
     mesh: MeshOptions = field(default_factory=lambda: MeshOptions(size_m=0.07))
@@ -204,8 +229,12 @@ class SolidNumerics:
     friction_velocity_floor: float = 0.05
     reuse_factorisation: bool = True
     cache_dir: str | None = None
+    plateau_tolerance: float = 1e-3
+    plateau_window: int = 20
 
     def __post_init__(self) -> None:
+        if not self.plateau_tolerance >= self.tolerance or self.plateau_window < 2:
+            raise ValueError("need plateau_tolerance >= tolerance and plateau_window >= 2")
         if not 0.0 < self.relaxation <= 1.0:
             raise ValueError("relaxation must lie in (0, 1]")
         if self.anderson_depth < 0 or self.feedback_anderson_depth < 0:
@@ -250,6 +279,9 @@ class SolidResult:
         Mean wall-clock time of one Picard iteration (s).
     numerics : SolidNumerics
         Settings used.
+    plateau : float or None
+        Median change over the last window when the last stage ended on a plateau (see
+        ``SolidNumerics.plateau_tolerance``); None when it met the tolerance.
     """
 
     mesh: MeshTri
@@ -263,6 +295,7 @@ class SolidResult:
     wall_s: float
     seconds_per_iteration: float
     numerics: SolidNumerics
+    plateau: float | None = None
 
 
 def solve_viscoplastic(
@@ -331,8 +364,20 @@ def solve_viscoplastic(
     tags = list(system.slip)
     # Slip walls whose Navier term uses the slip-layer shear rate |u_t| / beta.
     layer = [
-        t for t in tags if system.slip_laws[t] == "slip_layer" and 0.0 < system.slip[t][0] < np.inf
+        t
+        for t in tags
+        if system.slip_laws[t] in ("slip_layer", "coulomb") and 0.0 < system.slip[t][0] < np.inf
     ]
+    coulomb = {t: system.wall_friction[t] for t in layer if system.slip_laws[t] == "coulomb"}
+
+    def wall_viscosity(t: str, rate: np.ndarray, p_wall: np.ndarray, m_p: float) -> np.ndarray:
+        """Viscosity of the slip layer: Coulomb walls use mu_w sigma_n as their yield stress."""
+        if t in coulomb:
+            return rheology.plastic_viscosity_Pa_s + _regularised_yield(
+                rate, coulomb[t] * np.maximum(p_wall, 0.0), m_p
+            )
+        return rheology.apparent_viscosity(rate, p_wall, m_p)
+
     fps = {t: system.slip[t][2] for t in tags}
     history: list[float] = []
     stage_log: list[tuple[float, bool, int]] = []
@@ -343,6 +388,23 @@ def solve_viscoplastic(
     # pressure feedback, the nodal (P1) yield pressure scaled to O(1).
     keys = [("mu", None)] + [("mu_f", t) for t in tags] + [("mu_s", t) for t in layer]
     shapes = {("mu", None): p_yield.shape}
+    # The plate-friction coefficient is part of the accelerated state (lagged outside it, the
+    # Picard iteration stalls at relative changes of about 1e-2 in a hopper).
+    plates_on = plate_friction is not None and plate_friction.coefficient > 0.0
+    if plates_on:
+        keys.append(("fr", None))
+        shapes["fr", None] = p_yield.shape
+
+    def plate_coefficient(speed: np.ndarray, p_el: np.ndarray) -> np.ndarray:
+        """``2 mu_w p / (W max(|u|, floor))`` (Pa s / m^2), floored to keep its log finite."""
+        p_pos = np.maximum(p_el, 1e-9 * p_scale)
+        return (
+            2.0
+            * plate_friction.coefficient
+            * p_pos
+            / (plate_friction.gap_m * np.sqrt(speed * speed + floor * floor))
+        )
+
     for t in tags:
         shapes["mu_f", t] = shapes["mu_s", t] = p_yield_f[t].shape
 
@@ -375,7 +437,10 @@ def solve_viscoplastic(
             out["mu_f", t] = rheology.apparent_viscosity(system.facet_shear_rate(t, u), p_f[t], m_p)
         for t in layer:
             rate = system.slip_speed(t, u) / system.slip[t][0]
-            out["mu_s", t] = rheology.apparent_viscosity(rate, p_f[t], m_p)
+            out["mu_s", t] = wall_viscosity(t, rate, p_f[t], m_p)
+        if plates_on:
+            speed = np.sqrt(np.sum(np.asarray(system.ub.interpolate(u)) ** 2, axis=0))
+            out["fr", None] = plate_coefficient(speed, p_el)
         return out
 
     x = np.zeros(system.ndofs)
@@ -397,6 +462,7 @@ def solve_viscoplastic(
         x[system.fixed] = system.fixed_values
         have_x = True
     p_nodes = None  # nodal yield pressure of the feedback stages
+    plateau = None
 
     # Start from the zero-shear-rate viscosity everywhere.
     m0 = m_list[0][0]
@@ -405,7 +471,9 @@ def solve_viscoplastic(
         v = rheology.apparent_viscosity(np.zeros_like(p_yield_f[t]), p_yield_f[t], m0)
         start["mu_f", t] = v
         if t in layer:
-            start["mu_s", t] = v
+            start["mu_s", t] = wall_viscosity(t, np.zeros_like(p_yield_f[t]), p_yield_f[t], m0)
+    if plates_on:
+        start["fr", None] = plate_coefficient(np.full(p_yield.shape, velocity_scale_m_s), p_yield)
     y = pack(start, None)
 
     for s_index, (m_p, feedback) in enumerate(m_list):
@@ -434,17 +502,7 @@ def solve_viscoplastic(
                 p_y, p_y_f = yield_fields(p_state)
             else:
                 p_y, p_y_f = p_yield, p_yield_f
-            friction = None
-            if plate_friction is not None and plate_friction.coefficient > 0.0 and have_x:
-                speed = np.sqrt(
-                    np.sum(np.asarray(system.ub.interpolate(x[: system.nu])) ** 2, axis=0)
-                )
-                friction = (
-                    2.0
-                    * plate_friction.coefficient
-                    * p_y
-                    / (plate_friction.gap_m * np.maximum(speed, floor))
-                )
+            friction = state["fr", None] if plates_on else None
             matrix = system.assemble(
                 state["mu", None],
                 {t: state["mu_f", t] for t in tags},
@@ -484,6 +542,15 @@ def solve_viscoplastic(
             it_stage += 1
             if it_stage >= 2 and change < tol:
                 break
+            # A plateau of the last stage: the median change of a window stays below
+            # plateau_tolerance (a few nodes switching between clipped and not, or between
+            # sticking and sliding, keep it above the tolerance).
+            window = num.plateau_window
+            if s_index == len(m_list) - 1 and it_stage >= 2 * window:
+                level = float(np.median(history[-window:]))
+                if level < num.plateau_tolerance:
+                    plateau = level
+                    break
         if feedback:
             p_nodes = np.maximum(unpack(y, True)[1], 0.0)
             p_yield, p_yield_f = yield_fields(p_nodes)
@@ -502,6 +569,7 @@ def solve_viscoplastic(
         wall_s=wall,
         seconds_per_iteration=t_iter / max(len(history), 1),
         numerics=num,
+        plateau=plateau,
     )
 
 
@@ -607,6 +675,14 @@ class _PressureFilter:
         return np.maximum(self._lu.solve(self._mass @ clipped), 0.0)
 
 
+def _regularised_yield(rate: np.ndarray, yield_stress: np.ndarray, m_p: float) -> np.ndarray:
+    """``tau (1 - exp(-m_p rate)) / rate`` (Pa s), the Papanastasiou form of a yield stress."""
+    x = m_p * np.asarray(rate, dtype=float)
+    safe = np.where(x > 1e-6, x, 1.0)
+    ratio = np.where(x > 1e-6, -np.expm1(-safe) / safe, 1.0 - 0.5 * x + x * x / 6.0)
+    return yield_stress * m_p * ratio
+
+
 def _rel_change(new: np.ndarray, old: np.ndarray) -> float:
     return float(np.linalg.norm(new - old) / max(np.linalg.norm(new), 1e-300))
 
@@ -640,6 +716,7 @@ def solve_solid(
     *,
     mesh: MeshTri | None = None,
     initial_velocity: np.ndarray | None = None,
+    gas: GasResult | None = None,
 ) -> SolidResult:
     """Solve the steady descent of the burden in a tagged 2D domain.
 
@@ -660,6 +737,13 @@ def solve_solid(
         :mod:`fem_core.adapt`); default: ``build_mesh(domain, numerics.mesh)``.
     initial_velocity : ndarray, optional
         Start velocity on that mesh (see :func:`solve_viscoplastic`).
+    gas : GasResult, optional
+        A gas solve on the same mesh (one-way coupling): its pressure gradient acts on the solid
+        as the body force ``-grad p_gas`` (the drag of the interstitial gas, in the mixture
+        momentum balance of Jackson 2000, The Dynamics of Fluidized Particles, ch. 2), and the
+        starting yield pressure is the effective lithostatic ``rho_b g (z_top - z) - p_gas``.
+        Check :func:`fluidised_fraction` first: where the drag exceeds the weight the yield
+        pressure vanishes and the bed flows as a fluid.
 
     Returns
     -------
@@ -685,17 +769,35 @@ def solve_solid(
     conditions: dict[str, BoundaryCondition] = {
         OUTLET: VelocityBC(outlet_profile(min(xa, xb), max(xa, xb), params.outlet_flux_m2_s))
     }
+    friction = dict(params.wall_friction)
     for tag in mesh.boundaries:
-        if tag not in (OUTLET, TOP):
+        if tag in (OUTLET, TOP):
+            continue
+        if tag in friction:
+            conditions[tag] = SlipWall(params.slip_length_m, "coulomb", friction[tag])
+        else:
             conditions[tag] = SlipWall(params.slip_length_m, params.slip_viscosity)
     z_top = max(z for seg in domain.segments(TOP) for _, z in seg)
     rho_g = params.bulk_density_kg_m3 * params.gravity_m_s2
 
-    def body_force(x):
+    body_force: Callable[[np.ndarray], np.ndarray] | np.ndarray
+
+    def weight(x):
         return np.array([np.zeros_like(x[1]), -rho_g * np.ones_like(x[1])])
 
     def lithostatic(x):
         return rho_g * (z_top - x[1])
+
+    body_force, initial = weight, lithostatic
+    if gas is not None:
+        basis = _same_mesh_basis(gas, mesh)
+        drag = -np.asarray(basis.interpolate(gas.pressure).grad)  # (2, ne, nq)
+        body_force = weight(np.asarray(basis.global_coordinates())) + drag
+
+        p_gas_at = _vertex_interpolator(mesh, gas.pressure[gas.basis.nodal_dofs[0]])
+
+        def initial(x):
+            return lithostatic(x) - p_gas_at(x)
 
     x0, x1, _, _ = domain.bounds
     descent = params.outlet_flux_m2_s / (x1 - x0)
@@ -704,9 +806,63 @@ def solve_solid(
         conditions,
         params.rheology,
         body_force,
-        lithostatic,
+        initial,
         num,
         plate_friction=params.plate_friction,
         velocity_scale_m_s=descent,
         initial_velocity=initial_velocity,
     )
+
+
+def _vertex_interpolator(mesh: MeshTri, values: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+    """Linear interpolation of vertex values at points (2, ...); the nearest vertex outside.
+
+    Boundary quadrature points can fall a round-off outside the triangulation.
+    """
+    from matplotlib.tri import LinearTriInterpolator, Triangulation
+    from scipy.spatial import cKDTree
+
+    interp = LinearTriInterpolator(Triangulation(mesh.p[0], mesh.p[1], mesh.t.T), values)
+    tree = cKDTree(mesh.p.T)
+
+    def at(x: np.ndarray) -> np.ndarray:
+        pts = np.asarray(x, dtype=float).reshape(2, -1)
+        out = np.ma.filled(interp(pts[0], pts[1]).astype(float), np.nan)
+        bad = ~np.isfinite(out)
+        if bad.any():
+            out[bad] = values[tree.query(pts[:, bad].T)[1]]
+        return out.reshape(np.shape(x)[1:])
+
+    return at
+
+
+def _same_mesh_basis(gas: GasResult, mesh: MeshTri):
+    """A P2 basis of the gas pressure at the solid's quadrature points (same mesh required)."""
+    from skfem import Basis, ElementTriP2
+
+    from fem_core.stokes import INTORDER
+
+    same = gas.mesh.p.shape == mesh.p.shape and gas.mesh.t.shape == mesh.t.shape
+    if not (same and np.array_equal(gas.mesh.t, mesh.t) and np.allclose(gas.mesh.p, mesh.p)):
+        raise ValueError("the gas solve must use the solid's mesh (same domain and mesh options)")
+    return Basis(mesh, ElementTriP2(), intorder=INTORDER)
+
+
+def fluidised_fraction(
+    gas: GasResult, bulk_density_kg_m3: float, gravity_m_s2: float = G_STANDARD
+) -> tuple[float, float]:
+    """Area fraction where the upward gas drag reaches the bed weight, and the largest ratio.
+
+    The drag per bed volume is ``-grad p_gas``; the bed is fluidised where its upward component
+    reaches the weight ``rho_b g`` (incipient fluidisation, Kunii & Levenspiel 1991, Fluidization
+    Engineering, ch. 3). Returns ``(fraction, max(-dp/dz / (rho_b g)))``.
+    """
+    from skfem import Basis, ElementTriP2
+
+    from fem_core.stokes import INTORDER
+
+    basis = Basis(gas.mesh, ElementTriP2(), intorder=INTORDER)
+    up = -np.asarray(basis.interpolate(gas.pressure).grad)[1]
+    ratio = up / (bulk_density_kg_m3 * gravity_m_s2)
+    dx = np.asarray(basis.dx)
+    return float(np.sum(dx * (ratio >= 1.0)) / np.sum(dx)), float(ratio.max())

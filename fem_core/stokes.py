@@ -85,19 +85,33 @@ class SlipWall:
         ``tau_y (1 - exp(-m_p |u_t| / beta)) + mu_p |u_t| / beta``, bounded by the yield
         stress: a regularised Coulomb wall with friction ``sin(phi)`` plus a viscous part.
         With ``"bulk"`` the near-rigid zones (apparent viscosity ``tau_y m_p``) make the wall
-        traction unbounded and the walls hang the bed in tension.
+        traction unbounded and the walls hang the bed in tension. ``"coulomb"``: Coulomb wall
+        friction with its own coefficient, traction
+        ``mu_w sigma_n (1 - exp(-m_p |u_t| / beta))`` against the slip, ``sigma_n`` the
+        (clipped) normal stress at the wall; ``beta`` is then only the regularisation length.
+    friction_coefficient : float, optional
+        Wall friction coefficient ``mu_w = tan(phi_w)`` (-), >= 0; required with ``"coulomb"``.
     """
 
     slip_length_m: float
     viscosity: str = "slip_layer"
+    friction_coefficient: float | None = None
 
-    VISCOSITIES: ClassVar[tuple[str, ...]] = ("slip_layer", "bulk")
+    VISCOSITIES: ClassVar[tuple[str, ...]] = ("slip_layer", "bulk", "coulomb")
 
     def __post_init__(self) -> None:
         if not self.slip_length_m >= 0.0:
             raise ValueError("slip_length_m must be >= 0 (inf for free slip)")
         if self.viscosity not in self.VISCOSITIES:
             raise ValueError(f"viscosity must be one of {self.VISCOSITIES}, got {self.viscosity!r}")
+        if self.viscosity == "coulomb":
+            mu_w = self.friction_coefficient
+            if mu_w is None or not 0.0 <= mu_w < np.inf:
+                raise ValueError("a Coulomb wall needs a finite friction_coefficient >= 0")
+            if not 0.0 < self.slip_length_m < np.inf:
+                raise ValueError("a Coulomb wall needs a finite regularisation length > 0")
+        elif self.friction_coefficient is not None:
+            raise ValueError("friction_coefficient is used by viscosity='coulomb' only")
 
 
 @dataclass(frozen=True)
@@ -129,8 +143,9 @@ class StokesSystem:
         Mesh with named boundaries.
     conditions : mapping of str to BoundaryCondition
         Condition per boundary tag; untagged or unlisted boundaries are traction free.
-    body_force : callable
-        ``f(x) -> (2, ...)`` body force per volume (N/m^3) at quadrature points.
+    body_force : callable or ndarray
+        ``f(x) -> (2, ...)`` body force per volume (N/m^3) at quadrature points, or its values
+        at the velocity basis' quadrature points, shape (2, nelems, nqp) (e.g. a gas drag).
     pin_pressure : bool
         Add the constraint ``int p dx = 0`` (needed when no boundary is traction free).
     """
@@ -139,7 +154,7 @@ class StokesSystem:
         self,
         mesh: MeshTri,
         conditions: Mapping[str, BoundaryCondition],
-        body_force: VectorField,
+        body_force: VectorField | np.ndarray,
         pin_pressure: bool = False,
     ) -> None:
         self.mesh = mesh
@@ -183,15 +198,27 @@ class StokesSystem:
 
         self._b = divergence.assemble(self.ub, self.pb).tocsr()  # (np, nu)
 
+        if callable(body_force):
+            force = body_force
+        else:
+            values = np.asarray(body_force, dtype=float)
+            want = (2,) + self.ub.dx.shape
+            if values.shape != want:
+                raise ValueError(f"body_force values need shape {want}, got {values.shape}")
+
+            def force(x):
+                return values
+
         @LinearForm
         def load(v, w):
-            return dot(body_force(w.x), v)
+            return dot(force(w.x), v)
 
         self.rhs_u = load.assemble(self.ub)
 
         # Slip walls: one facet-basis pair per tag (beta is constant per tag).
         self.slip = {}
         self.slip_laws: dict[str, str] = {}
+        self.wall_friction: dict[str, float | None] = {}
         self._facet: dict[str, _FacetTensors] = {}
         for tag, bc in conditions.items():
             if isinstance(bc, SlipWall) and mesh.boundaries[tag].size:
@@ -206,6 +233,7 @@ class StokesSystem:
                 )
                 self.slip[tag] = (bc.slip_length_m, fu, fp, self._coupling(fu, fp))
                 self.slip_laws[tag] = bc.viscosity
+                self.wall_friction[tag] = bc.friction_coefficient
                 self._facet[tag] = _FacetTensors(fu)
 
         self._bt_total = self._b.T.tocsr()

@@ -10,12 +10,13 @@ defaults, marked so in the docstrings; all are fields a user can change.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import ClassVar
 
 from rom.case.polygon import inside_polygon, segment_distance, segments_intersect
-from rom.case.validate import CaseError, require
+from rom.case.validate import CaseError, check_sources, require
 
 
 @dataclass(frozen=True)
@@ -154,6 +155,11 @@ class ShaftGeometry:
         Gas inlets on the side walls.
     level_offset_m : float
         Offset of levels 1 and 3 above the inserts and the tree [m] (10 cm in D2.3).
+    sources : tuple of (field, source) or None
+        Provenance of the values ("published: ...", "measured: ...", "assumed: ..."); the
+        demonstrator case (``rom.case.defaults``) reads them from ``data/demonstrator.toml``,
+        whose geometry differs from these class defaults in the hopper angle (45 deg, inferred
+        from the wood descent on levels 1 and 3).
     """
 
     KIND: ClassVar[str] = "shaft"
@@ -170,9 +176,12 @@ class ShaftGeometry:
     )
     gas_inlets: tuple[GasInlet, ...] = field(default_factory=_default_inlets)
     level_offset_m: float = 0.10
+    sources: tuple[tuple[str, str], ...] | None = None
 
     def __post_init__(self) -> None:
         o = "ShaftGeometry"
+        if self.sources is not None:
+            check_sources(o, self, self.sources)
         require(
             o,
             "hopper_panel_angle_rad",
@@ -207,6 +216,19 @@ class ShaftGeometry:
         )
         require(o, "level_offset_m", self.level_offset_m, 0.0, self.height_m, "m")
         self._check_internals()
+
+    def source(self, name: str) -> str:
+        """Provenance of field ``name`` ("unspecified" when none was given)."""
+        return dict(self.sources or ()).get(name, "unspecified")
+
+    def assumed_geometry(self) -> tuple[str, ...]:
+        """Fields whose value is not published or measured (assumed or without a source)."""
+        names = [
+            f.name
+            for f in dataclasses.fields(self)
+            if f.name != "sources" and (f.name != "christmas_tree" or self.christmas_tree)
+        ]
+        return tuple(n for n in names if not self.source(n).startswith(("published", "measured")))
 
     # -- derived geometry --------------------------------------------------------------------
     @property

@@ -12,7 +12,7 @@ from __future__ import annotations
 import tomllib
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import tomli_w
 
@@ -20,6 +20,7 @@ from rom.case.codec import CaseFormatError, content_hash, from_dict, to_dict
 from rom.case.geometry import ShaftGeometry, TubeGeometry
 from rom.case.material import Material
 from rom.case.validate import CaseError, check_sources, require
+from rom.case.walls import WallFriction
 from rom.physics.gas import T_RANGE_K, air_density, air_viscosity
 
 #: Largest particle size the demonstrator accepts [m] ("< 20 mm" in its specification).
@@ -41,16 +42,24 @@ class OperatingPoint:
     gas_pressure_Pa : float
         Absolute gas pressure [Pa].
     discharge_rate_m3_s : float or None
-        Imposed bulk volume discharge [m^3/s]; None: the Beverloo prediction for the opening.
+        Imposed bulk volume discharge [m^3/s]. None only with ``discharge_model =
+        "beverloo_slot"`` (or for a tube case, whose gas solve needs no discharge): a shaft
+        case file without it is refused.
+    discharge_model : {"beverloo_slot"} or None
+        ``"beverloo_slot"``: no imposed discharge, the Beverloo estimate for the slot (it
+        over-predicts the demonstrator several times); None: the discharge is imposed.
     sources : tuple of (field, source)
         Provenance of the values.
     """
+
+    DISCHARGE_MODELS: ClassVar[tuple[str, ...]] = ("beverloo_slot",)
 
     slide_opening_m: float = 0.106
     gas_flow_m3_s: float = 0.0
     gas_temperature_K: float = 293.15
     gas_pressure_Pa: float = 101325.0
     discharge_rate_m3_s: float | None = None
+    discharge_model: str | None = None
     sources: tuple[tuple[str, str], ...] = ()
 
     def __post_init__(self) -> None:
@@ -61,6 +70,17 @@ class OperatingPoint:
         require(o, "gas_pressure_Pa", self.gas_pressure_Pa, 1e3, 1e7, "Pa")
         if self.discharge_rate_m3_s is not None:
             require(o, "discharge_rate_m3_s", self.discharge_rate_m3_s, 0.0, 100.0, "m3/s")
+        if self.discharge_model is not None:
+            if self.discharge_model not in self.DISCHARGE_MODELS:
+                raise CaseError(
+                    f"{o}.discharge_model = {self.discharge_model!r} is not one of "
+                    f"{self.DISCHARGE_MODELS} (leave it out to impose discharge_rate_m3_s)"
+                )
+            if self.discharge_rate_m3_s is not None:
+                raise CaseError(
+                    f"{o}: give discharge_rate_m3_s or discharge_model = "
+                    f"{self.discharge_model!r}, not both"
+                )
         check_sources(o, self, self.sources)
 
     @property
@@ -80,12 +100,15 @@ class Case:
 
     Cross-checks on construction: the opening must not exceed the geometry's outlet and must lie
     above the material's arching limit; demonstrator particles must be smaller than 20 mm.
+    ``walls``: Coulomb wall-friction angles per wall kind (None: the built-in table of the
+    material, :func:`rom.case.walls.builtin_wall_friction`, when a solver needs them).
     """
 
     name: str
     geometry: ShaftGeometry | TubeGeometry
     material: Material
     operating: OperatingPoint
+    walls: WallFriction | None = None
 
     def __post_init__(self) -> None:
         op, mat, geo = self.operating, self.material, self.geometry
@@ -146,6 +169,7 @@ class Case:
         except tomllib.TOMLDecodeError as exc:
             raise CaseFormatError(f"{origin}: not valid TOML: {exc}") from exc
         try:
+            _check_required_file_keys(data)
             return from_dict(cls, data, "")
         except CaseFormatError as exc:
             raise CaseFormatError(f"{origin}: {exc}") from exc
@@ -159,3 +183,25 @@ class Case:
         if not path.is_file():
             raise CaseFormatError(f"case file {path} does not exist")
         return cls.from_toml(path.read_text(encoding="utf-8"), origin=str(path))
+
+
+def _check_required_file_keys(data: Any) -> None:
+    """Keys a case file must give although the constructor has a default.
+
+    A shaft case file names its discharge: a missing ``operating.discharge_rate_m3_s`` is an
+    error unless ``operating.discharge_model`` asks for the Beverloo estimate (a silent
+    Beverloo default over-predicts the demonstrator's 3.2 dm3/s about sevenfold).
+    """
+    if not isinstance(data, dict):
+        return
+    geo, op = data.get("geometry"), data.get("operating")
+    if not isinstance(geo, dict) or geo.get("kind") != ShaftGeometry.KIND:
+        return
+    if not isinstance(op, dict):
+        return
+    if "discharge_rate_m3_s" not in op and "discharge_model" not in op:
+        raise CaseFormatError(
+            "operating.discharge_rate_m3_s: required key is missing in a shaft case (the "
+            "imposed bulk discharge, m3/s); set operating.discharge_model = "
+            '"beverloo_slot" to use the Beverloo estimate instead'
+        )

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 from fem_core.domain import (
     GAS_INLET,
+    INTERNAL,
     OUTLET,
     TOP,
     WALL,
@@ -24,8 +25,9 @@ from fem_core.domain import (
 )
 from fem_core.gas import GasProperties, PackedBed
 from fem_core.rheology import BinghamPapanastasiou
-from fem_core.solid import SolidParams
-from rom.case import Case, ShaftGeometry, TubeGeometry
+from fem_core.solid import PlateFriction, SolidParams
+from rom.case import Case, CaseError, ShaftGeometry, TubeGeometry
+from rom.case.walls import WallFriction, builtin_wall_friction
 from rom.physics.correlations import beverloo_slot
 
 
@@ -57,6 +59,10 @@ class FemInputs:
         Half width of the vertical section (m).
     fill_height_m : float
         Bed surface height (m).
+    walls : WallFriction or None
+        Wall friction used (None: Navier slip walls, no plate friction).
+    walls_source : str
+        Where it came from (``"case"``, the built-in table, or why there is none).
     """
 
     domain: Domain2D
@@ -70,10 +76,30 @@ class FemInputs:
     levels: tuple[tuple[str, float], ...]
     half_width_m: float
     fill_height_m: float
+    walls: WallFriction | None = None
+    walls_source: str = ""
+
+
+#: Boundary tags of the hopper panels and of the slide-gate plates (the other walls: ``wall``,
+#: ``gas_inlet``, ``internal``); each wall kind has its own wall friction.
+HOPPER = "hopper"
+SLIDE = "slide"
+#: Wall kind (rom.case.walls.WALL_KINDS) of each wall tag of the shaft domain.
+WALL_KIND_OF_TAG = {
+    WALL: "side_wall",
+    GAS_INLET: "side_wall",
+    HOPPER: "hopper",
+    SLIDE: "slide",
+    INTERNAL: "internal",
+}
 
 
 def shaft_domain(geometry: ShaftGeometry, slide_opening_m: float) -> Domain2D:
-    """The bed cross-section of the shaft, with the slide-gate outlet and tagged gas inlets."""
+    """The bed cross-section of the shaft: slide-gate outlet, tagged walls and gas inlets.
+
+    Tags: ``outlet``, ``slide`` (the slide plates beside the opening), ``hopper`` (the hopper
+    panels), ``wall`` (vertical side walls), ``gas_inlet``, ``top``; internals ``internal``.
+    """
     hb = 0.5 * geometry.hopper_outlet_width_m
     hw = 0.5 * geometry.width_m
     zh = geometry.hopper_height_m
@@ -103,17 +129,17 @@ def shaft_domain(geometry: ShaftGeometry, slide_opening_m: float) -> Domain2D:
     # Counter-clockwise, each vertex tagged with the segment that starts there.
     chain: list[tuple[tuple[float, float], str]] = [((-s, 0.0), OUTLET)]
     if s < hb:
-        chain.append(((s, 0.0), WALL))
-    chain.append(((hb, 0.0), WALL))
+        chain.append(((s, 0.0), SLIDE))
+    chain.append(((hb, 0.0), HOPPER))
     chain.extend(wall_side(+1.0))
     chain.append(((hw, top), TOP))
     # The left wall is walked downwards: each point carries the tag of the segment below it.
     left = wall_side(-1.0) + [((-hw, top), WALL)]
     for k in range(len(left) - 1, 0, -1):
         chain.append((left[k][0], left[k - 1][1]))
-    chain.append(((-hw, zh), WALL))
+    chain.append(((-hw, zh), HOPPER))
     if s < hb:
-        chain.append(((-hb, 0.0), WALL))
+        chain.append(((-hb, 0.0), SLIDE))
     # Drop duplicates produced by inlets touching the hopper top.
     vertices, seg_tags = [], []
     for p, t in chain:
@@ -130,11 +156,23 @@ def shaft_domain(geometry: ShaftGeometry, slide_opening_m: float) -> Domain2D:
 
 
 def discharge_m3_s(case: Case) -> tuple[float, str]:
-    """Bulk volume discharge (m^3/s): the operating point's value, else Beverloo for the slot."""
+    """Bulk volume discharge (m^3/s): the operating point's value, or Beverloo for the slot.
+
+    Raises
+    ------
+    CaseError
+        For a shaft case with neither an imposed discharge nor ``discharge_model =
+        "beverloo_slot"`` (no silent Beverloo default).
+    """
     op = case.operating
     if op.discharge_rate_m3_s is not None:
         return op.discharge_rate_m3_s, "operating point"
     geo = case.geometry
+    if isinstance(geo, ShaftGeometry) and op.discharge_model != "beverloo_slot":
+        raise CaseError(
+            f"case {case.name!r}: OperatingPoint.discharge_rate_m3_s is not given; impose the "
+            f'discharge or set discharge_model = "beverloo_slot"'
+        )
     depth = geo.depth_m if isinstance(geo, ShaftGeometry) else geo.inner_diameter_m
     # bulk_density = 1 gives the volume flow (see rom.physics.correlations.beverloo_slot).
     q = float(beverloo_slot(op.slide_opening_m, depth, case.material.sauter_diameter_m, 1.0))
@@ -163,6 +201,13 @@ def fem_inputs(case: Case) -> FemInputs:
         )
     rh = mat.rheology
     q, source = discharge_m3_s(case)
+    walls, walls_source = case_walls(case)
+    friction: tuple[tuple[str, float], ...] = ()
+    plates = None
+    if walls is not None:
+        friction = tuple((tag, walls.coefficient(kind)) for tag, kind in WALL_KIND_OF_TAG.items())
+        if walls.plate_friction:
+            plates = PlateFriction(walls.coefficient("plates"), geo.depth_m)
     solid = SolidParams(
         rheology=BinghamPapanastasiou(
             friction_angle_rad=rh.internal_friction_angle_rad,
@@ -172,6 +217,8 @@ def fem_inputs(case: Case) -> FemInputs:
         bulk_density_kg_m3=rho_b,
         outlet_flux_m2_s=q / geo.depth_m,
         slip_length_m=rh.wall_slip_length_m,
+        plate_friction=plates,
+        wall_friction=friction,
     )
     bed = None
     if mat.bulk_porosity is not None:
@@ -188,7 +235,23 @@ def fem_inputs(case: Case) -> FemInputs:
         levels=tuple((lv.name, lv.z_m) for lv in geo.evaluation_levels),
         half_width_m=0.5 * geo.width_m,
         fill_height_m=geo.fill_height_m,
+        walls=walls,
+        walls_source=walls_source,
     )
+
+
+def case_walls(case: Case) -> tuple[WallFriction | None, str]:
+    """The wall friction of a case and where it came from.
+
+    The case's own ``walls``; else the built-in table of its material; else None (Navier slip
+    walls of the rheology's slip length, no plate friction), said so in the returned source.
+    """
+    if case.walls is not None:
+        return case.walls, "case"
+    try:
+        return builtin_wall_friction(case.material.name), "built-in table (data/wall_friction.csv)"
+    except CaseError:
+        return None, f"none for material {case.material.name!r}: Navier slip walls, no plates"
 
 
 @dataclass(frozen=True)

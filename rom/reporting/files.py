@@ -27,17 +27,48 @@ def _nan_none(values: np.ndarray) -> list[float | None]:
     return [None if np.isnan(v) else float(v) for v in values]
 
 
-def fem_summary(case: Case, run: FemRun, yield_pressure: str) -> dict[str, object]:
-    """The ``summary.json`` of a FEM solve: profiles, discharge, fluxes, residence times, cost."""
-    solid, gas = run.solid, run.gas
-    profiles = {
-        name: {"z_m": z, "x_m": run.x_m.tolist(), "v_m_s": _nan_none(run.profiles_m_s[i])}
+def _profiles(run: FemRun, values: np.ndarray) -> dict[str, dict[str, object]]:
+    return {
+        name: {"z_m": z, "x_m": run.x_m.tolist(), "v_m_s": _nan_none(values[i])}
         for i, (name, z) in enumerate(run.levels)
     }
+
+
+#: Scalar summary keys that may be non-finite (NaN when a statistic is undefined, e.g. the
+#: residence-time quantiles when too few tracers arrive): written as null and listed in
+#: ``non_finite``.
+_MAYBE_NON_FINITE = (
+    "continuity_error",
+    "rtd_mean_s",
+    "rtd_cv",
+    "rtd_arrived_fraction",
+    "rtd_p10_s",
+    "rtd_p50_s",
+    "rtd_p90_s",
+    "stagnant_fraction",
+    "fluidised_fraction",
+    "max_drag_to_weight",
+    "min_mean_stress_Pa",
+)
+
+
+def fem_summary(case: Case, run: FemRun, yield_pressure: str) -> dict[str, object]:
+    """The ``summary.json`` of a FEM solve: profiles, discharge, fluxes, residence times, cost.
+
+    ``profiles`` are depth averages, ``profiles_front_plate`` the velocity of the layer at the
+    front plate (what video through the plate sees), same structure. Tap pressures of the gas
+    solve are ``tap_pressure_Pa`` (formerly ``dp_Pa``, which nothing reads any more). A
+    non-finite statistic is written as null and its key listed in ``non_finite``.
+    """
+    solid, gas = run.solid, run.gas
+    geo = case.geometry
     summary: dict[str, object] = {
         "case": case.name,
         "case_hash": case.hash,
-        "profiles": profiles,
+        "profiles": _profiles(run, run.profiles_m_s),
+        "profiles_front_plate": _profiles(run, run.profiles_front_plate_m_s),
+        "walls": run.walls,
+        "assumed_geometry": list(getattr(geo, "assumed_geometry", lambda: ())()),
         "discharge_m3_s": run.discharge_m3_s,
         "discharge_source": run.discharge_source,
         "level_flux_m3_s": run.level_flux_m3_s,
@@ -49,8 +80,12 @@ def fem_summary(case: Case, run: FemRun, yield_pressure: str) -> dict[str, objec
         "rtd_p50_s": run.rtd_p50_s,
         "rtd_p90_s": run.rtd_p90_s,
         "stagnant_fraction": run.stagnant_fraction,
+        "tensile_fraction": run.tensile_fraction,
+        "min_mean_stress_Pa": run.min_mean_stress_Pa,
         "yield_pressure": yield_pressure,
         "iterations": solid.iterations,
+        # None: the last stage met the tolerance; else the median change it plateaued at
+        "picard_plateau": getattr(solid, "plateau", None),
         "dofs": int(solid.dofs),
         "solid_wall_s": solid.wall_s,
     }
@@ -58,10 +93,15 @@ def fem_summary(case: Case, run: FemRun, yield_pressure: str) -> dict[str, objec
         summary["adaptation"] = run.adaptation
     if gas is not None:
         # Taps on the axis at the evaluation levels; the bed surface is the 0 Pa reference.
-        summary["dp_Pa"] = run.tap_pressure_Pa
+        summary["tap_pressure_Pa"] = run.tap_pressure_Pa
+        summary["fluidised_fraction"] = run.fluidised_fraction
+        summary["max_drag_to_weight"] = run.max_drag_to_weight
         summary["gas_dofs"] = int(gas.dofs)
         summary["gas_iterations"] = gas.iterations
     summary["wall_s"] = run.wall_s
+    summary["non_finite"] = [
+        k for k in _MAYBE_NON_FINITE if k in summary and not np.isfinite(float(summary[k]))
+    ]
     return summary
 
 
@@ -88,6 +128,8 @@ def _write_fem_h5(path: Path, case: Case, run: FemRun, summary: dict) -> None:
             sub = pg.create_group(name)
             sub["x_m"] = np.asarray(prof["x_m"])
             sub["v_m_s"] = np.array([np.nan if v is None else v for v in prof["v_m_s"]])
+            front = summary["profiles_front_plate"][name]["v_m_s"]
+            sub["v_front_plate_m_s"] = np.array([np.nan if v is None else v for v in front])
             sub.attrs["z_m"] = prof["z_m"]
         if gas is not None:
             gg = h5.create_group("gas")

@@ -29,7 +29,11 @@ def test_solve_writes_summary_and_h5(tmp_path) -> None:
         "continuity_error",
         "rtd_mean_s",
         "rtd_cv",
-        "dp_Pa",
+        "tap_pressure_Pa",
+        "fluidised_fraction",
+        "profiles_front_plate",
+        "tensile_fraction",
+        "min_mean_stress_Pa",
         "iterations",
         "dofs",
         "wall_s",
@@ -38,7 +42,8 @@ def test_solve_writes_summary_and_h5(tmp_path) -> None:
     assert summary["continuity_error"] < 0.02
     q = [summary[f"rtd_p{p}_s"] for p in (10, 50, 90)]
     assert 0.0 < q[0] < q[1] < q[2] and q[0] < summary["rtd_mean_s"] < q[2]
-    assert set(summary["profiles"]) == set(summary["dp_Pa"])
+    assert set(summary["profiles"]) == set(summary["tap_pressure_Pa"])
+    assert "dp_Pa" not in summary and summary["non_finite"] == []
     assert summary["yield_pressure"] == "solved"
     with h5py.File(out / "result.h5") as h5:
         assert h5["solid/velocity_m_s"].shape[1] == 2

@@ -150,28 +150,25 @@ def test_descent_profile_mesh_convergence(tmp_path, yield_pressure) -> None:
 
 
 def test_wood_discharge_sanity_against_measured_descent(tmp_path, measured_dir) -> None:
-    """Imposing the wood reference volume flow (1.22 dm3/s) reproduces the measured mean
-    descent on levels 1 and 3 (3.8 mm/s, shaft_descent_summary.csv) within 5 %."""
+    """Imposing the wood reference volume flow (1.22 dm3/s): levels 1 and 3 descend at the same
+    mean, as measured (3.8 mm/s on both, shaft_descent_summary.csv), which is what the
+    demonstrator's inferred hopper (top below level 3) encodes; a hopper reaching above level 3
+    gives 19 % apart. The absolute mean is continuity over the 1.2 m x 0.3 m section, 3.39 mm/s,
+    11 % below the video mean (the surface descent, 3.61 mm/s, lies between the two)."""
     import csv
-    from dataclasses import replace
 
     import numpy as np
 
     from fem_core import MeshOptions, SolidNumerics, solve_solid
     from fem_core.post import VelocityEvaluator, descent_profile
-    from rom.measured import builtin_material
 
     with open(measured_dir / "shaft_descent_summary.csv", encoding="utf-8") as fh:
         rows = list(csv.DictReader(fh))
     pick = {r["quantity"]: r for r in rows if r["material"] == "wood_12"}
     flow = float(pick["reference_volume_flow"]["value"]) * 1e-3  # dm3/s -> m3/s
     measured = float(pick["mean_descent_velocity"]["value"]) * 1e-3  # mm/s -> m/s
-    opening = float(pick["mean_descent_velocity"]["slide_opening_m"])
-    base = demonstrator_case()
-    case = base.with_(
-        material=builtin_material("wood_12"),
-        operating=replace(base.operating, slide_opening_m=opening, discharge_rate_m3_s=flow),
-    )
+    case = demonstrator_case("wood_12")
+    assert case.operating.discharge_rate_m3_s == pytest.approx(flow)
     inputs = fem_inputs(case)
     result = solve_solid(
         inputs.domain, inputs.solid, SolidNumerics(mesh=MeshOptions(0.1), cache_dir=str(tmp_path))
@@ -180,7 +177,9 @@ def test_wood_discharge_sanity_against_measured_descent(tmp_path, measured_dir) 
     x = np.arange(0.0, inputs.half_width_m, 0.025)
     levels = dict(inputs.levels)
     means = [np.nanmean(descent_profile(ev, n, levels[n], x).v_m_s) for n in ("level_1", "level_3")]
-    assert np.mean(means) == pytest.approx(measured, rel=0.05)
+    assert means[0] == pytest.approx(means[1], rel=0.03)
+    assert np.mean(means) == pytest.approx(flow / (1.2 * 0.3), rel=0.03)
+    assert np.mean(means) == pytest.approx(measured, rel=0.15)
 
 
 def test_run_fem_refuses_unknown_yield_pressure() -> None:

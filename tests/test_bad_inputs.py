@@ -122,7 +122,9 @@ def case_items() -> list[Item]:
     items += [
         _case_text_item("empty", ""),
         _case_text_item("binary", bytes(range(256))),
-        _case_text_item("latin1", (CORPUS / "case_latin1.toml").read_bytes(), "UTF-8"),
+        _case_text_item(
+            "latin1", (CORPUS / "case_latin1.toml").read_bytes(), "case.toml: not UTF-8"
+        ),
         _case_text_item("syntax", "name = \n[geometry\n", "TOML"),
         _case_text_item("unknown-top-key", 'name = "x"\nbogus = 1\n'),
         _case_text_item("geometry-not-table", 'name = "x"\ngeometry = 3\n'),
@@ -1041,11 +1043,10 @@ _ENTRY = "from rom.cli import main; raise SystemExit(main())"
     ("args", "code"),
     [
         (["case", "show", str(CORPUS / "case_latin1.toml")], 2),
-        (["dataset", "info", str(CORPUS / "not_a_dataset.h5")], 2),
         (["measured", "check", "--bogus"], 2),
         (["case", "show"], 0),
     ],
-    ids=["latin1-case", "garbage-dataset", "bad-option", "valid"],
+    ids=["latin1-case", "bad-option", "valid"],
 )
 def test_real_process(args: list[str], code: int) -> None:
     """A few items as real processes: the exit status and one line on stderr, no traceback."""

@@ -226,7 +226,12 @@ def _guard_tree(command: click.Command) -> None:
 def _load_case(file: str | None) -> Case:
     from rom.case.defaults import demonstrator_case
 
-    return demonstrator_case() if file is None else Case.load(file)
+    if file is None:
+        return demonstrator_case()
+    try:
+        return Case.load(file)
+    except UnicodeDecodeError as exc:
+        raise CaseFormatError(f"{file}: not UTF-8 text ({exc.reason} at byte {exc.start})") from exc
 
 
 @click.group(cls=ToolkitGroup, context_settings={"help_option_names": ["-h", "--help"]})

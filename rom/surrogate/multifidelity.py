@@ -376,6 +376,23 @@ class MultiFidelityModel:
             doc = json.loads((folder / "mf.json").read_text(encoding="utf-8"))
         except FileNotFoundError as exc:
             raise MultiFidelityError(f"{folder} is not a saved multi-fidelity model") from exc
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise MultiFidelityError(f"{folder / 'mf.json'}: not valid UTF-8 JSON ({exc})") from exc
+        if not isinstance(doc, dict):
+            raise MultiFidelityError(f"{folder / 'mf.json'}: the document must be a JSON object")
+        try:
+            return cls._from_doc(folder, doc, low)
+        except (KeyError, TypeError, ValueError, AttributeError, IndexError) as exc:
+            if isinstance(exc, MultiFidelityError):
+                raise
+            raise MultiFidelityError(
+                f"{folder / 'mf.json'}: missing or malformed field ({type(exc).__name__}: {exc})"
+            ) from exc
+
+    @classmethod
+    def _from_doc(
+        cls, folder: Path, doc: dict[str, Any], low: LowFidelity | None
+    ) -> MultiFidelityModel:
         if doc.get("format") != MF_FORMAT or doc.get("version") != MF_VERSION:
             raise MultiFidelityError(
                 f"{folder}: format {doc.get('format')} v{doc.get('version')} not readable"

@@ -8,7 +8,8 @@ These are the names of those fields and codes; they are defined once, with the k
 Law row, indices: ``KN`` normal stiffness per unit effective mass (1/s^2), ``GN`` normal
 damping rate (1/s), ``KAPPA`` tangential over normal stiffness (-), ``MU`` sliding friction
 (-), ``MUR`` rolling friction (-), ``ROLL_MODEL`` the rolling model (``ROLL_CONSTANT`` or
-``ROLL_EPSD``), ``ETA_R`` rolling damping ratio (-).
+``ROLL_EPSD``), ``ETA_R`` rolling damping ratio (-), ``CLIP`` 1 where the normal force is
+clipped at zero (0 otherwise), ``RESTITUTION`` the restitution the law was made for (-).
 
 Wall kinds: ``PLANE``, ``POLYGON``, ``BOX``, ``REVOLVED``.
 
@@ -20,6 +21,7 @@ from __future__ import annotations
 
 from ._kernels.contact import (
     BOX,
+    CLIP,
     ETA_R,
     GN,
     KAPPA,
@@ -29,6 +31,7 @@ from ._kernels.contact import (
     MUR,
     PLANE,
     POLYGON,
+    RESTITUTION,
     REVOLVED,
     ROLL_CONSTANT,
     ROLL_EPSD,
@@ -38,6 +41,7 @@ from ._kernels.neighbors import FIXED, MOBILE, REMOVED
 
 __all__ = [
     "BOX",
+    "CLIP",
     "ETA_R",
     "FIXED",
     "GN",
@@ -50,6 +54,7 @@ __all__ = [
     "PLANE",
     "POLYGON",
     "REMOVED",
+    "RESTITUTION",
     "REVOLVED",
     "ROLL_CONSTANT",
     "ROLL_EPSD",

@@ -17,9 +17,10 @@ import numpy as np
 
 from ._kernels import neighbors as k_nbr
 from ._kernels import step as k_step
+from ._kernels.contact import GN, KN, LAW_SIZE, MU, MUR, RESTITUTION
 from ._kernels.neighbors import FIXED, MOBILE, REMOVED
 from .openmp import set_default_wait_policy
-from .params import ContactParameters, Numerics, time_step
+from .params import ContactParameters, Numerics, law_row_for_step, time_step
 from .walls import wall_table
 
 # arrays that make up the dynamic state (saved by checkpoints, restored bitwise)
@@ -201,6 +202,10 @@ class Simulation:
         self._slot: np.ndarray | None = None  # user index -> slot; None while in user order
         self.sort_every = int(numerics.sort_every_steps)
         self.dt = time_step(laws, numerics)
+        # clipped laws: damping solved for this step (the integrated rebound is then e)
+        s["pp_law"] = law_row_for_step(s["pp_law"], self.dt)
+        for k in range(s["wall_law"].shape[0]):
+            s["wall_law"][k] = law_row_for_step(s["wall_law"][k], self.dt)
         self.damp_rate = 0.0
         self.density = float(density_kg_m3)
         self.threads = int(numerics.threads)
@@ -408,6 +413,24 @@ class Simulation:
         self._rebuild()
         self._setup_forces()
 
+    def set_friction_scale(self, factor: float) -> None:
+        """Scale the sliding and rolling friction of every law by ``factor`` (>= 0) against the
+        laws the simulation was built with (1 restores them); a packing protocol's lever.
+
+        Stored tangential springs above the new Coulomb cap are brought onto it at the next
+        step. A checkpoint keeps the scaled laws.
+        """
+        if not factor >= 0.0 or not math.isfinite(factor):
+            raise ValueError(f"friction scale must be finite and >= 0, got {factor}")
+        s = self._s
+        if "pp_law_base" not in s:
+            s["pp_law_base"] = s["pp_law"].copy()
+            s["wall_law_base"] = s["wall_law"].copy()
+        for key in ("pp_law", "wall_law"):
+            base = s[key + "_base"]
+            s[key][..., MU] = factor * base[..., MU]
+            s[key][..., MUR] = factor * base[..., MUR]
+
     def set_viscous_damping(self, time_s: float | None) -> None:
         """Switch global viscous damping on (time constant ``time_s`` [s]) or off (None)."""
         self.damp_rate = 0.0 if time_s is None else 1.0 / float(time_s)
@@ -573,6 +596,8 @@ class Simulation:
         arrays.setdefault("fext", np.zeros_like(arrays["x"]))  # ... and before external forces
         arrays.setdefault("pending", np.zeros(arrays["x"].shape[0], dtype=np.uint8))
         arrays.setdefault("ids", np.arange(arrays["x"].shape[0], dtype=np.int64))
+        for key in ("pp_law", "wall_law"):
+            arrays[key] = _widen_law_rows(arrays[key])  # checkpoints from before clipping
         sim = cls.__new__(cls)
         sim._s = arrays
         for k in _SCALARS:
@@ -585,6 +610,20 @@ class Simulation:
         sim._set_slots()
         sim._alloc_buffers()
         return sim
+
+
+def _widen_law_rows(law: np.ndarray) -> np.ndarray:
+    """Law rows of an older checkpoint (7 entries: no clip flag, no restitution) in the current
+    layout: unclipped, with the restitution that their stiffness and damping imply."""
+    if law.shape[-1] == LAW_SIZE:
+        return law
+    rows = np.atleast_2d(law)
+    out = np.zeros((rows.shape[0], LAW_SIZE))
+    out[:, : rows.shape[1]] = rows
+    kn, gn = rows[:, KN], rows[:, GN]
+    t_c = np.pi / np.sqrt(kn - 0.25 * gn * gn)
+    out[:, RESTITUTION] = np.exp(-0.5 * gn * t_c)
+    return out.reshape(law.shape[:-1] + (LAW_SIZE,))
 
 
 def _spread_bits(v: np.ndarray) -> np.ndarray:

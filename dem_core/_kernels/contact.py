@@ -6,8 +6,9 @@ allocated per contact costs far more than the arithmetic of the contact itself.
 Contact law (Cundall & Strack 1979, doi:10.1680/geot.1979.29.1.47; parameters in the
 mass-related form of Thornton 2015, doi:10.1007/978-3-319-18711-2):
 
-* normal: ``F_n = k_n delta - m* gamma_n v_n`` along ``n`` (not clipped at zero), with
-  ``k_n = m* kn_coef`` and ``gamma_n`` the per-mass damping rate ``gn_coef`` [1/s];
+* normal: ``F_n = k_n delta - m* gamma_n v_n`` along ``n``, with ``k_n = m* kn_coef`` and
+  ``gamma_n`` the per-mass damping rate ``gn_coef`` [1/s]; clipped at zero where the law's
+  ``clip`` entry is set (``dem_core.params``: then ``gamma_n`` is solved for the clipped law);
 * tangential: history ``xi += v_t dt``, projected onto the current tangent plane, trial force
   ``F_t = -k_t xi`` with ``k_t = kappa k_n``, capped by Coulomb ``|F_t| <= mu |F_n|`` (history
   rescaled onto the cap), no tangential dashpot;
@@ -28,7 +29,8 @@ mass-related form of Thornton 2015, doi:10.1007/978-3-319-18711-2):
   (``-k xi - gamma v``) instead, so it has no such impulse.
 
 A law is a float64 array of ``LAW_SIZE`` entries:
-``[kn_coef, gn_coef, kappa, mu, mu_r, rolling model, eta_r]``. The kernels hand it to
+``[kn_coef, gn_coef, kappa, mu, mu_r, rolling model, eta_r, clip, e]`` (``e`` only so that
+the layout can be inverted). The kernels hand it to
 :func:`contact_force` as a tuple of scalars (:func:`law_tuple`), not as an array: an array
 argument of an inlined helper is reference-counted on every call, two atomic operations per
 contact in the hottest loop.
@@ -40,8 +42,8 @@ import math
 
 from ._jit import jit_inline, jit_norc
 
-LAW_SIZE = 7
-KN, GN, KAPPA, MU, MUR, ROLL_MODEL, ETA_R = 0, 1, 2, 3, 4, 5, 6
+LAW_SIZE = 9
+KN, GN, KAPPA, MU, MUR, ROLL_MODEL, ETA_R, CLIP, RESTITUTION = 0, 1, 2, 3, 4, 5, 6, 7, 8
 ROLL_CONSTANT = 0.0
 ROLL_EPSD = 1.0
 
@@ -65,6 +67,8 @@ def law_tuple(table, k):
         table[k, 4],
         table[k, 5],
         table[k, 6],
+        table[k, 7],
+        table[k, 8],
     )
 
 
@@ -116,7 +120,7 @@ def contact_force(
         Radii [m]; ``rj = 0`` for a wall. The reduced radius ``R* = ri rj / (ri + rj)`` (wall:
         ``ri``) is only formed when rolling resistance is on (it costs a division).
     law : tuple of float, length LAW_SIZE
-        ``(kn_coef (1/s^2), gn_coef (1/s), kappa, mu, mu_r, model, eta_r)``
+        ``(kn_coef (1/s^2), gn_coef (1/s), kappa, mu, mu_r, model, eta_r, clip, e)``
         (:func:`law_tuple`).
     hx, hy, hz : float
         Tangential history (spring elongation) [m] before this step.
@@ -137,7 +141,17 @@ def contact_force(
     """
     kn = m_eff * law[KN]
     vn = vx * nx + vy * ny + vz * nz
-    fn = kn * delta - m_eff * law[GN] * vn
+    damp = m_eff * law[GN] * vn
+    if law[CLIP] != 0.0:
+        # the dashpot jumps on at contact onset, part way into a step: weight the step's dashpot
+        # impulse by (tau + dt/2) / dt, tau = delta / |v_n| the time since onset (< dt only in
+        # the first step of a contact); without it the rebound depends on the onset phase
+        avn = abs(vn)
+        if delta < avn * dt:
+            damp *= (delta / avn + 0.5 * dt) / dt
+    fn = kn * delta - damp
+    if law[CLIP] != 0.0 and fn < 0.0:
+        fn = 0.0  # clipped (LAMMPS limit_damping): no attraction, no friction while separating
     # slip velocity of the contact point: v_rel - v_n n + n x (r_i w_i + r_j w_j)
     tvx = vx - vn * nx + (ny * wsz - nz * wsy)
     tvy = vy - vn * ny + (nz * wsx - nx * wsz)
@@ -369,3 +383,44 @@ def wall_geometry(kind, wf, w, x, y, z, r):
     if dist == 0.0:
         return r, 0.0, 0.0, 1.0
     return r - dist, dx / dist, dy / dist, dz / dist
+
+
+@jit_norc
+def wall_shadowed(wall_kind, wf, wall_active, mask, a, x, y, z, r, delta_a, nx, ny, nz):
+    """True where the touching wall ``a`` repeats a contact of another wall of the particle.
+
+    Adjacent primitives (coplanar panels sharing an edge, a ridge, stacked or overlapping
+    plates) each report the sphere's contact with their common surface. Contact ``a`` is
+    dropped when another touching wall ``b`` of the candidate ``mask`` touches deeper (ties:
+    the lower index wins) and ``a``'s contact point ``q_a = x - (r - delta_a) n_a`` lies on or
+    behind ``b``'s tangent plane, ``(q_a - q_b) . n_b <= 0``: on one continuous surface a sphere
+    touches once. Two faces of a concave corner (a hopper valley) both stay. This is the aim of
+    the active edges and corners of LIGGGHTS' mesh walls (Kloss et al. 2012,
+    doi:10.1504/PCFD.2012.047457), written here for any pair of primitives. The dropped
+    contact's tangential history is cleared, not handed over to the wall that shadows it.
+
+    Parameters
+    ----------
+    wall_kind, wf, wall_active : ndarray
+        Wall kinds (n_walls,), parameters (n_walls, WALL_FLOATS) and active flags.
+    mask : int
+        Candidate walls of the particle (bit ``w`` for wall ``w``).
+    a : int
+        The wall tested.
+    x, y, z, r : float
+        Sphere centre and radius [m].
+    delta_a, nx, ny, nz : float
+        Overlap [m] and unit normal of the contact with wall ``a``.
+    """
+    tol = 1e-9 * r
+    da = r - delta_a
+    for b in range(wall_kind.shape[0]):
+        if b == a or not ((mask >> b) & 1) or not wall_active[b]:
+            continue
+        delta_b, mx, my, mz = wall_geometry(wall_kind[b], wf, b, x, y, z, r)
+        if delta_b <= 0.0 or delta_b < delta_a or (delta_b == delta_a and b > a):
+            continue
+        # (q_a - q_b) . n_b with q = x - (r - delta) n
+        if (r - delta_b) - da * (nx * mx + ny * my + nz * mz) <= tol:
+            return True
+    return False

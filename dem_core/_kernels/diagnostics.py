@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ._jit import jit
-from .contact import contact_force, law_tuple, wall_geometry
+from .contact import contact_force, law_tuple, wall_geometry, wall_shadowed
 from .neighbors import MOBILE
 
 
@@ -48,7 +48,25 @@ def wall_loads(
             delta, nx, ny, nz = wall_geometry(
                 wall_kind[wl], wall_f, wl, x[i, 0], x[i, 1], x[i, 2], ri
             )
-            if delta <= 0.0:
+            m = wmask[i]
+            if delta <= 0.0 or (
+                (m & (m - 1)) != 0
+                and wall_shadowed(
+                    wall_kind,
+                    wall_f,
+                    wall_active,
+                    m,
+                    wl,
+                    x[i, 0],
+                    x[i, 1],
+                    x[i, 2],
+                    ri,
+                    delta,
+                    nx,
+                    ny,
+                    nz,
+                )
+            ):
                 continue
             mx = 0.0
             my = 0.0

@@ -53,7 +53,11 @@ def _cell_grid(x, alive, cell_size, period, origin):
         for a in range(3):
             if period[a] > 0.0:
                 lo[a] = origin[a]
-                nc[a] = max(int(period[a] / (cell_size * scale)), 1)
+                # never below 3 cells: with fewer, the 27-cell stencil wraps onto one cell
+                # twice and lists its pairs twice (the Simulation checks period >= 3 cutoffs)
+                nc[a] = max(
+                    int(period[a] / (cell_size * scale)), min(int(period[a] / cell_size), 3), 1
+                )
                 cs[a] = period[a] / nc[a]
             else:
                 cs[a] = cell_size * scale
@@ -70,13 +74,21 @@ def min_image(d, length):
 
 
 @jit
+def _stencil(period, n_cells):
+    """Offsets ``range(lo, hi)`` of the cells visited along one axis (distinct cells only)."""
+    if period > 0.0 and n_cells < 3:
+        return 0, n_cells
+    return -1, 2
+
+
+@jit
 def _scan_row(i, tmp, tmpd, x, radius, alive, skin, cell, count, order, nc, period):
     """Partners j > i of particle i in the 27 surrounding cells, sorted by distance.
 
     Writes them to ``tmp`` (squared distances to ``tmpd``) and returns their number. Sorting
     puts touching pairs first in every row, so that the contact test in the force loop
     branches in a regular pattern (a shorter pair loop than with random order).
-    Periodic axes wrap the stencil and use minimum-image distances (at least 3 cells there).
+    Periodic axes wrap the stencil (each cell visited once) and use minimum-image distances.
     """
     c = cell[i]
     if c < 0:
@@ -95,20 +107,24 @@ def _scan_row(i, tmp, tmpd, x, radius, alive, skin, cell, count, order, nc, peri
     p2 = period[2]
     ri = radius[i] + skin
     fixed_i = alive[i] == FIXED
+    # a periodic axis of fewer than 3 cells: visit each of its cells once, not -1, 0, +1
+    lo0, hi0 = _stencil(p0, n0)
+    lo1, hi1 = _stencil(p1, n1)
+    lo2, hi2 = _stencil(p2, n2)
     k = 0
-    for o2 in range(-1, 2):
+    for o2 in range(lo2, hi2):
         d2 = c2 + o2
         if p2 > 0.0:
             d2 %= n2
         elif d2 < 0 or d2 >= n2:
             continue
-        for o1 in range(-1, 2):
+        for o1 in range(lo1, hi1):
             d1 = c1 + o1
             if p1 > 0.0:
                 d1 %= n1
             elif d1 < 0 or d1 >= n1:
                 continue
-            for o0 in range(-1, 2):
+            for o0 in range(lo0, hi0):
                 d0 = c0 + o0
                 if p0 > 0.0:
                     d0 %= n0

@@ -36,7 +36,15 @@ import numpy as np
 from numba import prange
 
 from ._jit import jit, jit_norc, jit_parallel
-from .contact import LAW_SIZE, ROLL_EPSD, ROLL_MODEL, contact_force, law_tuple, wall_geometry
+from .contact import (
+    LAW_SIZE,
+    ROLL_EPSD,
+    ROLL_MODEL,
+    contact_force,
+    law_tuple,
+    wall_geometry,
+    wall_shadowed,
+)
 from .neighbors import (
     FIXED,
     REMOVED,
@@ -221,7 +229,13 @@ def force_rows(
                 if not wall_active[wl]:
                     continue
                 delta, nx, ny, nz = wall_geometry(wall_kind[wl], wall_f, wl, xi0, xi1, xi2, ri)
-                if delta <= 0.0:
+                # several candidate walls: a contact another wall repeats is counted once
+                if delta <= 0.0 or (
+                    (m & (m - 1)) != 0
+                    and wall_shadowed(
+                        wall_kind, wall_f, wall_active, m, ws, xi0, xi1, xi2, ri, delta, nx, ny, nz
+                    )
+                ):
                     if update:
                         for a in range(hw):
                             whist[i, wl, a] = 0.0
@@ -763,7 +777,8 @@ def setup_forces(
 def count_contacts(x, radius, alive, row, nbr, wmask, wall_kind, wall_f, wall_active, pbox):
     """Numbers of touching pairs (centre distance < r_i + r_j) and of wall contacts.
 
-    A contact with a fixed (rough-wall) particle counts as a wall contact.
+    A contact with a fixed (rough-wall) particle counts as a wall contact; a wall contact that
+    another wall repeats (``contact.wall_shadowed``) is counted once.
     """
     n = x.shape[0]
     npair = 0
@@ -785,9 +800,27 @@ def count_contacts(x, radius, alive, row, nbr, wmask, wall_kind, wall_f, wall_ac
                     nwall += 1  # a rough-wall particle is part of a wall
                 else:
                     npair += 1
+        m = wmask[i]
         for wl in range(wall_kind.shape[0]):
-            if (wmask[i] >> wl) & 1 and wall_active[wl]:
+            if (m >> wl) & 1 and wall_active[wl]:
                 d = wall_geometry(wall_kind[wl], wall_f, wl, x[i, 0], x[i, 1], x[i, 2], radius[i])
-                if d[0] > 0.0:
+                if d[0] > 0.0 and not (
+                    (m & (m - 1)) != 0
+                    and wall_shadowed(
+                        wall_kind,
+                        wall_f,
+                        wall_active,
+                        m,
+                        wl,
+                        x[i, 0],
+                        x[i, 1],
+                        x[i, 2],
+                        radius[i],
+                        d[0],
+                        d[1],
+                        d[2],
+                        d[3],
+                    )
+                ):
                     nwall += 1
     return npair, nwall

@@ -55,6 +55,20 @@ def _material_options(f):
             default=None,
             help="Material whose DEM contact parameters to use (wood_15: wood_12).",
         ),
+        click.option(
+            "--packing",
+            type=click.Choice(["measured", "settle"]),
+            default="measured",
+            show_default=True,
+            help="Pack the bed to the measured bulk porosity, or only settle it.",
+        ),
+        click.option(
+            "--rolling-unit",
+            type=click.Choice(["coefficient", "length"]),
+            default="coefficient",
+            show_default=True,
+            help="How the measured rolling resistance is read.",
+        ),
         click.option("--threads", type=click.IntRange(min=1), default=1, show_default=True),
         click.option("--seed", type=int, default=0, show_default=True),
         click.option(
@@ -113,6 +127,8 @@ def tube(
     interval_steps: int,
     density: float | None,
     contact_from: str | None,
+    packing: str,
+    rolling_unit: str,
     threads: int,
     seed: int,
     json_path: Path,
@@ -125,6 +141,7 @@ def tube(
     from rom.case import CaseError
     from rom.case.defaults import tube_case
     from rom.engines.coupling import CouplingError, CouplingSettings, tube_pressure_drop
+    from rom.engines.settle import PackingError
     from rom.measured.reader import builtin_material, load_measured
     from rom.measured.schema import MeasuredDataError
 
@@ -157,15 +174,18 @@ def tube(
                 threads=threads,
                 measured=data,
                 progress=step,
+                packing=packing,
+                rolling_unit=rolling_unit,
             )
-    except (CaseError, CouplingError, MeasuredDataError, KeyError) as exc:
+    except (CaseError, CouplingError, MeasuredDataError, PackingError, KeyError) as exc:
         raise click.UsageError(str(exc)) from exc
     out = res.as_dict()
     out["wall_s"] = time.perf_counter() - t0
     write_json(json_path, out)
+    meas_eps = "-" if res.measured_porosity is None else f"{res.measured_porosity:.3f}"
     click.echo(
-        f"{material}: {res.n_particles} particles, bed {res.bed_height_m:.3f} m, "
-        f"drag {drag}, {n_radial} ring(s)"
+        f"{material}: {res.n_particles} particles, bed {res.bed_height_m:.3f} m, porosity "
+        f"{res.porosity:.3f} (measured {meas_eps}), drag {drag}, {n_radial} ring(s)"
     )
     click.echo(
         f"{'flow m3/h':>10} {'u m/s':>7} {'eps':>6} {'coupled Pa/m':>13} "
@@ -213,6 +233,8 @@ def discharge(
     interval_steps: int,
     density: float | None,
     contact_from: str | None,
+    packing: str,
+    rolling_unit: str,
     threads: int,
     seed: int,
     json_path: Path,
@@ -224,6 +246,7 @@ def discharge(
     from rom.case import CaseError
     from rom.case.defaults import tube_case
     from rom.engines.coupling import CouplingError, CouplingSettings, tube_discharge_coupled
+    from rom.engines.settle import PackingError
     from rom.measured.reader import builtin_material
 
     t0 = time.perf_counter()
@@ -250,8 +273,10 @@ def discharge(
                 seed=seed,
                 threads=threads,
                 progress=step,
+                packing=packing,
+                rolling_unit=rolling_unit,
             )
-    except (CaseError, CouplingError, KeyError) as exc:
+    except (CaseError, CouplingError, PackingError, KeyError) as exc:
         raise click.UsageError(str(exc)) from exc
     out = dict(res.__dict__)
     out.update(material=material, orifice_m=orifice_mm * 1e-3, wall_s=time.perf_counter() - t0)

@@ -185,6 +185,20 @@ def bench(case: str, n: int, steps: int, threads: int, cache_dir: Path, json_pat
     required=True,
     help="Output file.",
 )
+@click.option(
+    "--packing",
+    type=click.Choice(["measured", "settle"]),
+    default="measured",
+    show_default=True,
+    help="Pack the bed to the measured bulk porosity, or only settle it.",
+)
+@click.option(
+    "--rolling-unit",
+    type=click.Choice(["coefficient", "length"]),
+    default="coefficient",
+    show_default=True,
+    help="How the measured rolling resistance is read.",
+)
 def tube(
     material: str,
     orifice_m: float,
@@ -194,6 +208,8 @@ def tube(
     threads: int,
     seed: int,
     json_path: Path,
+    packing: str,
+    rolling_unit: str,
 ) -> None:
     """DEM discharge of the 300 mm tube rig through a circular orifice."""
     from rom.case import CaseError
@@ -212,6 +228,8 @@ def tube(
             contact_from=src,
             seed=seed,
             threads=threads,
+            packing=packing,
+            rolling_unit=rolling_unit,
         )
     except (CaseError, KeyError, ValueError) as exc:
         raise click.UsageError(str(exc)) from exc
@@ -228,7 +246,8 @@ def tube(
     write_json(json_path, out)
     click.echo(
         f"{material} orifice {orifice_m:g} m: {res.mass_flow_kg_s:.3f} kg/s over "
-        f"{res.averaged_over_s:.2f} s simulated ({res.n_particles} particles)"
+        f"{res.averaged_over_s:.2f} s simulated ({res.n_particles} particles, porosity "
+        f"{res.porosity:.3f})"
     )
 
 

@@ -26,11 +26,15 @@ import dem_core as dc
 from dem_core.insertion import lattice_in_cylinder
 from dem_core.observables import MassFlow, run_discharge
 from rom.case import Case, CaseError, QuantilePSD, TablePSD, TubeGeometry
-from rom.engines.settle import SettleProtocol, settle
+from rom.engines.settle import PackingProtocol, PackingResult, SettleProtocol, pack, settle
 from rom.engines.types import TubeDischarge
 
 #: Longest settling of the tube bed before the gate opens [s].
 TUBE_SETTLE_MAX_S = 3.0
+
+#: Steps per collision of the tube runs: the clipped laws' damping is solved for the step, so
+#: the restitution is exact at the engine's minimum (tests/dem_core/test_clipped_restitution.py)
+TUBE_STEPS_PER_COLLISION = 20
 
 #: steady-flow detection on the sampled discharge rate (:func:`fit_start_s`): two consecutive
 #: windows of this length [s] whose mean rates differ by less than the relative tolerance
@@ -38,15 +42,90 @@ STEADY_WINDOW_S = 0.5
 STEADY_REL_TOL = 0.03
 
 
-def contact_law(c) -> dc.ContactParameters:
-    """dem_core law from a case's :class:`rom.case.ContactParameters`."""
+#: How the measured ``rolling_resistance`` column is read (a DEM setting, in provenance):
+#: "coefficient" (dimensionless mu_r, torque mu_r R* |F_n|) or "length" (torque lambda |F_n|,
+#: converted to mu_r = lambda / R* with the pair's reduced radius at the median size).
+ROLLING_UNITS = ("coefficient", "length")
+DEFAULT_ROLLING_UNIT = "coefficient"
+#: Rolling model of both backends by default: LAMMPS offers only the spring-dashpot
+#: (``rolling sds``), dem_core's "epsd" is the same law (:mod:`rom.engines.lammps`).
+DEFAULT_ROLLING_MODEL = "epsd"
+#: Bed packings: "measured" packs to the material's measured bulk porosity
+#: (:class:`rom.engines.settle.PackingProtocol`; plain settling where none is measured),
+#: "settle" only settles the poured lattice with the measured contact parameters.
+PACKINGS = ("measured", "settle")
+
+
+def contact_law(
+    c,
+    *,
+    rolling_unit: str = DEFAULT_ROLLING_UNIT,
+    reduced_radius_m: float | None = None,
+    rolling_model: str = DEFAULT_ROLLING_MODEL,
+) -> dc.ContactParameters:
+    """dem_core law from a case's :class:`rom.case.ContactParameters`.
+
+    Parameters
+    ----------
+    c : rom.case.ContactParameters
+    rolling_unit : {"coefficient", "length"}
+        How ``c.rolling_resistance`` is read (:data:`ROLLING_UNITS`).
+    reduced_radius_m : float, optional
+        Reduced radius R* of the pair [m] (equal spheres: d / 4; sphere-wall: d / 2); needed
+        for ``rolling_unit="length"``.
+    rolling_model : {"constant", "epsd"}
+        dem_core's rolling model (default the one both backends run).
+
+    Raises
+    ------
+    CaseError
+        For an unknown unit or model, or a length without a reduced radius.
+    """
+    if rolling_unit not in ROLLING_UNITS:
+        raise CaseError(f"rolling_unit = {rolling_unit!r} is not one of {ROLLING_UNITS}")
+    if rolling_model not in ("constant", "epsd"):
+        raise CaseError(f"rolling_model = {rolling_model!r} is not one of ('constant', 'epsd')")
+    mu_r = c.rolling_resistance
+    if rolling_unit == "length":
+        if reduced_radius_m is None or not reduced_radius_m > 0.0:
+            raise CaseError("rolling_unit='length' needs the pair's reduced radius (> 0 m)")
+        mu_r = c.rolling_resistance / reduced_radius_m
     return dc.ContactParameters(
         friction=c.friction,
         collision_time_s=c.collision_time_s,
         restitution=c.restitution,
         stiffness_ratio=c.stiffness_ratio,
-        rolling_friction=c.rolling_resistance,
+        rolling_friction=mu_r,
+        rolling_model=rolling_model,
     )
+
+
+def material_laws(
+    src, d50_m: float, rolling_unit: str = DEFAULT_ROLLING_UNIT
+) -> tuple[dc.ContactParameters, dc.ContactParameters]:
+    """Particle-particle and particle-wall laws of a material (``src.contact_pp``,
+    ``src.contact_pw``) with the rolling resistance read in ``rolling_unit``; the reduced radii
+    of a length are those of median spheres, ``d50_m / 4`` and ``d50_m / 2``."""
+    return (
+        contact_law(src.contact_pp, rolling_unit=rolling_unit, reduced_radius_m=0.25 * d50_m),
+        contact_law(src.contact_pw, rolling_unit=rolling_unit, reduced_radius_m=0.5 * d50_m),
+    )
+
+
+def bed_porosity(sim: dc.Simulation, tube_radius_m: float, d50_m: float) -> float:
+    """Bulk porosity of a tube bed [-]: the solid volume between ``3 d50`` above the floor and
+    ``3 d50`` below the surface (99th percentile of the sphere tops), exact per sphere slice,
+    over the tube's whole cross-section (the wall layer included, as a rig's bulk density)."""
+    alive = sim.array("alive") == 1
+    z, r = sim.array("x")[alive, 2], sim.array("radius")[alive]
+    top = float(np.percentile(z + r, 99.0))
+    a, b = 3.0 * d50_m, top - 3.0 * d50_m
+    if not b > a:
+        raise CaseError(f"bed of {top:.3f} m is too low for a porosity over its interior")
+    lo = np.clip(a - z, -r, r)
+    hi = np.clip(b - z, -r, r)
+    solid = float(np.sum(math.pi * (r * r * (hi - lo) - (hi**3 - lo**3) / 3.0)))
+    return 1.0 - solid / (math.pi * tube_radius_m**2 * (b - a))
 
 
 def sample_diameters(material, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -99,6 +178,7 @@ def tube_simulation(
     numerics: dc.Numerics | None = None,
     seed: int = 0,
     threads: int = 1,
+    rolling_unit: str = DEFAULT_ROLLING_UNIT,
 ) -> TubeSetup:
     """Spheres in the tube of ``case`` above a closed circular slide gate.
 
@@ -120,6 +200,8 @@ def tube_simulation(
         Random seed for sizes, jitter and initial velocities.
     threads : int
         Threads of the run.
+    rolling_unit : {"coefficient", "length"}
+        How the rolling resistance is read (:func:`contact_law`).
     """
     geo = case.geometry
     if not isinstance(geo, TubeGeometry):
@@ -168,7 +250,8 @@ def tube_simulation(
             name="slide gate",
         ),
     ]
-    base = numerics or dc.Numerics()
+    base = numerics or dc.Numerics(steps_per_collision=TUBE_STEPS_PER_COLLISION)
+    pp, pw = material_laws(src, mat.d50_m, rolling_unit)
     num = dc.Numerics(
         steps_per_collision=base.steps_per_collision,
         skin_fraction=base.skin_fraction,
@@ -180,13 +263,76 @@ def tube_simulation(
         density_kg_m3=rho,
         positions_m=x,
         velocities_m_s=rng.uniform(-0.1, 0.1, x.shape),
-        contact_pp=contact_law(src.contact_pp),
-        contact_pw=contact_law(src.contact_pw),
+        contact_pp=pp,
+        contact_pw=pw,
         walls=walls,
         numerics=num,
         removal_box_m=((-1e3, -1e3, -0.3), (1e3, 1e3, 1e3)),
     )
     return TubeSetup(sim, 2, 2.0 * r_o, h)
+
+
+def packing_protocol(material, packing: str) -> PackingProtocol | None:
+    """The packing protocol of ``packing`` (:data:`PACKINGS`) for ``material``: the measured
+    bulk porosity as target, or None (plain settling: "settle", or no porosity measured)."""
+    if packing not in PACKINGS:
+        raise CaseError(f"packing = {packing!r} is not one of {PACKINGS}")
+    if packing == "settle" or material.bulk_porosity is None:
+        return None
+    return PackingProtocol(target_porosity=material.bulk_porosity)
+
+
+def packed_tube(
+    case: Case,
+    *,
+    packing: str = "measured",
+    fill_height_m: float | None = None,
+    density_kg_m3: float | None = None,
+    contact_from=None,
+    seed: int = 0,
+    threads: int = 1,
+    rolling_unit: str = DEFAULT_ROLLING_UNIT,
+) -> tuple[TubeSetup, PackingResult | None]:
+    """A settled tube bed, packed to the measured porosity where ``packing="measured"``.
+
+    Returns the setup (gate closed, at rest, measured contact parameters) and the packing
+    result (None for plain settling). Parameters as in :func:`tube_simulation`.
+
+    Raises
+    ------
+    rom.engines.settle.PackingError
+        If the protocol cannot reach the measured porosity.
+    """
+    made: list[TubeSetup] = []
+
+    def make() -> dc.Simulation:
+        made.append(
+            tube_simulation(
+                case,
+                fill_height_m=fill_height_m,
+                density_kg_m3=density_kg_m3,
+                contact_from=contact_from,
+                seed=seed,
+                threads=threads,
+                rolling_unit=rolling_unit,
+            )
+        )
+        return made[-1].simulation
+
+    d50 = case.material.d50_m
+    protocol = packing_protocol(case.material, packing)
+    if protocol is None:
+        sim = make()
+        settle_bed(sim, d50)
+        return made[-1], None
+    r_tube = 0.5 * case.geometry.inner_diameter_m
+    sim, result = pack(
+        make,
+        lambda s: tube_settle_protocol(s, d50),
+        lambda s: bed_porosity(s, r_tube, d50),
+        protocol,
+    )
+    return made[-1], result
 
 
 def fit_start_s(
@@ -239,6 +385,8 @@ def tube_discharge(
     contact_from=None,
     seed: int = 0,
     threads: int = 1,
+    packing: str = "measured",
+    rolling_unit: str = DEFAULT_ROLLING_UNIT,
 ) -> TubeDischarge:
     """Settle the tube bed, open the gate, fit the mass flow after the start-up transient.
 
@@ -247,18 +395,20 @@ def tube_discharge(
     covers ``measure_s``. The default fill (0.6 m of lattice, about 0.36 m of settled bed,
     12 mm spheres) keeps the outlet flow independent of the bed height (Beverloo regime: bed
     above about one container diameter while measuring) and lasts longer than
-    ``transient_s + measure_s``.
+    ``transient_s + measure_s``. ``packing`` and ``rolling_unit`` as in :func:`packed_tube`.
     """
-    setup = tube_simulation(
+    setup, packed = packed_tube(
         case,
+        packing=packing,
         fill_height_m=fill_height_m,
         density_kg_m3=density_kg_m3,
         contact_from=contact_from,
         seed=seed,
         threads=threads,
+        rolling_unit=rolling_unit,
     )
     sim = setup.simulation
-    settle_bed(sim, case.material.d50_m)
+    eps_bed = bed_porosity(sim, 0.5 * case.geometry.inner_diameter_m, case.material.d50_m)
     t_open = sim.time_s
     sim.set_wall_window(setup.gate_index, 0.0, t_open)
     x = sim.array("x")
@@ -285,4 +435,8 @@ def tube_discharge(
         bed_mass_kg=float(np.sum(sim.array("mass"))),
         settle_time_s=t_open,
         steady_from_s=None if t_steady is None else t_steady - t_open,
+        porosity=eps_bed,
+        measured_porosity=case.material.bulk_porosity,
+        packing=None if packed is None else packed.as_dict(),
+        rolling_unit=rolling_unit,
     )

@@ -1,16 +1,23 @@
-"""The settle protocol of a DEM bed before its gate opens: one description, run by dem_core.
+"""The settle and packing protocols of a DEM bed before its gate opens, run by dem_core.
 
 A freshly inserted lattice first collapses for a fixed time, then runs in checks of a fixed
 length until the mean kinetic energy per particle (translation plus rotation) falls below a
 scale-free limit, or a longest settling time is reached. :class:`SettleProtocol` holds the
 numbers in time steps; :func:`settle` runs it in dem_core and
 :func:`rom.engines.lammps.deck.settle_lines` writes the same protocol as LAMMPS commands.
+
+:class:`PackingProtocol` packs a bed to a measured bulk porosity as rigs are filled and
+compacted: the bed settles with its friction scaled up (a loose fill), then the friction is
+lowered in steps, each relaxed to rest, until the porosity reaches the target, and is raised
+back to the measured contact parameters for a last settle (:func:`pack`). Only the packing is
+taken from the measurement; the contact parameters of the flow stay the measured ones.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -69,3 +76,140 @@ def settle(sim: dc.Simulation, protocol: SettleProtocol) -> bool:
     return sim.run_until_settled(
         protocol.kinetic_energy_per_particle_J, protocol.check_steps, protocol.max_steps
     )
+
+
+class PackingError(ValueError):
+    """A packing protocol cannot reach its target porosity, or is set up wrongly."""
+
+
+@dataclass(frozen=True)
+class PackingProtocol:
+    """Pack a bed to ``target_porosity`` by scaling its friction during the fill.
+
+    Parameters
+    ----------
+    target_porosity : float
+        Bulk porosity to reach [-] (a measured one).
+    tolerance : float
+        Accepted distance from the target [-].
+    fill_scales : tuple of float
+        Friction scales (sliding and rolling, :meth:`dem_core.Simulation.set_friction_scale`)
+        of the fill tried in turn, loosest last: a fill denser than the target (no lever
+        lowers its porosity further) is redone with the next one.
+    step_ratio : float
+        Each compaction step multiplies the friction scale by this (0 < ratio < 1).
+    min_scale : float
+        Lowest friction scale tried [-]; below it the protocol gives up.
+    relax_s : float
+        Longest relaxation per compaction step [s] (it ends earlier at rest).
+    """
+
+    target_porosity: float
+    tolerance: float = 0.005
+    fill_scales: tuple[float, ...] = (1.0, 2.0, 4.0)
+    step_ratio: float = 0.8
+    min_scale: float = 0.02
+    relax_s: float = 0.15
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.target_porosity < 1.0:
+            raise PackingError(f"target_porosity must lie in (0, 1), got {self.target_porosity}")
+        if not 0.0 < self.tolerance < 0.1:
+            raise PackingError(f"tolerance must lie in (0, 0.1), got {self.tolerance}")
+        if not 0.0 < self.step_ratio < 1.0:
+            raise PackingError(f"step_ratio must lie in (0, 1), got {self.step_ratio}")
+        if not self.fill_scales or any(not f > 0.0 for f in self.fill_scales):
+            raise PackingError(f"fill_scales must be positive, got {self.fill_scales}")
+        if not (0.0 < self.min_scale < min(self.fill_scales) and self.relax_s > 0.0):
+            raise PackingError("min_scale must lie in (0, min(fill_scales)) and relax_s be > 0")
+
+
+@dataclass(frozen=True)
+class PackingResult:
+    """What :func:`pack` did: the porosity reached, the fill and final friction scales, the
+    porosity after each stage, and the simulated time [s]."""
+
+    porosity: float
+    target_porosity: float
+    tolerance: float
+    fill_scale: float
+    compaction_scale: float
+    history: tuple[tuple[float, float], ...] = field(default=())
+    time_s: float = 0.0
+
+    @property
+    def reached(self) -> bool:
+        """Whether the final porosity lies within twice the protocol's tolerance of the target
+        (the last settle at the measured friction may move it a little)."""
+        return abs(self.porosity - self.target_porosity) <= 2.0 * self.tolerance
+
+    def as_dict(self) -> dict:
+        """JSON-ready dictionary."""
+        return {
+            "porosity": self.porosity,
+            "target_porosity": self.target_porosity,
+            "tolerance": self.tolerance,
+            "fill_friction_scale": self.fill_scale,
+            "compaction_friction_scale": self.compaction_scale,
+            "stages": [{"friction_scale": f, "porosity": e} for f, e in self.history],
+            "time_s": self.time_s,
+        }
+
+
+def pack(
+    make_sim: Callable[[], dc.Simulation],
+    settle_protocol: Callable[[dc.Simulation], SettleProtocol],
+    porosity: Callable[[dc.Simulation], float],
+    protocol: PackingProtocol,
+) -> tuple[dc.Simulation, PackingResult]:
+    """Fill, compact and restore a bed to the protocol's target porosity.
+
+    ``make_sim()`` builds a fresh bed (lattice above a closed gate); ``settle_protocol(sim)``
+    its settle protocol; ``porosity(sim)`` its bulk porosity. For each fill scale in turn the
+    bed settles with the scaled friction; a fill already denser than the target by more than
+    the tolerance is discarded for the next, looser one. Then the friction is lowered by
+    ``step_ratio`` per stage, each stage relaxed to rest (at most ``relax_s``), until the
+    porosity is at most ``target + tolerance``; the measured friction is then restored and the
+    bed settled once more.
+
+    Raises
+    ------
+    PackingError
+        If even the loosest fill is denser than the target, or the lowest friction scale
+        leaves it looser.
+    """
+    target, tol = protocol.target_porosity, protocol.tolerance
+    history: list[tuple[float, float]] = []
+    sim = None
+    for f in protocol.fill_scales:
+        sim = make_sim()
+        sim.set_friction_scale(f)
+        settle(sim, settle_protocol(sim))
+        eps = porosity(sim)
+        history.append((f, eps))
+        if eps >= target - tol:
+            break
+    else:
+        raise PackingError(
+            f"the loosest fill (friction x {protocol.fill_scales[-1]:g}) packs at porosity "
+            f"{eps:.4f}, below the target {target:.4f}: add a looser fill scale"
+        )
+    sp = settle_protocol(sim)
+    relax = max(1, round(protocol.relax_s / sim.dt))
+    scale = f
+    while eps > target + tol:
+        scale *= protocol.step_ratio
+        if scale < protocol.min_scale:
+            raise PackingError(
+                f"friction x {scale / protocol.step_ratio:.3g} still packs at porosity "
+                f"{eps:.4f}, above the target {target:.4f}: the friction lever is exhausted"
+            )
+        sim.set_friction_scale(scale)
+        sim.run_until_settled(sp.kinetic_energy_per_particle_J, sp.check_steps, relax)
+        eps = porosity(sim)
+        history.append((scale, eps))
+    sim.set_friction_scale(1.0)
+    sim.run_until_settled(sp.kinetic_energy_per_particle_J, sp.check_steps, sp.max_steps)
+    eps = porosity(sim)
+    history.append((1.0, eps))
+    return sim, PackingResult(eps, target, tol, f, scale, tuple(history), sim.time_s)

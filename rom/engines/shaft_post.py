@@ -15,9 +15,11 @@ from dataclasses import asdict
 import numpy as np
 
 import dem_core as dc
+from dem_core.layout import CLIP
 from dem_core.observables import DescentProfile
 from fem_core.post import weighted_quantile
 from rom.case import Case, ShaftGeometry
+from rom.engines.dem_tube import DEFAULT_ROLLING_MODEL, DEFAULT_ROLLING_UNIT
 from rom.engines.fem_run import profile_grid
 from rom.engines.shaft_setup import ShaftSetup, internals_clearance
 from rom.engines.types import DemShaftRun, DischargePlan, ShaftEngine, SteadyCriterion
@@ -84,7 +86,9 @@ def run_provenance(
         profile_width_m=width,
         walls=list(setup.wall_names),
         backend=backend,
-        rolling_model=rolling_model or "material",
+        rolling_model=rolling_model or DEFAULT_ROLLING_MODEL,
+        rolling_unit=DEFAULT_ROLLING_UNIT,
+        normal_force_clipped=bool(setup.simulation.array("pp_law")[CLIP]),
         **extra,
     )
 

@@ -44,7 +44,7 @@ import numpy as np
 import dem_core as dc
 from rom.case import Case, CaseError, Material, ShaftGeometry
 from rom.case.polygon import inside_polygon, polygon_distance
-from rom.engines.dem_tube import contact_law, sample_diameters
+from rom.engines.dem_tube import DEFAULT_ROLLING_UNIT, material_laws, sample_diameters
 from rom.engines.settle import SettleProtocol
 
 #: Smallest slide opening in scaled particle diameters that the DEM accepts: below about 3 d a
@@ -312,6 +312,7 @@ def shaft_simulation(
     seed: int = 0,
     threads: int = 1,
     rolling_model: str | None = None,
+    rolling_unit: str = DEFAULT_ROLLING_UNIT,
 ) -> ShaftSetup:
     """Spheres filling the shaft of ``case`` above its closed slide gate, on a reduction.
 
@@ -330,8 +331,13 @@ def shaft_simulation(
     threads : int
         Threads of the run.
     rolling_model : {"constant", "epsd"}, optional
-        Overrides the rolling-resistance model of both contact laws (default: the material's).
-        ``"epsd"`` is the law the LAMMPS backend runs (``rolling sds``, :mod:`rom.engines.lammps`).
+        Overrides the rolling-resistance model of both contact laws (default
+        :data:`rom.engines.dem_tube.DEFAULT_ROLLING_MODEL`, ``"epsd"``: the law the LAMMPS
+        backend runs, ``rolling sds``, :mod:`rom.engines.lammps`).
+    rolling_unit : {"coefficient", "length"}
+        How the material's rolling resistance is read (:func:`rom.engines.dem_tube.contact_law`;
+        a length is converted at the unscaled median size, so mu_r is kept under coarse
+        graining).
 
     Raises
     ------
@@ -403,8 +409,7 @@ def shaft_simulation(
     z_lo = -max(0.15, 6.0 * d)
     z_hi = max(geo.height_m, float(x[:, 2].max()) + 2.0 * d_max)
     span = (z_lo, z_hi) if red.refill == "top" else None
-    pp = contact_law(mat.contact_pp)
-    pw = contact_law(mat.contact_pw)
+    pp, pw = material_laws(mat, mat.d50_m, rolling_unit)
     pp = replace(pp, collision_time_s=pp.collision_time_s * c)
     pw = replace(pw, collision_time_s=pw.collision_time_s * c)
     if rolling_model is not None:

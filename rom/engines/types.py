@@ -289,7 +289,9 @@ class TubeDischarge:
     Times are from the gate opening [s]: the mass flow is fitted over ``averaged_from_s`` to
     ``averaged_to_s``; ``steady_from_s`` is where the rate signal became steady (None if it did
     not, or if the protocol had no steady-state detection); the fit starts at the later of it
-    and the minimum transient.
+    and the minimum transient. ``porosity`` is the bed's bulk porosity before opening [-],
+    ``measured_porosity`` the material's, ``packing`` the packing protocol's record (None for
+    plain settling), ``rolling_unit`` how the rolling resistance was read.
     """
 
     mass_flow_kg_s: float
@@ -300,6 +302,10 @@ class TubeDischarge:
     bed_mass_kg: float
     settle_time_s: float
     steady_from_s: float | None = None
+    porosity: float = math.nan
+    measured_porosity: float | None = None
+    packing: dict | None = None
+    rolling_unit: str = "coefficient"
 
     @property
     def averaged_over_s(self) -> float:

@@ -17,7 +17,7 @@ from rom.case import Case, Material
 from rom.engines.coupling.gas import CouplingSettings, GasState
 from rom.engines.coupling.grid import CouplingError, GasInflow, tube_grid
 from rom.engines.coupling.state import GasCoupling
-from rom.engines.dem_tube import settle_bed, tube_simulation
+from rom.engines.dem_tube import DEFAULT_ROLLING_UNIT, bed_porosity, packed_tube
 from rom.measured.reader import load_measured
 from rom.measured.schema import MeasuredData
 from rom.physics.correlations import ergun_pressure_gradient
@@ -100,7 +100,11 @@ class TubePressurePoint:
 
 @dataclass(frozen=True)
 class TubePressureDrop:
-    """Coupled tube-rig pressure drops of one settled DEM packing."""
+    """Coupled tube-rig pressure drops of one settled DEM packing.
+
+    ``porosity`` is the bed's bulk porosity before the gas (:func:`rom.engines.dem_tube.
+    bed_porosity`), ``measured_porosity`` the material's, ``packing`` the packing record.
+    """
 
     material: str
     points: tuple[TubePressurePoint, ...]
@@ -110,9 +114,13 @@ class TubePressureDrop:
     settle_time_s: float
     coupled_time_s: float
     provenance: dict
+    porosity: float = float("nan")
+    measured_porosity: float | None = None
+    packing: dict | None = None
 
     def as_dict(self) -> dict:
-        """JSON-ready dictionary (ratios included)."""
+        """JSON-ready dictionary (ratios included); ``rows`` pairs each flow's coupled
+        ``predicted_Pa_m`` with its ``measured_Pa_m`` (None where not measured)."""
         pts = []
         for p in self.points:
             d = dict(p.__dict__)
@@ -120,6 +128,16 @@ class TubePressureDrop:
             pts.append(d)
         out = {k: v for k, v in self.__dict__.items() if k != "points"}
         out["points"] = pts
+        out["rows"] = [
+            {
+                "case_id": p.case_id,
+                "gas_flow_m3_s": p.gas_flow_m3_s,
+                "measured_Pa_m": p.measured_Pa_m,
+                "predicted_Pa_m": p.dp_per_m_Pa_m,
+                "ratio": p.ratio_to_measured,
+            }
+            for p in self.points
+        ]
         return out
 
 
@@ -138,6 +156,8 @@ def tube_pressure_drop(
     threads: int = 1,
     measured: MeasuredData | None = None,
     progress: Progress | None = None,
+    packing: str = "measured",
+    rolling_unit: str = DEFAULT_ROLLING_UNIT,
 ) -> TubePressureDrop:
     """Pressure drop per metre of a settled DEM packing in the tube, cold air upwards.
 
@@ -170,6 +190,11 @@ def tube_pressure_drop(
         Measurements to compare with (default: the repository's ``datasets/measured``).
     progress : callable, optional
         ``progress(done, total)`` after each stage (settling, then each flow).
+    packing : {"measured", "settle"}
+        Bed preparation (:func:`rom.engines.dem_tube.packed_tube`): packed to the material's
+        measured bulk porosity (default), or only settled.
+    rolling_unit : {"coefficient", "length"}
+        How the rolling resistance is read (:func:`rom.engines.dem_tube.contact_law`).
     """
     cfg = settings or CouplingSettings()
     mat = case.material
@@ -192,17 +217,19 @@ def tube_pressure_drop(
             near = [p for p in rows if abs(p.gas_flow_m3_s - q) <= 0.05 * q]
             runs.append((q, gas, near[0] if near else None))
     total = len(runs) + 1
-    setup = tube_simulation(
+    setup, packed = packed_tube(
         case,
+        packing=packing,
         fill_height_m=fill_height_m,
         density_kg_m3=density_kg_m3,
         contact_from=contact_from,
         seed=seed,
         threads=threads,
+        rolling_unit=rolling_unit,
     )
     sim = setup.simulation
-    settle_bed(sim, mat.d50_m)
     t_settled = sim.time_s
+    eps_bed = bed_porosity(sim, 0.5 * case.geometry.inner_diameter_m, mat.d50_m)
     if progress is not None:
         progress(1, total)
     top = _bed_top(sim)
@@ -254,6 +281,9 @@ def tube_pressure_drop(
         effective_diameter_m=d_eff,
         settle_time_s=t_settled,
         coupled_time_s=coupled_s,
+        porosity=eps_bed,
+        measured_porosity=mat.bulk_porosity,
+        packing=None if packed is None else packed.as_dict(),
         provenance=provenance(
             case=case.name,
             case_hash=case.hash,
@@ -271,6 +301,8 @@ def tube_pressure_drop(
             density_kg_m3=density_kg_m3,
             contact_from=None if contact_from is None else contact_from.name,
             measured_folder=measured.folder,
+            packing=packing,
+            rolling_unit=rolling_unit,
         ),
     )
 
@@ -295,6 +327,12 @@ class CoupledDischarge:
     updates : int
         Coupling updates.
     provenance : dict
+    porosity : float
+        Bulk porosity of the bed before opening [-] (:func:`rom.engines.dem_tube.bed_porosity`).
+    measured_porosity : float or None
+        The material's measured bulk porosity [-].
+    packing : dict or None
+        The packing protocol's record (:meth:`rom.engines.settle.PackingResult.as_dict`).
     """
 
     mass_flow_kg_s: float
@@ -306,6 +344,9 @@ class CoupledDischarge:
     dp_per_m_Pa_m: float
     updates: int
     provenance: dict
+    porosity: float = float("nan")
+    measured_porosity: float | None = None
+    packing: dict | None = None
 
 
 def tube_discharge_coupled(
@@ -323,6 +364,8 @@ def tube_discharge_coupled(
     seed: int = 0,
     threads: int = 1,
     progress: Progress | None = None,
+    packing: str = "measured",
+    rolling_unit: str = DEFAULT_ROLLING_UNIT,
 ) -> CoupledDischarge:
     """Tube discharge (as :func:`rom.engines.dem_tube.tube_discharge`) with counter-flowing air.
 
@@ -345,17 +388,19 @@ def tube_discharge_coupled(
     if not q >= 0.0:
         raise CouplingError(f"gas flow must be >= 0 m^3/s, got {q}")
     gas = GasState(case.operating.gas_density_kg_m3, case.operating.gas_viscosity_Pa_s)
-    setup = tube_simulation(
+    setup, packed = packed_tube(
         case,
+        packing=packing,
         fill_height_m=fill_height_m,
         density_kg_m3=density_kg_m3,
         contact_from=contact_from,
         seed=seed,
         threads=threads,
+        rolling_unit=rolling_unit,
     )
     sim = setup.simulation
-    settle_bed(sim, case.material.d50_m)
     bed = _bed_top(sim)
+    eps_bed = bed_porosity(sim, 0.5 * case.geometry.inner_diameter_m, case.material.d50_m)
     coupling = _tube_coupling(case, sim, gas, q, cfg, cell_d, 1) if q > 0.0 else None
 
     def advance(n: int) -> None:
@@ -392,6 +437,9 @@ def tube_discharge_coupled(
         bed_height_m=bed,
         dp_per_m_Pa_m=dp,
         updates=0 if coupling is None else coupling.updates,
+        porosity=eps_bed,
+        measured_porosity=case.material.bulk_porosity,
+        packing=None if packed is None else packed.as_dict(),
         provenance=provenance(
             case=case.name,
             case_hash=case.hash,
@@ -408,5 +456,7 @@ def tube_discharge_coupled(
             measure_s=measure_s,
             dt_s=sim.dt,
             inflow="uniform over the tube bottom (assumed)",
+            packing=packing,
+            rolling_unit=rolling_unit,
         ),
     )

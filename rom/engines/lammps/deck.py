@@ -54,6 +54,7 @@ import numpy as np
 import dem_core as dc
 from dem_core.layout import (
     BOX,
+    CLIP,
     ETA_R,
     FIXED,
     GN,
@@ -64,6 +65,7 @@ from dem_core.layout import (
     PLANE,
     POLYGON,
     REMOVED,
+    RESTITUTION,
     REVOLVED,
 )
 from rom.engines.lammps.library import LammpsError
@@ -243,6 +245,8 @@ def _law_args(law: np.ndarray, m_eff: float, r_eff: float, i_roll: float) -> str
         k_roll = 2.25 * kn * mur * mur  # torque stiffness k_roll R*^2 = engine's k_r
         g_roll = law[ETA_R] * 2.0 * math.sqrt(i_roll * k_roll) / r_eff
         s += f" rolling sds {_num(k_roll)} {_num(g_roll)} {_num(mur)}"
+    if law[CLIP]:
+        s += " limit_damping"  # the engine's normal force clipped at zero
     return s
 
 
@@ -524,6 +528,12 @@ def _notes(sim: dc.Simulation, types: _Types) -> tuple[str, ...]:
             "rolling: engine model 'constant' (directional torque) exported as LAMMPS 'rolling "
             "sds' with the engine's EPSD stiffness and dashpot (same limiting torque)"
         )
+    if any(law[CLIP] != 0.0 for law in laws):
+        out.append(
+            "normal force clipped at zero: LAMMPS 'limit_damping' with the engine's damping; "
+            "the engine also weights the dashpot of a contact's first step by the part of the "
+            "step in contact, LAMMPS does not"
+        )
     if not types.exact:
         out.append(
             f"{len(types.mass)} radius bins: k_n per bin pair from the bins' mean masses "
@@ -720,12 +730,13 @@ def with_contact_laws(
 
 def _law_from_array(law: np.ndarray) -> dc.ContactParameters:
     """Invert :meth:`dem_core.ContactParameters.as_array`."""
-    kn, gn = float(law[KN]), float(law[GN])
-    t_c = math.pi / math.sqrt(kn - 0.25 * gn * gn)
+    kn, e = float(law[KN]), float(law[RESTITUTION])
+    t_c = math.sqrt((math.pi**2 + math.log(e) ** 2) / kn)
     return dc.ContactParameters(
         friction=float(law[MU]),
         collision_time_s=t_c,
-        restitution=math.exp(-0.5 * gn * t_c),
+        restitution=e,
+        clip_normal_force=bool(law[CLIP]),
         stiffness_ratio=float(law[KAPPA]),
         rolling_friction=float(law[MUR]),
         rolling_model="epsd" if law[5] == 1.0 else "constant",

@@ -402,7 +402,10 @@ def test_rolling_model_override_and_backend_arguments():
     assert s.simulation.array("pp_law")[5] == 1.0 and np.all(
         s.simulation.array("wall_law")[:, 5] == 1.0
     )
-    assert shaft_simulation(tiny_case(), TINY).simulation.array("pp_law")[5] == 0.0
+    # the default is the law the LAMMPS backend runs (epsd); "constant" is the override
+    assert shaft_simulation(tiny_case(), TINY).simulation.array("pp_law")[5] == 1.0
+    s = shaft_simulation(tiny_case(), TINY, rolling_model="constant")
+    assert s.simulation.array("pp_law")[5] == 0.0
     with pytest.raises(
         CaseError, match=r"rolling_model = 'sds' is not one of \('constant', 'epsd'\)"
     ):

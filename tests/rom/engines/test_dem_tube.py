@@ -12,6 +12,7 @@ from dem_core.observables import MassFlow
 from rom.case import CaseError, QuantilePSD
 from rom.case.defaults import tube_case
 from rom.engines.dem_tube import (
+    TUBE_STEPS_PER_COLLISION,
     contact_law,
     fit_start_s,
     sample_diameters,
@@ -65,7 +66,8 @@ def test_tube_simulation_geometry():
     np.fill_diagonal(d2, 1.0)
     assert math.sqrt(d2.min()) > 0.012
     laws = [contact_law(case.material.contact_pp), contact_law(case.material.contact_pw)]
-    assert sim.dt == pytest.approx(dc.time_step(laws, dc.Numerics()))
+    num = dc.Numerics(steps_per_collision=TUBE_STEPS_PER_COLLISION)
+    assert sim.dt == pytest.approx(dc.time_step(laws, num))
     assert setup.gate_index == 2 and sim.array("wall_active")[2] == 1
     with pytest.raises(CaseError, match="no DEM contact parameters"):
         tube_simulation(tube_case("wood_15", 0.09), fill_height_m=0.1)
@@ -129,3 +131,75 @@ def test_settle_protocol_is_the_runs_description_in_steps():
     loose = SettleProtocol(math.inf, collapse_steps=3, check_steps=4, max_steps=40)
     step0 = sim.step
     assert settle(sim, loose) is True and sim.step - step0 == 3 + 4
+
+
+def test_rolling_unit_is_explicit_and_a_length_is_divided_by_the_reduced_radius():
+    c = builtin_material("dr_pellet").contact_pw
+    coef = contact_law(c)
+    length = contact_law(c, rolling_unit="length", reduced_radius_m=0.5 * 0.0143)
+    assert coef.rolling_friction == c.rolling_resistance
+    assert length.rolling_friction == pytest.approx(4e-4 / 7.15e-3)
+    assert coef.rolling_model == length.rolling_model == "epsd"  # the LAMMPS backend's law
+    with pytest.raises(CaseError, match="reduced radius"):
+        contact_law(c, rolling_unit="length")
+    with pytest.raises(CaseError, match="is not one of"):
+        contact_law(c, rolling_unit="metre")
+
+
+_R_SMALL_TUBE = 0.035
+
+
+def _small_bed(mu=0.5, seed=0):
+    """600 spheres of about 10 mm poured into a 70 mm tube: a bed to pack in seconds."""
+    rng = np.random.default_rng(seed)
+    r_tube = _R_SMALL_TUBE
+    pts = []
+    for z in np.arange(0.006, 1.0, 0.0115):
+        for x in np.arange(-0.03, 0.031, 0.0115):
+            for y in np.arange(-0.03, 0.031, 0.0115):
+                if math.hypot(x, y) < r_tube - 0.006:
+                    pts.append((x, y, z))
+    n = 600
+    x = np.array(pts[:n]) + rng.uniform(-5e-4, 5e-4, (n, 3))
+    law = dc.ContactParameters(
+        friction=mu, collision_time_s=1e-3, restitution=0.5, rolling_friction=0.1
+    )
+    walls = [
+        dc.RevolvedSegment(s0_m=0.0, rho0_m=r_tube, s1_m=1.2, rho1_m=r_tube),
+        dc.Plane(point_m=(0, 0, 0), normal=(0, 0, 1)),
+    ]
+    return dc.Simulation(
+        radius_m=rng.uniform(0.0045, 0.0055, n),
+        density_kg_m3=1000.0,
+        positions_m=x,
+        velocities_m_s=rng.uniform(-0.1, 0.1, x.shape),
+        contact_pp=law,
+        contact_pw=law,
+        walls=walls,
+        numerics=dc.Numerics(steps_per_collision=20),
+    )
+
+
+def test_packing_protocol_reaches_a_target_between_loose_and_frictionless_beds():
+    """Fill loose, lower the friction stage by stage, restore it: the porosity ends within the
+    tolerance of a target the plain settle misses, and the measured friction is back."""
+    from rom.engines.dem_tube import bed_porosity
+    from rom.engines.settle import PackingError, PackingProtocol, pack
+
+    def porosity(sim):
+        return bed_porosity(sim, _R_SMALL_TUBE, 0.01)
+
+    def protocol(sim):
+        return SettleProtocol.for_bed(sim.array("mass"), 0.01, sim.dt, max_s=1.0)
+
+    plain = _small_bed()
+    settle(plain, protocol(plain))
+    loose = porosity(plain)
+    target = loose - 0.03
+    sim, res = pack(_small_bed, protocol, porosity, PackingProtocol(target, tolerance=0.005))
+    assert res.reached and abs(res.porosity - target) <= 0.01
+    assert res.compaction_scale < 1.0 and res.history[0] == (1.0, pytest.approx(loose))
+    np.testing.assert_array_equal(sim.array("pp_law"), _small_bed().array("pp_law"))
+    # a target looser than the loosest fill cannot be reached: a typed error says why
+    with pytest.raises(PackingError, match="loosest fill"):
+        pack(_small_bed, protocol, porosity, PackingProtocol(0.9, fill_scales=(1.0,)))

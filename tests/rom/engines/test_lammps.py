@@ -148,7 +148,9 @@ def test_deck_carries_the_engine_law_step_and_skin(tube, tmp_path):
     runs = [ln for ln in lines if ln.startswith("run ")]
     assert runs == ["run 100 post no"] + ["run 50 pre no post no"] + ["run 20 pre no post no"] * 3
     assert "variable kcheck loop 4" in lines  # max_steps / check_steps checks, as dem_core
-    assert any("rolling" in n for n in deck.notes)
+    # the default rolling model is the one LAMMPS runs: no model note; wood (e >= 0.3) unclipped
+    assert not any("rolling: engine model" in n for n in deck.notes)
+    assert "limit_damping" not in pair
     data = (tmp_path / dl.DATA_NAME).read_text()
     assert f"{sim.n_particles} atoms" in data
     assert deck.total_mass_kg == pytest.approx(float(np.sum(sim.array("mass"))))
@@ -295,7 +297,9 @@ def test_shaft_read_back_gives_the_dem_core_run(tmp_path, monkeypatch):
     assert inp["backend"] == "lammps" and inp["reduction"] == ref.provenance["inputs"]["reduction"]
     assert inp["lammps"]["deck"] == str((tmp_path / dl.INPUT_NAME).resolve())
     assert inp["lammps"]["ranks"] == 2 and inp["lammps"]["lammps"] == 20250722
-    assert any("rolling sds" in n for n in inp["lammps"]["notes"])
+    # both backends run the same rolling law by default; the clipped DR law is noted
+    assert not any("rolling: engine model" in n for n in inp["lammps"]["notes"])
+    assert any("limit_damping" in n for n in inp["lammps"]["notes"])
     n = ref.simulated_s / ref.provenance["inputs"]["dt_s"]
     assert got.wall_s_per_simulated_s == pytest.approx(0.5 * 10 / ref.simulated_s)
     assert got.cpu_s_per_simulated_s == pytest.approx(2.0 * got.wall_s_per_simulated_s)

@@ -917,8 +917,123 @@ def option_items() -> list[Item]:
     ]
 
 
+def _cmd(name: str, *args: str, phrase: str = "") -> Item:
+    """A command of another group that must refuse its input before any solve: ``{tmp}``
+    is the work folder, ``{file}`` a plain file (a path under it cannot be written),
+    ``{latin1}`` the Latin-1 case, ``{model}``/``{dataset}`` the shared ones."""
+
+    def build(tmp: Path, shared: dict) -> list[str]:
+        subs = {
+            "{tmp}": str(tmp),
+            "{file}": str(_a_file(tmp)),
+            "{latin1}": str(CORPUS / "case_latin1.toml"),
+            "{model}": str(shared["model"]),
+            "{dataset}": str(shared["dataset"]),
+        }
+        out = []
+        for a in args:
+            for k, v in subs.items():
+                a = a.replace(k, v)
+            out.append(a)
+        return out
+
+    return Item(f"cli-{name}", "CLI option", build, "error", phrase)
+
+
+def group_items() -> list[Item]:
+    """Every command group goes through the one error path."""
+    return [
+        _cmd("fem-out-under-file", "fem", "solve", "--out", "{file}/x", phrase="--out"),
+        _cmd("fem-material", "fem", "solve", "--material", "unobtainium", "--out", "{tmp}/o"),
+        _cmd("fem-opening-neg", "fem", "solve", "--opening", "-1", "--out", "{tmp}/o"),
+        _cmd("fem-case-latin1", "fem", "solve", "--case", "{latin1}", "--out", "{tmp}/o"),
+        _cmd(
+            "dem-tube-material",
+            "dem",
+            "tube",
+            "--material",
+            "x",
+            "--orifice",
+            "0.1",
+            "--json",
+            "{tmp}/t.json",
+        ),
+        _cmd(
+            "dem-tube-json-under-file",
+            "dem",
+            "tube",
+            "--material",
+            "wood_12",
+            "--orifice",
+            "0.1",
+            "--json",
+            "{file}/x.json",
+            phrase="--json",
+        ),
+        _cmd("dem-shaft-case-latin1", "dem", "shaft", "--case", "{latin1}", "--out", "{tmp}/o"),
+        _cmd("dem-bench-json-under-file", "dem", "bench", "slab_silo", "--json", "{file}/x.json"),
+        _cmd(
+            "coupling-tube-material",
+            "coupling",
+            "tube",
+            "--material",
+            "x",
+            "--json",
+            "{tmp}/c.json",
+        ),
+        _cmd(
+            "coupling-discharge-json-under-file",
+            "coupling",
+            "discharge",
+            "--material",
+            "wood_12",
+            "--orifice-mm",
+            "100",
+            "--json",
+            "{file}/x.json",
+            phrase="--json",
+        ),
+        _cmd("compare-case-latin1", "compare", "--case", "{latin1}", "--out", "{tmp}/o"),
+        _cmd("compare-out-under-file", "compare", "--out", "{file}/x", phrase="--out"),
+        _cmd(
+            "train-mf-missing-low",
+            "train-mf",
+            "--low",
+            "{tmp}/no",
+            "--high",
+            "{dataset}",
+            "--out",
+            "{tmp}/m",
+        ),
+        _cmd(
+            "train-mf-out-under-file",
+            "train-mf",
+            "--low",
+            "{model}",
+            "--high",
+            "{dataset}",
+            "--out",
+            "{file}/m",
+        ),
+        _cmd("loop-folder-is-file", "loop", "{file}", "--out", "{tmp}/o"),
+        _cmd("loop-out-under-file", "loop", str(MEASURED), "--out", "{file}/x", phrase="--out"),
+        _cmd("loop-missing-folder", "loop", "{tmp}/none", "--out", "{tmp}/o"),
+        _cmd(
+            "train-missing-dataset",
+            "train",
+            "{tmp}/none.h5",
+            "--out",
+            "{tmp}/m",
+            phrase="does not exist",
+        ),
+        _cmd("info-on-folder", "dataset", "info", "{tmp}"),
+        _cmd("check-model-is-dataset", "check", "--model", "{dataset}", "--n", "2"),
+    ]
+
+
 ITEMS = (
-    case_items()
+    group_items()
+    + case_items()
     + measured_items()
     + spec_items()
     + dataset_items()

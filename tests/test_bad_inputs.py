@@ -1120,10 +1120,57 @@ def check_outcome(item: Item, code: int, out: str, err: str) -> None:
         assert item.expect in ("ok", "either"), f"{item.id}: accepted: {out[-300:]!r}"
 
 
+#: Mutated measured cells that ``measured check`` may accept without a new warning: empty
+#: optional values, zeros that are real values (no gas, a frictionless or non-rolling contact,
+#: a zero spread), and a column the reader keeps as an extra without interpreting it.
+ACCEPTED_WITHOUT_FINDING = {
+    "dem_contact_parameters.csv:friction_coefficient[0]=zero",
+    "dem_contact_parameters.csv:rolling_resistance_m[0]=zero",
+    "materials.csv:sphericity[0]=empty",
+    "materials.csv:particle_density_kg_m3[0]=empty",
+    "materials.csv:bulk_density_kg_m3[0]=empty",
+    "materials.csv:bulk_porosity[0]=empty",
+    "shaft_descent_summary.csv:slide_opening_m[0]=empty",
+    "shaft_descent_summary.csv:value[0]=zero",
+    "tube_discharge.csv:gas_flow_m3_h[0]=zero",
+    "tube_discharge.csv:gas_flow_m3_h[0]=empty",
+    "tube_discharge.csv:air_velocity_in_bulk_m_s[0]=zero",
+    "tube_discharge.csv:air_velocity_in_bulk_m_s[0]=neg",
+    "tube_discharge.csv:air_velocity_in_bulk_m_s[0]=empty",
+    "tube_discharge.csv:descent_rate_m_s[0]=empty",
+    "tube_pressure_drop.csv:dp_std_reported[0]=zero",
+    "tube_pressure_drop.csv:dp_std_reported[0]=empty",
+    "tube_pressure_drop.csv:n_repeats[0]=empty",
+    *(
+        f"tube_pressure_drop.csv:gas_flow_std_reported[0]={label}"
+        for label in ("zero", "neg", "huge", "text", "empty", "nan")
+    ),
+}
+
+
+def _baseline_warnings() -> set[tuple[str, str, str, str]]:
+    from rom.measured.reader import load_measured
+
+    data = load_measured(MEASURED)
+    return {(f.kind, f.file, f.where, f.message) for f in data.warnings()}
+
+
 @pytest.mark.parametrize("item", ITEMS, ids=[it.id for it in ITEMS])
 def test_corpus_item(item: Item, tmp_path: Path, shared: dict) -> None:
     code, out, err, _ = replay(item, tmp_path, shared)
     check_outcome(item, code, out, err)
+    if item.id.startswith("measured-measured-") and code == 0:
+        # accepted: the mutated cell is reported as a warning, unless it is a valid value
+        doc = json.loads((tmp_path / "out.json").read_text(encoding="utf-8"))
+        base = _baseline_warnings()
+        new = [
+            f
+            for f in doc["findings"]
+            if f["severity"] == "warning"
+            and (f["kind"], f["file"], f["where"], f["message"]) not in base
+        ]
+        cell = item.id.removeprefix("measured-measured-")
+        assert new or cell in ACCEPTED_WITHOUT_FINDING, f"{item.id}: accepted silently"
     if item.cls == "measured flag":
         # accepted, and the finding that flags the row is in the JSON the command wrote
         findings = json.loads((tmp_path / "findings.json").read_text(encoding="utf-8"))

@@ -163,6 +163,10 @@ def read_pressure_drop(
             bad.append(f"gas {p.gas!r}: only air properties are implemented")
         if p.dp_per_m_Pa_m <= 0.0 or p.gas_flow_m3_s <= 0.0:
             bad.append("pressure drop and gas flow must be positive")
+        if p.dp_std_Pa_m is not None and p.dp_std_Pa_m < 0.0:
+            bad.append(f"reported spread {p.dp_std_Pa_m:g} Pa/m is negative")
+        if p.n_repeats is not None and p.n_repeats < 1:
+            bad.append(f"n_repeats = {p.n_repeats}: a measurement is repeated at least once")
         mat = materials.get(p.material)
         if not bad and mat is not None and mat.bulk_porosity is not None:
             ergun = float(
@@ -245,6 +249,11 @@ def read_discharge(
             bad.append(f"orifice_shape {p.orifice_shape!r} is not one of circle, slot")
         if p.mass_flow_kg_s <= 0.0:
             bad.append("mass flow must be positive")
+        if p.descent_rate_m_s is not None and p.descent_rate_m_s <= 0.0 < p.mass_flow_kg_s:
+            bad.append(
+                f"descent rate {p.descent_rate_m_s:g} m/s with a positive mass flow: "
+                f"a discharging bed descends"
+            )
         if p.orifice_diameter_m >= p.container_diameter_m:
             bad.append(
                 f"orifice {p.orifice_diameter_m * 1e3:g} mm is not smaller than the container "

@@ -67,6 +67,7 @@ POSITIVE_COLUMNS = frozenset(
         "level_height",
         "mass_flow",
         "dp_per_m",
+        "slide_opening",
     }
 )
 #: Largest magnitude of a dimensionless column (porosity, sphericity, friction, ...).

@@ -160,12 +160,20 @@ def dataset_summary(ds: Dataset) -> str:
         f"samples: {ds.n_samples} total, {int((ds.status == OK).sum())} ok, "
         f"{int((ds.status == FAILED).sum())} failed, "
         f"{int((ds.status == MISSING).sum())} not computed",
+        "integrity: "
+        + (
+            "SHA-256 of every array and of the attributes verified on reading"
+            if "attrs_sha256" in a
+            else "no checksums (written before they were added): not verified"
+        ),
         "",
     ]
     rows = []
     for name in ds.input_order:
         v = ds.inputs[name]
-        if v.dtype == object:
+        if v.size == 0:
+            rows.append((name, "input", "-", "-"))
+        elif v.dtype == object:
             rows.append((name, "categorical", ", ".join(sorted(set(v))), ""))
         else:
             rows.append((name, "input", float(np.min(v)), float(np.max(v))))

@@ -642,6 +642,7 @@ def dataset_items() -> list[Item]:
         "edited-output": lambda h: h["outputs/discharge_m3_s"].__setitem__(0, 1.0),
         "edited-attr": lambda h: h.attrs.__setitem__("spec_name", "other"),
         "bit-flip": _flip_output_byte,
+        "checksum-removed": lambda h: h["outputs/discharge_m3_s"].attrs.__delitem__("sha256"),
     }
     items = [_h5_item(name, t) for name, t in tampers.items()]
     for name in ("missing-outputs", "short-output", "bit-flip", "edited-output"):

@@ -276,8 +276,8 @@ def _str_array(d: h5py.Dataset) -> np.ndarray:
     return np.array(d.asstr()[...], dtype=object)
 
 
-def _read(path: Path, d: h5py.Dataset, n: int | None, kinds: str) -> np.ndarray:
-    """Read one array, check its kind, its length ``n`` and its checksum."""
+def _read(path: Path, d: h5py.Dataset, n: int | None, kinds: str, checked: bool) -> np.ndarray:
+    """Read one array, check its kind, its length ``n`` and (``checked``) its checksum."""
     where = f"{path}: {d.name}"
     if d.dtype.kind not in kinds:
         raise StoreError(f"{where} has dtype {d.dtype}; expected kind {kinds!r}")
@@ -285,6 +285,8 @@ def _read(path: Path, d: h5py.Dataset, n: int | None, kinds: str) -> np.ndarray:
     if n is not None and (arr.ndim == 0 or arr.shape[0] != n):
         raise StoreError(f"{where} has shape {arr.shape}; the dataset has {n} samples")
     stored = d.attrs.get("sha256")
+    if checked and stored is None:
+        raise StoreError(f"{where}: the checksum attribute sha256 is missing (edited file?)")
     if stored is not None and str(stored) != array_sha256(arr):
         raise StoreError(f"{where}: checksum mismatch: the file is corrupt or was edited")
     return arr
@@ -311,7 +313,8 @@ def _load(path: Path, f: h5py.File) -> Dataset:
         raise StoreError(f"{path}: attribute n_samples = {n} is negative")
     attrs = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in f.attrs.items()}
     stored = attrs.get("attrs_sha256")
-    if stored is not None and str(stored) != _attrs_sha256(attrs):
+    checked = stored is not None  # files of before the checksums carry none at all
+    if checked and str(stored) != _attrs_sha256(attrs):
         raise StoreError(f"{path}: root attributes: checksum mismatch (corrupt or edited)")
     gi, go, gg, gs = (_group(path, f, g) for g in GROUPS)
     try:
@@ -324,23 +327,23 @@ def _load(path: Path, f: h5py.File) -> Dataset:
     for name in order:
         if not isinstance(gi.get(name), h5py.Dataset):
             raise StoreError(f"{path}: /inputs/{name} (listed in order) is missing")
-        inputs[name] = _read(path, gi[name], n, "fOS")
+        inputs[name] = _read(path, gi[name], n, "fOS", checked)
     outputs, output_attrs = {}, {}
     for k, d in go.items():
         if not isinstance(d, h5py.Dataset):
             raise StoreError(f"{path}: /outputs/{k} is not an array")
-        outputs[k] = _read(path, d, n, "f")
+        outputs[k] = _read(path, d, n, "f", checked)
         output_attrs[k] = {a: str(v) for a, v in d.attrs.items() if a != "sha256"}
     grids = {}
     for k, d in gg.items():
         if not isinstance(d, h5py.Dataset):
             raise StoreError(f"{path}: /grids/{k} is not an array")
-        grids[k] = _read(path, d, None, "f")
+        grids[k] = _read(path, d, None, "f", checked)
     samples = {}
     for name, kinds in SAMPLE_ARRAYS.items():
         if not isinstance(gs.get(name), h5py.Dataset):
             raise StoreError(f"{path}: /samples/{name} is missing")
-        samples[name] = _read(path, gs[name], n, kinds)
+        samples[name] = _read(path, gs[name], n, kinds, checked)
     bad = set(np.unique(samples["status"]).tolist()) - set(STATUS_NAMES)
     if bad:
         raise StoreError(

@@ -157,6 +157,7 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--cases", default="", help="comma-separated case labels (default: all)")
     ap.add_argument("--n-materials", type=int, default=None)
+    ap.add_argument("--tag", default="", help="suffix of the row key (e.g. another size)")
     args = ap.parse_args()
     cases = CASES[args.quantity][1]
     if args.cases:
@@ -178,7 +179,7 @@ def main() -> None:
         )
         # read just before writing: several runs (one per quantity) may share the file
         store = json.loads(OUT.read_text()) if OUT.exists() else {"rows": {}}
-        store["rows"][f"{args.quantity}:{label}"] = row
+        store["rows"][f"{args.quantity}:{label}{args.tag}"] = row
         OUT.write_text(json.dumps(store, indent=1, allow_nan=False) + "\n")
         print(
             f"{args.quantity:15s} {label:36s} detected {row['detected']}/{row['seeds']} "

@@ -224,6 +224,12 @@ def test_cli_tube_pressure_drop_against_ergun_and_measured(tmp_path):
         assert 0.7 < p["ratio_to_measured"] < 1.5  # the RUB DEM-CFD: 1.1-1.2
         assert p["momentum_imbalance"] < 1e-3
     assert data["provenance"]["inputs"]["drag"] == "ergun"
+    # per flow rows beside the bed's porosity and the measured one (packed to it by default)
+    assert [r["case_id"] for r in data["rows"]] == ["T12.1", "T12.2"]
+    assert all(r["measured_Pa_m"] > 0 and r["predicted_Pa_m"] > 0 for r in data["rows"])
+    assert data["measured_porosity"] == 0.435
+    assert abs(data["porosity"] - data["measured_porosity"]) <= 0.01
+    assert data["provenance"]["inputs"]["packing"] == "measured"
 
 
 def test_shaft_grid_and_side_inlets_give_the_pressure_between_sections():

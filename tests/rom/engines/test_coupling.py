@@ -232,6 +232,27 @@ def test_cli_tube_pressure_drop_against_ergun_and_measured(tmp_path):
     assert data["provenance"]["inputs"]["packing"] == "measured"
 
 
+@pytest.mark.slow
+def test_cli_tube_dr_pellets_packed_to_the_measured_porosity_match_both_rows(tmp_path):
+    """DR pellets (TDR.1, TDR.2): the poured DEM bed (porosity 0.49) gave 0.53-0.58 of the
+    measured rows; packed to the measured 0.421 the coupled pressure drop is within 15 %."""
+    import json
+
+    from click.testing import CliRunner
+
+    from rom.cli.coupling import coupling
+
+    out = tmp_path / "dp.json"
+    res = CliRunner().invoke(coupling, ["tube", "--material", "dr_pellet", "--json", str(out)])
+    assert res.exit_code == 0, res.output
+    data = json.loads(out.read_text())
+    assert abs(data["porosity"] - 0.421) <= 0.01
+    assert data["packing"]["stages"][0]["porosity"] > 0.46  # poured at the measured friction
+    for r in data["rows"]:
+        assert r["case_id"] in ("TDR.1", "TDR.2")
+        assert r["predicted_Pa_m"] == pytest.approx(r["measured_Pa_m"], rel=0.15)
+
+
 def test_shaft_grid_and_side_inlets_give_the_pressure_between_sections():
     """Demonstrator slab (one geometry definition): open area = outline minus internals;
     gas from the two side inlets leaves at the top, the bed below the inlets is stagnant."""

@@ -268,7 +268,7 @@ def run_main_job(
         return time.perf_counter()
 
     t = stage(1, "case")
-    case = demonstrator_case() if case_file is None else Case.load(case_file)
+    case = demonstrator_case() if case_file is None else _load_case(case_file)
     run = _run_dir(out)
     case.save(run / "case.toml")
     echo(case_summary(case))
@@ -457,6 +457,16 @@ def run_main_job(
         f"({time.perf_counter() - t_start:.0f} s in all)"
     )
     return run
+
+
+def _load_case(path: str | Path) -> Case:
+    """A case file; text that is not UTF-8 is a CaseFormatError naming the file."""
+    from rom.case.codec import CaseFormatError
+
+    try:
+        return Case.load(path)
+    except UnicodeDecodeError as exc:
+        raise CaseFormatError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from exc
 
 
 def _into_training_box(

@@ -1028,6 +1028,10 @@ def group_items() -> list[Item]:
             phrase="does not exist",
         ),
         _cmd("info-on-folder", "dataset", "info", "{tmp}"),
+        _cmd(
+            "demo-case-latin1", "demo", "--case", "{latin1}", "--out", "{tmp}/runs", phrase="UTF-8"
+        ),
+        _cmd("demo-out-under-file", "demo", "--out", "{file}/runs", phrase="--out"),
         _cmd("check-model-is-dataset", "check", "--model", "{dataset}", "--n", "2"),
     ]
 

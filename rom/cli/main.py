@@ -149,6 +149,12 @@ class ToolkitGroup(click.Group):
             return super().invoke(ctx)
         except click.exceptions.ClickException:
             raise
+        except MemoryError as exc:
+            # a problem size no cap caught: say so in one line rather than crash
+            raise ToolkitFailure(
+                f"out of memory ({one_line(exc)}): the problem is too large for this machine; "
+                f"reduce its size (particles, cells, samples)"
+            ) from exc
         except Exception as exc:
             if isinstance(exc, input_errors()):
                 raise ToolkitFailure(one_line(exc)) from exc

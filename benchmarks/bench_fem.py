@@ -18,6 +18,15 @@ difference over the peak, and the observed order from successive differences.
 
     .venv/bin/python benchmarks/bench_fem.py --convergence adaptive --cycles 3 [--out FILE]
 
+``--demonstrator MATERIAL`` instead solves the demonstrator at the material's rig operating
+point (``rom.case.defaults.demonstrator_case``) and over the band of the assumed geometry values
+(:data:`DEMONSTRATOR_BAND`), and tabulates the front-plate peaks on levels 3 and 4 against the
+measured DR-pellet peaks (11.5 mm/s); ``--speed [--base-tree DIR]`` times the default solve here
+and in a baseline worktree, alternating, in one run.
+
+    .venv/bin/python benchmarks/bench_fem.py --demonstrator dr_pellet [--json FILE]
+    .venv/bin/python benchmarks/bench_fem.py --speed --base-tree /work/base-fem --repeats 2
+
 ``--sweep SPEC`` instead solves the solid flow of every sample of a dataset spec (default:
 the main job's ``datasets/specs/default_fem.toml``, 64 samples) with the ``--yield-pressure``
 model, one after the other in this process: per sample converged yes/no, Picard iterations,
@@ -272,6 +281,120 @@ def run_sweep(
     return "\n".join(head + rows) + "\n"
 
 
+#: Assumed demonstrator geometry values and the alternatives of the band (data/demonstrator.toml
+#: says which are assumed): hopper angle inside its inferred range (hopper top at or below level
+#: 3: <= 54.5 deg with the 0.2 m gap), tree width and bottom gap +-0.05 m.
+DEMONSTRATOR_BAND = {
+    "hopper_panel_angle_deg": (40.0, 50.0, 54.0),
+    "tree_base_width_m": (0.25, 0.35),
+    "hopper_outlet_width_m": (0.15, 0.25),
+}
+#: The measured DR-pellet front-plate peaks (D2.3 Fig. 20, shaft_descent_summary.csv): 11-12
+#: mm/s at the Christmas-tree level (level 4) and 10 cm above it (level 3).
+DR_PEAK_MM_S = 11.5
+
+
+def _variant(geo, name: str, value: float):
+    import math
+
+    if name == "hopper_panel_angle_deg":
+        return replace(geo, hopper_panel_angle_rad=math.radians(value))
+    if name == "tree_base_width_m":
+        return replace(geo, christmas_tree=replace(geo.christmas_tree, base_width_m=value))
+    return replace(geo, **{name: value})
+
+
+def run_demonstrator(material: str, json_path: Path | None) -> str:
+    """Front-plate peaks of the demonstrator at its rig operating point, nominal and over the
+    band of the assumed geometry values; nothing is fitted to the peaks."""
+    import json
+
+    from rom.engines.fem_run import run_fem
+
+    base = demonstrator_case(material)
+    cases = [("nominal", "", None, base)]
+    for name, values in DEMONSTRATOR_BAND.items():
+        for v in values:
+            cases.append(
+                (f"{name}={v:g}", name, v, base.with_(geometry=_variant(base.geometry, name, v)))
+            )
+    rows = []
+    for label, _name, _v, case in cases:
+        t0 = time.perf_counter()
+        try:
+            r = run_fem(case)
+        except Exception as exc:  # a failed variant is a row of the band, not a crash
+            rows.append({"variant": label, "error": str(exc)[:200]})
+            continue
+        peaks = {
+            n: {
+                "front_plate_mm_s": float(np.nanmax(r.profiles_front_plate_m_s[i]) * 1e3),
+                "depth_average_mm_s": float(np.nanmax(r.profiles_m_s[i]) * 1e3),
+            }
+            for i, (n, _z) in enumerate(r.levels)
+        }
+        rows.append(
+            {
+                "variant": label,
+                "peaks": peaks,
+                "iterations": r.solid.iterations,
+                "plateau": r.solid.plateau,
+                "continuity": r.continuity_error,
+                "tensile_fraction": r.tensile_fraction,
+                "wall_s": time.perf_counter() - t0,
+            }
+        )
+        print(json.dumps(rows[-1]), flush=True)
+    if json_path is not None:
+        json_path.write_text(json.dumps(rows, indent=1) + "\n", encoding="utf-8")
+    lines = [
+        f"## Demonstrator {material}: front-plate peaks (commit {_git_commit()})",
+        "",
+        "| variant | level 3 peak [mm/s] | level 4 peak [mm/s] | error vs 11.5 (l3, l4) | iterations |",
+        "|---|---|---|---|---|",
+    ]
+    for row in rows:
+        if "error" in row:
+            lines.append(f"| {row['variant']} | failed: {row['error']} | | | |")
+            continue
+        p3 = row["peaks"]["level_3"]["front_plate_mm_s"]
+        p4 = row["peaks"]["level_4"]["front_plate_mm_s"]
+        e3, e4 = p3 / DR_PEAK_MM_S - 1.0, p4 / DR_PEAK_MM_S - 1.0
+        lines.append(
+            f"| {row['variant']} | {p3:.2f} | {p4:.2f} | {e3:+.1%}, {e4:+.1%} | {row['iterations']} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def run_speed(base_tree: Path | None, repeats: int) -> str:
+    """Wall time of the default ``run_fem`` here and, with ``base_tree``, in that tree (the
+    previous commit's worktree run with this venv), alternating in one run."""
+    code = (
+        "import time, sys; from rom.case.defaults import demonstrator_case; "
+        "from rom.engines.fem_run import run_fem; import tempfile; "
+        "t=time.perf_counter(); r=run_fem(demonstrator_case(), cache_dir=tempfile.mkdtemp()); "
+        "print(time.perf_counter()-t, r.solid.iterations, r.solid.dofs)"
+    )
+    trees = [("this tree", HERE.parent)] + ([("base", base_tree)] if base_tree else [])
+    out = {name: [] for name, _ in trees}
+    for _ in range(repeats):
+        for name, tree in trees:
+            env = dict(os.environ, PYTHONPATH=str(tree), OMP_NUM_THREADS="1")
+            res = subprocess.run(
+                [sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                cwd=str(tree), check=True,
+            )  # fmt: skip
+            out[name].append(res.stdout.split())
+    load = os.getloadavg()[0]
+    lines = [f"## Default solve speed (load {load:.1f}, 1 thread, mesh build included)", ""]
+    for name, runs in out.items():
+        secs = [float(r[0]) for r in runs]
+        lines.append(
+            f"- {name}: {min(secs):.2f}-{max(secs):.2f} s, iterations {runs[0][1]}, dofs {runs[0][2]}"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=float, nargs="+", default=[0.1, 0.07, 0.05])
@@ -297,8 +420,21 @@ def main() -> None:
         "--set", action="append", default=[], metavar="NAME=VALUE",
         help="Override a SolidNumerics field in the sweep (float).",
     )  # fmt: skip
+    parser.add_argument(
+        "--demonstrator", default=None, metavar="MATERIAL",
+        help="Front-plate peaks at the material's rig point and over the geometry band.",
+    )  # fmt: skip
+    parser.add_argument(
+        "--speed", action="store_true", help="Time the default solve (with --base-tree: both)."
+    )
+    parser.add_argument("--base-tree", type=Path, default=None, help="Worktree of the baseline.")
+    parser.add_argument("--repeats", type=int, default=2)
     args = parser.parse_args()
-    if args.sweep is not None:
+    if args.demonstrator is not None:
+        text = run_demonstrator(args.demonstrator, args.json)
+    elif args.speed:
+        text = run_speed(args.base_tree, args.repeats)
+    elif args.sweep is not None:
         overrides = {}
         for item in args.set:
             name, _, value = item.partition("=")

@@ -204,9 +204,9 @@ class SolidNumerics:
         stalls (see :meth:`fem_core.stokes.StokesSystem.solve`).
     cache_dir : str or None
         Mesh cache folder (None: the default of :func:`fem_core.mesh.default_cache_dir`).
-    plateau_tolerance, plateau_window : float, int
-        The last stage also ends when, after ``2 plateau_window`` iterations, the median change
-        of the last ``plateau_window`` iterations is below ``plateau_tolerance`` (-): the
+    plateau_tolerance, plateau_window : float or None, int
+        With a ``plateau_tolerance`` (default None: off) the last stage also ends when, after
+        ``2 plateau_window`` iterations, the median change of the last ``plateau_window`` iterations is below ``plateau_tolerance`` (-): the
         iteration then fluctuates at that level (Coulomb walls and plates on coarse meshes:
         medians of 2e-4 to 4e-4 with single changes up to 3e-3) instead of contracting
         further. ``SolidResult.plateau`` records the median.
@@ -229,11 +229,12 @@ class SolidNumerics:
     friction_velocity_floor: float = 0.05
     reuse_factorisation: bool = True
     cache_dir: str | None = None
-    plateau_tolerance: float = 1e-3
+    plateau_tolerance: float | None = None
     plateau_window: int = 20
 
     def __post_init__(self) -> None:
-        if not self.plateau_tolerance >= self.tolerance or self.plateau_window < 2:
+        plateau = self.plateau_tolerance
+        if (plateau is not None and not plateau >= self.tolerance) or self.plateau_window < 2:
             raise ValueError("need plateau_tolerance >= tolerance and plateau_window >= 2")
         if not 0.0 < self.relaxation <= 1.0:
             raise ValueError("relaxation must lie in (0, 1]")
@@ -546,7 +547,11 @@ def solve_viscoplastic(
             # plateau_tolerance (a few nodes switching between clipped and not, or between
             # sticking and sliding, keep it above the tolerance).
             window = num.plateau_window
-            if s_index == len(m_list) - 1 and it_stage >= 2 * window:
+            if (
+                num.plateau_tolerance is not None
+                and s_index == len(m_list) - 1
+                and it_stage >= 2 * window
+            ):
                 level = float(np.median(history[-window:]))
                 if level < num.plateau_tolerance:
                     plateau = level
@@ -742,8 +747,10 @@ def solve_solid(
         as the body force ``-grad p_gas`` (the drag of the interstitial gas, in the mixture
         momentum balance of Jackson 2000, The Dynamics of Fluidized Particles, ch. 2), and the
         starting yield pressure is the effective lithostatic ``rho_b g (z_top - z) - p_gas``.
-        Check :func:`fluidised_fraction` first: where the drag exceeds the weight the yield
-        pressure vanishes and the bed flows as a fluid.
+        Check :func:`fluidised_fraction` first: where the upward drag exceeds the weight the
+        bed is fluidised; there the drag on the solid is capped at the weight (the dense phase
+        at incipient fluidisation, the excess gas in bubbles), so the yield pressure vanishes
+        but the solid is not blown upwards.
 
     Returns
     -------
@@ -792,6 +799,12 @@ def solve_solid(
     if gas is not None:
         basis = _same_mesh_basis(gas, mesh)
         drag = -np.asarray(basis.interpolate(gas.pressure).grad)  # (2, ne, nq)
+        # Where the upward drag exceeds the weight the dense phase stays at incipient
+        # fluidisation and the excess gas bypasses it (two-phase theory, Toomey & Johnstone
+        # 1952, Chem. Eng. Prog. 48:220): the drag on the solid is capped at the weight there.
+        over = drag[1] > rho_g
+        if over.any():
+            drag[:, over] *= rho_g / drag[1, over]
         body_force = weight(np.asarray(basis.global_coordinates())) + drag
 
         p_gas_at = _vertex_interpolator(mesh, gas.pressure[gas.basis.nodal_dofs[0]])

@@ -26,11 +26,26 @@ STAGNANT_FRACTION_OF_DESCENT = 0.01
 RTD_PATHS = 201
 #: Paths slower than this multiple of the hold-up time (bed area / discharge) count as stagnant.
 RTD_MAX_TIME_HOLDUP = 20.0
+#: Step limit of a traced path (200 steps per bed height at most, so 10 heights): paths that
+#: need more crawl along a sliding wall into a corner and never arrive. On the wood case at
+#: 0.12 m the limit 1 500 gives the same arrived fraction, mean, CV and p90 as 20 000 with
+#: a tenth of the tracing time (61 s -> 14 s on a loaded machine).
+RTD_MAX_STEPS = 2000
 #: Largest fluidised area fraction a run accepts (flagged in ``fluidised_fraction``): local
 #: spots at the gas inlets (0.01 % of the DR bed, 0.3 % of the wood bed at 1 200 m3/h, where
 #: the drag reaches 1.2-6 x the weight next to the slots) are inlet raceways; beyond 1 % of the
 #: bed the solid model does not describe the flow (clay at 1 200 m3/h: 61 %).
 MAX_FLUIDISED_FRACTION = 0.01
+#: Median Picard change at which the last continuation stage may end on a plateau
+#: (``fem_core.SolidNumerics.plateau_tolerance``): with Coulomb walls and plate friction the
+#: iteration can fluctuate at 2e-4 to 4e-4 instead of reaching the 1e-4 tolerance.
+PICARD_PLATEAU = 5e-4
+#: Regularisation speed of the plate friction as a fraction of the mean descent
+#: (``fem_core.SolidNumerics.friction_velocity_floor``, 0.05 there): with 0.05 the Picard
+#: iteration stalls at changes of 5e-3 on coarse demonstrator meshes (0.12 m, 131 mm opening);
+#: 0.15 converges there and moves the DR front-plate peaks by -3 % (12.96 -> 12.53 mm/s on
+#: level 3 at 0.07 m).
+PLATE_FRICTION_FLOOR = 0.15
 #: Default cap on the unknowns of one solve: the 87 k-unknown mesh takes 5-10 minutes on 2 cores
 #: (docs/design-notes.md), and the cost grows faster than linearly.
 DEFAULT_MAX_DOFS = 100_000
@@ -227,7 +242,12 @@ def run_fem(
         raise ValueError(f"yield_pressure must be one of {YIELD_PRESSURES}, got {yield_pressure!r}")
     t0 = time.perf_counter()
     inputs = fem_inputs(case)
-    numerics = SolidNumerics(cache_dir=cache_dir, pressure_feedback=yield_pressure == "solved")
+    numerics = SolidNumerics(
+        cache_dir=cache_dir,
+        pressure_feedback=yield_pressure == "solved",
+        plateau_tolerance=PICARD_PLATEAU,
+        friction_velocity_floor=PLATE_FRICTION_FLOOR,
+    )
     if mesh_size_m is not None:
         numerics = replace(numerics, mesh=MeshOptions(mesh_size_m))
     check_problem_size(inputs.domain.area_m2, numerics.mesh.size_m, max_dofs)
@@ -310,6 +330,7 @@ def run_fem(
         max_time_s=RTD_MAX_TIME_HOLDUP * holdup_s,
         wall_margin_m=0.5 * case.material.d50_m,
         stagnant_speed_m_s=STAGNANT_FRACTION_OF_DESCENT * descent,
+        max_steps=RTD_MAX_STEPS,
     )
     run = FemRun(
         levels=inputs.levels,

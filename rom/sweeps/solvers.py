@@ -225,12 +225,18 @@ class FemSolver:
     or ``"lithostatic"``, :func:`rom.engines.fem_run.run_fem`) and ``adapt_cycles``
     (solution-adaptive
     remeshings of the solid solve from the ``mesh_size_m`` mesh, :mod:`fem_core.adapt`; 0, the
-    default, keeps the fixed mesh). A run that does not converge fails the sample with the
-    solver's message (the sweep goes on).
+    default, keeps the fixed mesh) and ``max_dofs`` (cap on the unknowns, default 100 000; a
+    ``mesh_size_m`` over it is refused when the spec is read). A run that does not converge
+    fails the sample with the solver's message (the sweep goes on).
     """
 
     name = "fem"
-    _allowed: dict[str, type] = {"mesh_size_m": float, "yield_pressure": str, "adapt_cycles": int}
+    _allowed: dict[str, type] = {
+        "mesh_size_m": float,
+        "yield_pressure": str,
+        "adapt_cycles": int,
+        "max_dofs": int,
+    }
 
     def check_numerics(self, numerics: Numerics) -> None:
         from rom.engines.fem_run import YIELD_PRESSURES
@@ -245,6 +251,14 @@ class FemSolver:
         size = numerics.get("mesh_size_m")
         if isinstance(size, float) and not 0.005 <= size <= 0.5:
             raise ValueError(f"fem: numerics.mesh_size_m = {size} m outside [0.005, 0.5] m")
+        cap = numerics.get("max_dofs")
+        if isinstance(cap, int) and not 1000 <= cap <= 10_000_000:
+            raise ValueError(f"fem: numerics.max_dofs = {cap} outside [1000, 1e7]")
+        if isinstance(size, float):
+            from rom.engines.fem_run import DEFAULT_MAX_DOFS, check_problem_size
+
+            # checked at parse time on the demonstrator's bed area (about 2.6 m2)
+            check_problem_size(2.6, size, int(cap) if isinstance(cap, int) else DEFAULT_MAX_DOFS)
 
     def _grid(self, case: Case) -> np.ndarray:
         return shaft_profile_grid(self.name, case)
@@ -285,8 +299,14 @@ class FemSolver:
 
             adapt = AdaptSettings(cycles=cycles)
         yp = str(numerics.get("yield_pressure", "solved"))
+        from rom.engines.fem_run import DEFAULT_MAX_DOFS
+
         run = run_fem(
-            case, mesh_size_m=None if size is None else float(size), yield_pressure=yp, adapt=adapt
+            case,
+            mesh_size_m=None if size is None else float(size),
+            yield_pressure=yp,
+            adapt=adapt,
+            max_dofs=int(numerics.get("max_dofs", DEFAULT_MAX_DOFS)),
         )
         taps = np.array([run.tap_pressure_Pa.get(name, 0.0) for name, _ in run.levels])
         vals = {

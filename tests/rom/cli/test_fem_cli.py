@@ -83,3 +83,55 @@ def test_bad_options_exit_2(tmp_path, args) -> None:
     res = CliRunner().invoke(fem, ["solve", *args, "--out", str(tmp_path / "x")])
     assert res.exit_code == 2, res.output
     assert "Error" in res.output
+
+
+def test_clay_at_1200_m3_h_is_refused_naming_fluidisation(tmp_path) -> None:
+    res = CliRunner().invoke(
+        fem,
+        ["solve", "--material", "clay", "--gas-flow", "1200", "--mesh-size", "0.1",
+         "--out", str(tmp_path / "x")],
+    )  # fmt: skip
+    assert res.exit_code == 2, res.output
+    assert "fluidises" in res.output and "clay" in res.output
+    assert not (tmp_path / "x" / "summary.json").exists()
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--mesh-size", "0.001"], "outside [0.005, 0.5]"),
+        (["--mesh-size", "0.005"], "above the cap of 100,000"),
+        (["--mesh-size", "0.05", "--max-dofs", "2000"], "--max-dofs"),
+        (["--discharge", "-1"], "--discharge"),
+        (["--material", "wood_15"], "--opening and --discharge"),
+    ],
+)
+def test_size_caps_and_operating_point_options(tmp_path, args, needle) -> None:
+    res = CliRunner().invoke(fem, ["solve", *args, "--out", str(tmp_path / "x")])
+    assert res.exit_code == 2, res.output
+    assert needle in res.output
+
+
+def test_material_runs_at_its_own_operating_point(tmp_path) -> None:
+    """wood_12 at the 60 mm opening and 1.22 dm3/s, named after the material; --discharge
+    overrides the discharge."""
+    out = tmp_path / "wood"
+    res = CliRunner().invoke(
+        fem,
+        ["solve", "--material", "wood_12", "--mesh-size", "0.12", "--yield-pressure",
+         "lithostatic", "--discharge", "1.0", "--out", str(out)],
+    )  # fmt: skip
+    assert res.exit_code == 0, res.output
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["case"] == "bfi_demonstrator_wood_12"
+    assert summary["discharge_m3_s"] == pytest.approx(1.0e-3)
+    assert set(summary["profiles_front_plate"]) == set(summary["profiles"])
+    assert (
+        "Coulomb walls" in summary["walls"]
+        and "hopper_panel_angle_rad" in summary["assumed_geometry"]
+    )
+    assert (
+        0.0 <= summary["tensile_fraction"] < 1.0
+        and summary["min_mean_stress_Pa"] < 0.0
+        or (summary["tensile_fraction"] == 0.0)
+    )

@@ -206,10 +206,11 @@ class SolidNumerics:
         Mesh cache folder (None: the default of :func:`fem_core.mesh.default_cache_dir`).
     plateau_tolerance, plateau_window : float or None, int
         With a ``plateau_tolerance`` (default None: off) the last stage also ends when, after
-        ``2 plateau_window`` iterations, the median change of the last ``plateau_window`` iterations is below ``plateau_tolerance`` (-): the
-        iteration then fluctuates at that level (Coulomb walls and plates on coarse meshes:
-        medians of 2e-4 to 4e-4 with single changes up to 3e-3) instead of contracting
-        further. ``SolidResult.plateau`` records the median.
+        ``2 plateau_window`` iterations, the median change of the last ``plateau_window``
+        iterations is below ``plateau_tolerance`` (-): the iteration then fluctuates at that
+        level (Coulomb walls and plates on coarse meshes: medians of 2e-4 to 4e-4 with single
+        changes up to 3e-3) instead of contracting further. ``SolidResult.plateau`` records
+        the median.
     """
 
     mesh: MeshOptions = field(default_factory=lambda: MeshOptions(size_m=0.07))

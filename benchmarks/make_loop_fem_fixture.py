@@ -16,6 +16,7 @@ import subprocess
 from pathlib import Path
 
 from loop_synthetic import write_fem_profile_folder
+
 from rom.provenance import git_commit
 
 ROOT = Path(__file__).resolve().parents[1] / "tests" / "data" / "loop_fem_profiles"

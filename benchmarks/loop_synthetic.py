@@ -1,5 +1,9 @@
 """Measured-like data with hidden effects, in the exchange format, for testing the loop (rom.loop).
 
+Longer than 800 lines because the generators of the three quantities share their materials,
+truth record and writers, and each carries a true law of its own that must stay readable beside
+the others.
+
 The generators write ``materials.csv`` and ``tube_pressure_drop.csv`` or ``tube_discharge.csv``
 into a folder, from a "true" model that may contain effects the loop's baselines lack, with
 log-normal measurement noise. The loop is never told which effects are in the data: the

@@ -29,12 +29,14 @@ exists, so the loop has to recognise an effect, not re-fit its own formula:
 - ``particle_shape``: shape-dependent Ergun constants, ``150 psi^-1.5`` for the viscous and
   ``1.75 psi^-4/3`` for the inertial term (after the trend reported by Nemec & Levec, Chem.
   Eng. Sci. 60 (2005) 6947, doi:10.1016/j.ces.2005.05.068; the loop's effect is a single power
-  of the sphericity); for discharge, a wider empty annulus ``k (1 + 3 (1 - psi))``;
+  of the sphericity); for discharge, a wider empty annulus ``k psi^-2`` (the loop's effect:
+  ``k (1 + a (1 - psi))``);
 - ``particle_wear``: the diameter shrinks linearly with the trial index (the loop's effect:
   exponentially);
-- ``gas_counterflow``: Beverloo times ``sqrt(1 - 1.5 G / (rho_b g))`` with the Ergun gradient
-  ``G`` of the counter-flowing air in the bed (Crewdson et al., Powder Technol. 16 (1977) 197,
-  doi:10.1016/0032-5910(77)87007-7).
+- ``gas_counterflow``: Beverloo times ``(1 - 1.3 G / (rho_b g))^0.6`` with the Ergun gradient
+  ``G`` of the counter-flowing air in the bed (after Crewdson et al., Powder Technol. 16 (1977)
+  197, doi:10.1016/0032-5910(77)87007-7, whose square root the loop's effect uses; the exponent
+  0.6 is the generator's own, so that the loop's law is not the true one).
 """
 
 from __future__ import annotations
@@ -86,12 +88,13 @@ TRUE_DRIFT_PER_TRIAL = 0.003
 SCREEN_K, SCREEN_LAMINAR, SCREEN_WIRE_M = 300.0, 20.0, 1e-3
 #: Ergun constants of a packing that follows Macdonald et al. rather than Ergun [-].
 MACDONALD_VISCOUS, MACDONALD_INERTIAL = 180.0, 1.8
-#: True ratio of the orifice gas gradient to the bed gradient of the counterflow effect [-].
-COUNTERFLOW_BETA = 1.5
+#: True ratio of the orifice gas gradient to the bed gradient of the counterflow effect [-] and
+#: the exponent of the reduction (the loop's effect: 1/2).
+COUNTERFLOW_BETA, COUNTERFLOW_POWER = 1.3, 0.6
 #: True Beverloo constants of the synthetic discharge [-].
 TRUE_C, TRUE_K = 0.60, 1.4
-#: True widening of the empty annulus per unit (1 - sphericity) [-].
-ANNULUS_SHAPE = 3.0
+#: True power of the sphericity in the empty-annulus constant, ``k psi^-p`` [-].
+ANNULUS_SHAPE_POWER = 2.0
 #: Largest orifice of the synthetic discharge, as a fraction of the tube diameter [-].
 MAX_ORIFICE_TO_CONTAINER = 0.4
 #: Largest local porosity in the wall profile (Ergun's law is not meant for eps -> 1) [-].
@@ -392,14 +395,10 @@ def true_mass_flow(
     d = m.d50_m
     if "particle_wear" in effects:
         d *= 1.0 - WEAR_PER_TRIAL * trial
-    k = (
-        TRUE_K * (1.0 + ANNULUS_SHAPE * (1.0 - m.sphericity))
-        if "particle_shape" in effects
-        else (TRUE_K)
-    )
+    k = TRUE_K * m.sphericity**-ANNULUS_SHAPE_POWER if "particle_shape" in effects else TRUE_K
     w = float(beverloo_circular(orifice, d, m.bulk_density_kg_m3, c=TRUE_C, k=k))
     if "gas_counterflow" in effects:
-        w *= math.sqrt(max(1.0 - COUNTERFLOW_BETA * gas_load, 0.0))
+        w *= max(1.0 - COUNTERFLOW_BETA * gas_load, 0.0) ** COUNTERFLOW_POWER
     return w
 
 

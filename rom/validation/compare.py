@@ -165,14 +165,42 @@ def with_discharge(case: Case, discharge_m3_s: float) -> Case:
     """``case`` with the operating point's discharge set to ``discharge_m3_s`` [m^3/s]."""
     if not (math.isfinite(discharge_m3_s) and discharge_m3_s > 0.0):
         raise ValueError(f"discharge must be finite and positive, got {discharge_m3_s} m3/s")
-    op = dataclasses.replace(case.operating, discharge_rate_m3_s=float(discharge_m3_s))
+    op = dataclasses.replace(
+        case.operating, discharge_rate_m3_s=float(discharge_m3_s), discharge_model=None
+    )
     return case.with_(operating=op)
 
 
 def with_rheology(case: Case, **changes: float) -> Case:
-    """``case`` with rheology fields replaced (names of :class:`rom.case.Rheology`)."""
+    """``case`` with rheology fields replaced (names of :class:`rom.case.Rheology`); the
+    pseudo-field :data:`WALL_FRICTION_FIELD` sets the angle of the steel walls instead."""
+    changes = dict(changes)
+    angle = changes.pop(WALL_FRICTION_FIELD, None)
+    if angle is not None:
+        walls = _walls(case)
+        case = case.with_(
+            walls=dataclasses.replace(walls, **{f"{k}_rad": float(angle) for k in STEEL_WALL_KINDS})
+        )
+    if not changes:
+        return case
     rh = dataclasses.replace(case.material.rheology, **changes)
     return case.with_(material=dataclasses.replace(case.material, rheology=rh))
+
+
+def _walls(case: Case):
+    """The case's wall friction (its own or the built-in table of its material)."""
+    from rom.engines.fem_bridge import case_walls
+
+    walls, why = case_walls(case)
+    if walls is None:
+        raise CompareError(f"the wall friction cannot be calibrated: {why}")
+    return walls
+
+
+def _start_value(case: Case, field_name: str) -> float:
+    if field_name == WALL_FRICTION_FIELD:
+        return float(_walls(case).side_wall_rad)
+    return float(getattr(case.material.rheology, field_name))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -331,7 +359,13 @@ def default_wall_band_m(case: Case) -> float:
 # Calibration of the continuum rheology to a reference run
 # ---------------------------------------------------------------------------------------------
 
-#: Calibratable rheology parameters: Rheology field, bounds and whether fitted in log space.
+#: Pseudo-field of :data:`CALIBRATION_PARAMETERS` for the wall-friction angle of the steel walls.
+WALL_FRICTION_FIELD = "walls.steel_rad"
+#: Wall kinds whose angle the ``wall_friction`` parameter sets.
+STEEL_WALL_KINDS = ("side_wall", "hopper", "internal", "slide")
+
+#: Calibratable parameters: Rheology field (or the walls' pseudo-field), bounds and whether
+#: fitted in log space.
 CALIBRATION_PARAMETERS: dict[str, tuple[str, float, float, bool]] = {
     "friction_angle": (
         "internal_friction_angle_rad",
@@ -342,6 +376,10 @@ CALIBRATION_PARAMETERS: dict[str, tuple[str, float, float, bool]] = {
     "plastic_viscosity": ("plastic_viscosity_Pa_s", 0.1, 1.0e3, True),
     "papanastasiou": ("papanastasiou_m_s", 10.0, 1.0e4, True),
     "wall_slip": ("wall_slip_length_m", 1.0e-4, 1.0, True),
+    # the Coulomb wall-friction angle of the steel walls (side walls, hopper, internals, slide
+    # plates; the plates keep theirs): with Coulomb walls the slip length is only the
+    # regularisation length and moves the profiles little, the wall friction is what acts
+    "wall_friction": (WALL_FRICTION_FIELD, math.radians(5.0), math.radians(40.0), False),
 }
 
 
@@ -406,7 +444,7 @@ def calibrate_fem(
     case: Case,
     target: ProfileSet,
     *,
-    parameters: Sequence[str] = ("papanastasiou", "wall_slip"),
+    parameters: Sequence[str] = ("papanastasiou", "wall_friction"),
     mesh_size_m: float | None = None,
     max_solves: int = 40,
     progress: Callable[[int, float], None] | None = None,
@@ -435,7 +473,6 @@ def calibrate_fem(
             f"(at least {4 * len(parameters) + 3})"
         )
     base = with_discharge(case, target.discharge_m3_s)
-    rh = case.material.rheology
     specs = [CALIBRATION_PARAMETERS[n] for n in parameters]
 
     def to_u(values: Sequence[float]) -> np.ndarray:
@@ -459,7 +496,7 @@ def calibrate_fem(
             )
         return out
 
-    start_vals = [float(np.clip(getattr(rh, f), lo, hi)) for f, lo, hi, _ in specs]
+    start_vals = [float(np.clip(_start_value(case, f), lo, hi)) for f, lo, hi, _ in specs]
     ref = np.asarray(target.profiles_m_s)
     scale = float(np.linalg.norm(ref[np.isfinite(ref)]))
     history: list[tuple[dict[str, float], float]] = []

@@ -11,6 +11,7 @@ import pytest
 
 from rom.case.defaults import demonstrator_case
 from rom.validation.compare import (
+    WALL_FRICTION_FIELD,
     ProfileSet,
     calibrate_fem,
     compare,
@@ -88,20 +89,20 @@ def test_fem_against_itself_and_written_outputs(tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("yield_pressure", ["lithostatic", "solved"])
 def test_calibration_recovers_a_known_rheology(yield_pressure):
-    """A FEM run with a changed regularisation and wall slip is the target: the fit finds it.
+    """A FEM run with a changed regularisation and wall friction is the target: the fit finds it.
     With the lithostatic yield pressure the friction angle only scales the yield stress (and
     with it the viscosity) uniformly, which leaves a flow of imposed flux unchanged: it is
     flagged as not identifiable; with the solved pressure it shapes the flow and is not."""
     case = demonstrator_case()
-    truth = with_rheology(case, papanastasiou_m_s=60.0, wall_slip_length_m=0.15)
+    truth = with_rheology(case, papanastasiou_m_s=60.0, **{WALL_FRICTION_FIELD: math.radians(30.0)})
     target = fem_profiles(truth, mesh_size_m=COARSE, yield_pressure=yield_pressure)
-    cal = calibrate_fem(case, target, parameters=("papanastasiou", "wall_slip", "friction_angle"),
+    cal = calibrate_fem(case, target, parameters=("papanastasiou", "wall_friction", "friction_angle"),
                         mesh_size_m=COARSE, max_solves=40,
                         yield_pressure=yield_pressure)  # fmt: skip
     assert cal.error_before > 0.05
     assert cal.error_after < 0.2 * cal.error_before
     assert 30.0 < cal.parameters["papanastasiou"] < 120.0
-    assert 0.08 < cal.parameters["wall_slip"] < 0.3
+    assert math.radians(25.0) < cal.parameters["wall_friction"] < math.radians(35.0)
     if yield_pressure == "lithostatic":
         assert cal.not_identifiable == ("friction_angle",)
     else:

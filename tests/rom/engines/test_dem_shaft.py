@@ -424,9 +424,11 @@ def test_rolling_model_override_and_backend_arguments():
 
 @pytest.fixture(scope="module")
 def long_refilled():
-    """The tiny shaft with refill, long enough (5 s) for the surface tracers to leave."""
+    """The tiny shaft with refill, long enough (8 s) for the surface tracers to leave (the DR
+    pellets' clipped, overdamped normal law discharges slower than the unclipped one did: 5 s
+    left 27 % of the tracers in the shaft)."""
     crit = SteadyCriterion(window_s=0.5, windows=2, tolerance=0.3)
-    return run_shaft(tiny_case(), TINY, sim_time_s=5.0, steady=crit, seed=1)
+    return run_shaft(tiny_case(), TINY, sim_time_s=8.0, steady=crit, seed=1)
 
 
 def test_residence_times_are_timed_from_the_fill_height_and_flux_weighted(long_refilled):

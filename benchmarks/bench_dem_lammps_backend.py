@@ -3,9 +3,9 @@
 Stage ``tube`` (the rig at a small fill): both codes get the same bed
 (``rom.engines.dem_tube.tube_simulation``, same seed), law, time step and skin, the same protocol
 (0.3 s collapse, settle to the kinetic-energy criterion, open the gate, fit the mass flow after
-a transient) and report the same ``TubeDischarge``. dem_core runs with its own rolling model
-(``constant``, the project default) and with ``epsd``, the law LAMMPS gets (``rolling sds``);
-LAMMPS runs once per seed (both models export to the same deck).
+a transient) and report the same ``TubeDischarge``. dem_core runs with ``constant`` rolling
+(the project default before issue 17) and with ``epsd``, the law LAMMPS gets (``rolling sds``)
+and now the default; LAMMPS runs once per seed (both models export to the same deck).
 
 Stage ``shaft`` (the tiny test shaft of tests/rom/engines/test_dem_shaft.py: 0.5 m wide, both
 cylinders and the Christmas tree, 0.3 m slot, coarse 3, 4 d periodic slab, refill at the top,

@@ -7,9 +7,10 @@ numbers in time steps; :func:`settle` runs it in dem_core and
 :func:`rom.engines.lammps.deck.settle_lines` writes the same protocol as LAMMPS commands.
 
 :class:`PackingProtocol` packs a bed to a measured bulk porosity as rigs are filled and
-compacted: the bed settles with its friction scaled up (a loose fill), then the friction is
-lowered in steps, each relaxed to rest, until the porosity reaches the target, and is raised
-back to the measured contact parameters for a last settle (:func:`pack`). Only the packing is
+compacted (:func:`pack`): a bed that settles looser than the target at the measured friction
+is compacted by lowering the friction in steps, each relaxed to rest, and the measured friction
+is then restored; a bed that settles denser is refilled with its friction scaled up (a looser
+fill, the fill scale bisected) and settled again at the measured friction. Only the packing is
 taken from the measurement; the contact parameters of the flow stay the measured ones.
 """
 
@@ -102,6 +103,8 @@ class PackingProtocol:
         Lowest friction scale tried [-]; below it the protocol gives up.
     relax_s : float
         Longest relaxation per compaction step [s] (it ends earlier at rest).
+    max_bisections : int
+        Most fills tried between a too dense and a too loose fill.
     """
 
     target_porosity: float
@@ -110,6 +113,7 @@ class PackingProtocol:
     step_ratio: float = 0.8
     min_scale: float = 0.02
     relax_s: float = 0.15
+    max_bisections: int = 4
 
     def __post_init__(self) -> None:
         if not 0.0 < self.target_porosity < 1.0:
@@ -120,6 +124,8 @@ class PackingProtocol:
             raise PackingError(f"step_ratio must lie in (0, 1), got {self.step_ratio}")
         if not self.fill_scales or any(not f > 0.0 for f in self.fill_scales):
             raise PackingError(f"fill_scales must be positive, got {self.fill_scales}")
+        if self.max_bisections < 0:
+            raise PackingError(f"max_bisections must be >= 0, got {self.max_bisections}")
         if not (0.0 < self.min_scale < min(self.fill_scales) and self.relax_s > 0.0):
             raise PackingError("min_scale must lie in (0, min(fill_scales)) and relax_s be > 0")
 
@@ -165,12 +171,14 @@ def pack(
     """Fill, compact and restore a bed to the protocol's target porosity.
 
     ``make_sim()`` builds a fresh bed (lattice above a closed gate); ``settle_protocol(sim)``
-    its settle protocol; ``porosity(sim)`` its bulk porosity. For each fill scale in turn the
-    bed settles with the scaled friction; a fill already denser than the target by more than
-    the tolerance is discarded for the next, looser one. Then the friction is lowered by
-    ``step_ratio`` per stage, each stage relaxed to rest (at most ``relax_s``), until the
-    porosity is at most ``target + tolerance``; the measured friction is then restored and the
-    bed settled once more.
+    its settle protocol; ``porosity(sim)`` its bulk porosity, always taken at the measured
+    friction. A fill settles with its friction scaled by ``f``, then settles again with the
+    measured friction restored (raising friction again does not loosen a bed, lowering it
+    compacts it). Fills are tried in the order of ``fill_scales``: a bed denser than the target
+    is redone with the next, looser fill; between a too dense and a too loose fill the fill
+    scale is bisected. A first fill looser than the target is compacted: the friction is
+    lowered by ``step_ratio`` per stage, each stage relaxed to rest (at most ``relax_s``), until
+    the porosity is at most ``target + tolerance``, and the measured friction restored.
 
     Raises
     ------
@@ -180,20 +188,42 @@ def pack(
     """
     target, tol = protocol.target_porosity, protocol.tolerance
     history: list[tuple[float, float]] = []
-    sim = None
-    for f in protocol.fill_scales:
+
+    def fill(f: float) -> tuple[dc.Simulation, float]:
         sim = make_sim()
         sim.set_friction_scale(f)
         settle(sim, settle_protocol(sim))
+        if f != 1.0:
+            sp = settle_protocol(sim)
+            sim.set_friction_scale(1.0)
+            sim.run_until_settled(sp.kinetic_energy_per_particle_J, sp.check_steps, sp.max_steps)
         eps = porosity(sim)
         history.append((f, eps))
-        if eps >= target - tol:
+        return sim, eps
+
+    dense_f = None
+    for f in protocol.fill_scales:
+        sim, eps = fill(f)
+        if abs(eps - target) <= tol:
+            return sim, PackingResult(eps, target, tol, f, 1.0, tuple(history), sim.time_s)
+        if eps > target:
             break
+        dense_f = f
     else:
         raise PackingError(
             f"the loosest fill (friction x {protocol.fill_scales[-1]:g}) packs at porosity "
             f"{eps:.4f}, below the target {target:.4f}: add a looser fill scale"
         )
+    if dense_f is not None:
+        # between a dense and a loose fill: bisect the fill scale
+        lo, hi = dense_f, f
+        for _ in range(protocol.max_bisections):
+            mid = 0.5 * (lo + hi)
+            sim, eps = fill(mid)
+            if abs(eps - target) <= tol:
+                break
+            lo, hi = (mid, hi) if eps < target else (lo, mid)
+        return sim, PackingResult(eps, target, tol, mid, 1.0, tuple(history), sim.time_s)
     sp = settle_protocol(sim)
     relax = max(1, round(protocol.relax_s / sim.dt))
     scale = f

@@ -10,6 +10,7 @@ post-processing (:mod:`fem_core.post`) and the Darcy-Forchheimer (Ergun) gas sol
 
 from fem_core.adapt import AdaptiveSolid, AdaptSettings, solve_solid_adaptive
 from fem_core.domain import CircleHole, Domain2D, PolygonHole, rectangle, tube_domain
+from fem_core.drag import fluidised_fraction
 from fem_core.errors import ConvergenceError
 from fem_core.gas import GasNumerics, GasProperties, GasResult, PackedBed, WallPorosity, solve_gas
 from fem_core.mesh import MeshOptions, SizeField, build_mesh, channel_mesh
@@ -44,6 +45,7 @@ __all__ = [
     "WallPorosity",
     "build_mesh",
     "channel_mesh",
+    "fluidised_fraction",
     "solve_gas",
     "solve_solid",
     "solve_solid_adaptive",

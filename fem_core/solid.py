@@ -58,7 +58,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from skfem import MeshTri
 
+from fem_core.anderson import anderson_update
 from fem_core.domain import OUTLET, TOP, Domain2D
+from fem_core.drag import same_mesh_basis, vertex_interpolator
 from fem_core.errors import ConvergenceError
 from fem_core.gas import GasResult
 from fem_core.mesh import MeshOptions, build_mesh
@@ -531,7 +533,7 @@ def solve_viscoplastic(
                 p_next = smooth(x[system.nu : system.nu + system.np_])
                 change = max(change, _rel_change(p_next, np.maximum(p_state, 0.0)))
                 p_y, p_y_f = yield_fields(p_next)
-            y = _anderson_update(
+            y = anderson_update(
                 y,
                 pack(targets(u, p_y, p_y_f, m_p), p_next),
                 ys,
@@ -587,39 +589,6 @@ _KRYLOV_RTOL = 1e-6
 _KRYLOV_FORCING = 1e-1
 #: Loosest relative residual of a linear solve.
 _KRYLOV_RTOL_MAX = 1e-3
-
-
-def _anderson_update(
-    y: np.ndarray,
-    g: np.ndarray,
-    ys: list[np.ndarray],
-    fs: list[np.ndarray],
-    depth: int,
-    damping: float,
-) -> np.ndarray:
-    """One step of Anderson mixing for the fixed point ``y = g(y)`` (type II, damped).
-
-    ``ys`` and ``fs`` hold the previous iterates and residuals ``g - y`` and are updated in
-    place. With ``depth = 0`` this is relaxed Picard ``y + damping (g - y)``.
-    """
-    f = g - y
-    ys.append(y.copy())
-    fs.append(f.copy())
-    if len(ys) > depth + 1:
-        ys.pop(0)
-        fs.pop(0)
-    step = y + damping * f
-    if depth == 0 or len(fs) < 2:
-        return step
-    d_f = np.array([fs[i + 1] - fs[i] for i in range(len(fs) - 1)]).T
-    d_y = np.array([ys[i + 1] - ys[i] for i in range(len(ys) - 1)]).T
-    gamma = np.linalg.lstsq(d_f, f, rcond=None)[0]
-    out = step - (d_y + damping * d_f) @ gamma
-    if not np.all(np.isfinite(out)):
-        ys.clear()
-        fs.clear()
-        return step
-    return out
 
 
 def _continuation(num: SolidNumerics, m_final: float, feedback: bool) -> list[tuple[float, bool]]:
@@ -748,10 +717,10 @@ def solve_solid(
         as the body force ``-grad p_gas`` (the drag of the interstitial gas, in the mixture
         momentum balance of Jackson 2000, The Dynamics of Fluidized Particles, ch. 2), and the
         starting yield pressure is the effective lithostatic ``rho_b g (z_top - z) - p_gas``.
-        Check :func:`fluidised_fraction` first: where the upward drag exceeds the weight the
-        bed is fluidised; there the drag on the solid is capped at the weight (the dense phase
-        at incipient fluidisation, the excess gas in bubbles), so the yield pressure vanishes
-        but the solid is not blown upwards.
+        Check :func:`fem_core.drag.fluidised_fraction` first: where the upward drag exceeds the
+        weight the bed is fluidised; there the drag on the solid is capped at the weight (the
+        dense phase at incipient fluidisation, the excess gas in bubbles), so the yield
+        pressure vanishes but the solid is not blown upwards.
 
     Returns
     -------
@@ -798,7 +767,7 @@ def solve_solid(
 
     body_force, initial = weight, lithostatic
     if gas is not None:
-        basis = _same_mesh_basis(gas, mesh)
+        basis = same_mesh_basis(gas, mesh)
         drag = -np.asarray(basis.interpolate(gas.pressure).grad)  # (2, ne, nq)
         # Where the upward drag exceeds the weight the dense phase stays at incipient
         # fluidisation and the excess gas bypasses it (two-phase theory, Toomey & Johnstone
@@ -808,7 +777,7 @@ def solve_solid(
             drag[:, over] *= rho_g / drag[1, over]
         body_force = weight(np.asarray(basis.global_coordinates())) + drag
 
-        p_gas_at = _vertex_interpolator(mesh, gas.pressure[gas.basis.nodal_dofs[0]])
+        p_gas_at = vertex_interpolator(mesh, gas.pressure[gas.basis.nodal_dofs[0]])
 
         def initial(x):
             return lithostatic(x) - p_gas_at(x)
@@ -826,57 +795,3 @@ def solve_solid(
         velocity_scale_m_s=descent,
         initial_velocity=initial_velocity,
     )
-
-
-def _vertex_interpolator(mesh: MeshTri, values: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
-    """Linear interpolation of vertex values at points (2, ...); the nearest vertex outside.
-
-    Boundary quadrature points can fall a round-off outside the triangulation.
-    """
-    from matplotlib.tri import LinearTriInterpolator, Triangulation
-    from scipy.spatial import cKDTree
-
-    interp = LinearTriInterpolator(Triangulation(mesh.p[0], mesh.p[1], mesh.t.T), values)
-    tree = cKDTree(mesh.p.T)
-
-    def at(x: np.ndarray) -> np.ndarray:
-        pts = np.asarray(x, dtype=float).reshape(2, -1)
-        out = np.ma.filled(interp(pts[0], pts[1]).astype(float), np.nan)
-        bad = ~np.isfinite(out)
-        if bad.any():
-            out[bad] = values[tree.query(pts[:, bad].T)[1]]
-        return out.reshape(np.shape(x)[1:])
-
-    return at
-
-
-def _same_mesh_basis(gas: GasResult, mesh: MeshTri):
-    """A P2 basis of the gas pressure at the solid's quadrature points (same mesh required)."""
-    from skfem import Basis, ElementTriP2
-
-    from fem_core.stokes import INTORDER
-
-    same = gas.mesh.p.shape == mesh.p.shape and gas.mesh.t.shape == mesh.t.shape
-    if not (same and np.array_equal(gas.mesh.t, mesh.t) and np.allclose(gas.mesh.p, mesh.p)):
-        raise ValueError("the gas solve must use the solid's mesh (same domain and mesh options)")
-    return Basis(mesh, ElementTriP2(), intorder=INTORDER)
-
-
-def fluidised_fraction(
-    gas: GasResult, bulk_density_kg_m3: float, gravity_m_s2: float = G_STANDARD
-) -> tuple[float, float]:
-    """Area fraction where the upward gas drag reaches the bed weight, and the largest ratio.
-
-    The drag per bed volume is ``-grad p_gas``; the bed is fluidised where its upward component
-    reaches the weight ``rho_b g`` (incipient fluidisation, Kunii & Levenspiel 1991, Fluidization
-    Engineering, ch. 3). Returns ``(fraction, max(-dp/dz / (rho_b g)))``.
-    """
-    from skfem import Basis, ElementTriP2
-
-    from fem_core.stokes import INTORDER
-
-    basis = Basis(gas.mesh, ElementTriP2(), intorder=INTORDER)
-    up = -np.asarray(basis.interpolate(gas.pressure).grad)[1]
-    ratio = up / (bulk_density_kg_m3 * gravity_m_s2)
-    dx = np.asarray(basis.dx)
-    return float(np.sum(dx * (ratio >= 1.0)) / np.sum(dx)), float(ratio.max())

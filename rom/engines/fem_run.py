@@ -226,6 +226,7 @@ def run_fem(
         When the solver does not converge (with the residual history).
     """
     from fem_core import GasNumerics, MeshOptions, SolidNumerics, solve_gas, solve_solid
+    from fem_core.drag import fluidised_fraction
     from fem_core.errors import FluidisationError
     from fem_core.post import (
         VelocityEvaluator,
@@ -235,7 +236,6 @@ def run_fem(
         residence_times,
         stagnant_fraction,
     )
-    from fem_core.solid import fluidised_fraction
     from rom.engines.fem_bridge import fem_inputs
 
     if yield_pressure not in YIELD_PRESSURES:

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from fem_core.domain import GAS_INLET, OUTLET, TOP, WALL, Domain2D
+from fem_core.drag import fluidised_fraction
 from fem_core.gas import (
     GasNumerics,
     GasProperties,
@@ -17,7 +18,7 @@ from fem_core.gas import (
 )
 from fem_core.mesh import MeshOptions
 from fem_core.rheology import BinghamPapanastasiou
-from fem_core.solid import SolidNumerics, SolidParams, fluidised_fraction, solve_solid
+from fem_core.solid import SolidNumerics, SolidParams, solve_solid
 
 WIDTH, HEIGHT, INLET = 0.2, 0.6, 0.05
 RHO_B, G = 1000.0, 9.80665
@@ -54,9 +55,7 @@ def test_solid_pressure_is_the_effective_weight(tmp_path, ratio: float) -> None:
     )
     num = SolidNumerics(mesh=MeshOptions(0.04), cache_dir=str(tmp_path))
     gas = gas_for(ratio, str(tmp_path)) if ratio > 0.0 else None
-    result = solve_solid(
-        column(), params, num, mesh=None if gas is None else gas.mesh, gas=gas
-    )
+    result = solve_solid(column(), params, num, mesh=None if gas is None else gas.mesh, gas=gas)
     z = np.array([0.3, 0.4, 0.5])
     p = result.system.pb.probes(np.vstack([0 * z, z])) @ result.pressure
     expected = (1.0 - ratio) * RHO_B * G * (HEIGHT - z)

@@ -145,6 +145,7 @@ def solve(
 ) -> None:
     """Solve the steady descent (and the gas flow) of a shaft case."""
     from fem_core import ConvergenceError
+    from fem_core.errors import FluidisationError, ProblemSizeError
     from rom.engines.fem_run import DEFAULT_MAX_DOFS, run_fem
     from rom.reporting.files import write_fem_run
 
@@ -177,6 +178,8 @@ def solve(
             adapt=adapt,
             max_dofs=max_dofs,
         )
+    except (FluidisationError, ProblemSizeError):
+        raise  # typed toolkit errors: the root group prints them on one line, exit 2
     except ValueError as err:
         raise click.UsageError(str(err)) from err
     except ConvergenceError as err:

@@ -86,13 +86,17 @@ def test_bad_options_exit_2(tmp_path, args) -> None:
 
 
 def test_clay_at_1200_m3_h_is_refused_naming_fluidisation(tmp_path) -> None:
+    """Through the root command: one line on stderr, exit 2."""
+    from rom.cli.main import cli
+
     res = CliRunner().invoke(
-        fem,
-        ["solve", "--material", "clay", "--gas-flow", "1200", "--mesh-size", "0.1",
+        cli,
+        ["fem", "solve", "--material", "clay", "--gas-flow", "1200", "--mesh-size", "0.1",
          "--out", str(tmp_path / "x")],
     )  # fmt: skip
     assert res.exit_code == 2, res.output
     assert "fluidises" in res.output and "clay" in res.output
+    assert res.output.strip().count("\n") == 0 and "Traceback" not in res.output
     assert not (tmp_path / "x" / "summary.json").exists()
 
 
@@ -100,8 +104,7 @@ def test_clay_at_1200_m3_h_is_refused_naming_fluidisation(tmp_path) -> None:
     ("args", "needle"),
     [
         (["--mesh-size", "0.001"], "outside [0.005, 0.5]"),
-        (["--mesh-size", "0.005"], "above the cap of 100,000"),
-        (["--mesh-size", "0.05", "--max-dofs", "2000"], "--max-dofs"),
+        (["--max-dofs", "10"], "--max-dofs"),
         (["--discharge", "-1"], "--discharge"),
         (["--material", "wood_15"], "--opening and --discharge"),
     ],
@@ -110,6 +113,18 @@ def test_size_caps_and_operating_point_options(tmp_path, args, needle) -> None:
     res = CliRunner().invoke(fem, ["solve", *args, "--out", str(tmp_path / "x")])
     assert res.exit_code == 2, res.output
     assert needle in res.output
+
+
+@pytest.mark.parametrize(
+    "args", [["--mesh-size", "0.005"], ["--mesh-size", "0.05", "--max-dofs", "2000"]]
+)
+def test_the_unknowns_cap_is_one_line_naming_the_cap(tmp_path, args) -> None:
+    from rom.cli.main import cli
+
+    res = CliRunner().invoke(cli, ["fem", "solve", *args, "--out", str(tmp_path / "x")])
+    assert res.exit_code == 2, res.output
+    assert "above the cap" in res.output and "--max-dofs" in res.output
+    assert res.output.strip().count("\n") == 0
 
 
 def test_material_runs_at_its_own_operating_point(tmp_path) -> None:

@@ -150,3 +150,41 @@ def test_material_runs_at_its_own_operating_point(tmp_path) -> None:
         and summary["min_mean_stress_Pa"] < 0.0
         or (summary["tensile_fraction"] == 0.0)
     )
+
+
+def test_non_finite_statistics_are_null_and_flagged(tmp_path) -> None:
+    """A statistic that is not finite (e.g. residence-time quantiles when no tracer arrives)
+    is written as JSON null and its key listed in ``non_finite``, never as a number."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from rom.case.defaults import demonstrator_case
+    from rom.engines.fem_run import FemRun
+    from rom.provenance import write_json
+    from rom.reporting.files import fem_summary
+
+    solid = SimpleNamespace(iterations=3, dofs=10, wall_s=0.1, plateau=None)
+    run = FemRun(
+        levels=(("level_1", 1.0),),
+        x_m=np.array([0.0, 0.025]),
+        profiles_m_s=np.array([[0.01, np.nan]]),
+        discharge_m3_s=3e-3,
+        discharge_source="operating point",
+        level_flux_m3_s={"level_1": 3e-3},
+        continuity_error=0.0,
+        rtd_mean_s=float("inf"),
+        rtd_cv=float("nan"),
+        rtd_arrived_fraction=0.0,
+        stagnant_fraction=0.1,
+        profiles_front_plate_m_s=np.array([[0.01, np.nan]]),
+        solid=solid,
+    )
+    summary = fem_summary(demonstrator_case(), run, "solved")
+    assert {"rtd_mean_s", "rtd_cv", "rtd_p10_s"} <= set(summary["non_finite"])
+    assert "continuity_error" not in summary["non_finite"]
+    path = write_json(tmp_path / "s.json", summary)
+    text = path.read_text()
+    assert "Infinity" not in text and "NaN" not in text
+    loaded = json.loads(text)
+    assert loaded["rtd_mean_s"] is None and loaded["profiles"]["level_1"]["v_m_s"][1] is None

@@ -203,3 +203,25 @@ def test_packing_protocol_reaches_a_target_between_loose_and_frictionless_beds()
     # a target looser than the loosest fill cannot be reached: a typed error says why
     with pytest.raises(PackingError, match="loosest fill"):
         pack(_small_bed, protocol, porosity, PackingProtocol(0.9, fill_scales=(1.0,)))
+
+
+def test_packing_protocol_refills_looser_where_the_measured_friction_packs_too_dense():
+    """A target looser than the plain settle: the bed is refilled with more friction and its
+    porosity, taken after the measured friction is restored, is looser than the plain one."""
+    from rom.engines.dem_tube import bed_porosity
+    from rom.engines.settle import PackingProtocol, pack
+
+    def porosity(sim):
+        return bed_porosity(sim, _R_SMALL_TUBE, 0.01)
+
+    def protocol(sim):
+        return SettleProtocol.for_bed(sim.array("mass"), 0.01, sim.dt, max_s=1.0)
+
+    plain = _small_bed()
+    settle(plain, protocol(plain))
+    loose = porosity(plain)
+    proto = PackingProtocol(loose + 0.02, fill_scales=(1.0, 4.0), max_bisections=1)
+    sim, res = pack(_small_bed, protocol, porosity, proto)
+    assert res.fill_scale > 1.0 and res.compaction_scale == 1.0
+    assert res.porosity > loose + 0.005
+    np.testing.assert_array_equal(sim.array("pp_law"), _small_bed().array("pp_law"))

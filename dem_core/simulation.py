@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from ._kernels import diagnostics as k_diag
 from ._kernels import neighbors as k_nbr
 from ._kernels import step as k_step
 from ._kernels.contact import GN, KN, LAW_SIZE, MU, MUR, RESTITUTION
@@ -540,7 +541,7 @@ class Simulation:
     def contacts(self) -> ContactCount:
         """Touching pairs and wall contacts of the current state."""
         s = self._s
-        p, w = k_step.count_contacts(
+        p, w = k_diag.count_contacts(
             s["x"],
             s["radius"],
             s["alive"],

@@ -1,4 +1,4 @@
-"""Diagnostics of a state (not in the time loop): wall loads, solid fraction on a grid."""
+"""Diagnostics of a state (not in the time loop): wall loads, contact counts, solid fraction."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 
 from ._jit import jit
 from .contact import contact_force, law_tuple, wall_geometry, wall_shadowed
-from .neighbors import MOBILE
+from .neighbors import FIXED, MOBILE, min_image
 
 
 @jit
@@ -201,3 +201,56 @@ def solid_fraction(x, radius, use, lo, cell, shape, m):
                     if 0 <= g2 < n2 and cnt[c0, c1, c2] > 0:
                         vol[g0, g1, g2] += v_sphere * cnt[c0, c1, c2] / total
     return vol / (cell[0] * cell[1] * cell[2])
+
+
+@jit
+def count_contacts(x, radius, alive, row, nbr, wmask, wall_kind, wall_f, wall_active, pbox):
+    """Numbers of touching pairs (centre distance < r_i + r_j) and of wall contacts.
+
+    A contact with a fixed (rough-wall) particle counts as a wall contact; a wall contact that
+    another wall repeats (``contact.wall_shadowed``) is counted once.
+    """
+    n = x.shape[0]
+    npair = 0
+    nwall = 0
+    for i in range(n):
+        if not alive[i]:
+            continue
+        for k in range(row[i], row[i + 1]):
+            j = nbr[k]
+            d2 = 0.0
+            for a in range(3):
+                d = x[i, a] - x[j, a]
+                if pbox[0, a] > 0.0:
+                    d = min_image(d, pbox[0, a])
+                d2 += d * d
+            rs = radius[i] + radius[j]
+            if d2 < rs * rs:
+                if alive[i] == FIXED or alive[j] == FIXED:
+                    nwall += 1  # a rough-wall particle is part of a wall
+                else:
+                    npair += 1
+        m = wmask[i]
+        for wl in range(wall_kind.shape[0]):
+            if (m >> wl) & 1 and wall_active[wl]:
+                d = wall_geometry(wall_kind[wl], wall_f, wl, x[i, 0], x[i, 1], x[i, 2], radius[i])
+                if d[0] > 0.0 and not (
+                    (m & (m - 1)) != 0
+                    and wall_shadowed(
+                        wall_kind,
+                        wall_f,
+                        wall_active,
+                        m,
+                        wl,
+                        x[i, 0],
+                        x[i, 1],
+                        x[i, 2],
+                        radius[i],
+                        d[0],
+                        d[1],
+                        d[2],
+                        d[3],
+                    )
+                ):
+                    nwall += 1
+    return npair, nwall

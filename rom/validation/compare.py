@@ -459,8 +459,9 @@ def calibrate_fem(
     bounded least squares (scipy ``least_squares``, trust region reflective) from the best point
     seen; the best evaluated point is returned. A FEM solve that does not converge counts as a
     large misfit (it is recorded in ``failed_solves``), so the fit steers away from it instead
-    of stopping. ``yield_pressure`` as in :func:`fem_profiles`; with ``"lithostatic"`` the
-    friction angle only scales the viscosity and is flagged as not identifiable.
+    of stopping. ``yield_pressure`` as in :func:`fem_profiles`; with ``"lithostatic"`` and
+    walls whose traction scales with sin(phi) (Navier slip-layer walls) the friction angle only
+    scales the viscosity and is flagged as not identifiable; Coulomb walls make it identifiable.
     """
     from scipy.optimize import least_squares
 

@@ -90,9 +90,10 @@ def test_fem_against_itself_and_written_outputs(tmp_path):
 @pytest.mark.parametrize("yield_pressure", ["lithostatic", "solved"])
 def test_calibration_recovers_a_known_rheology(yield_pressure):
     """A FEM run with a changed regularisation and wall friction is the target: the fit finds it.
-    With the lithostatic yield pressure the friction angle only scales the yield stress (and
-    with it the viscosity) uniformly, which leaves a flow of imposed flux unchanged: it is
-    flagged as not identifiable; with the solved pressure it shapes the flow and is not."""
+    The friction angle is identifiable with either yield pressure: the Coulomb walls carry
+    mu_w sigma_n, which does not scale with sin(phi), so phi changes the ratio of wall to bulk
+    strength (with the former slip-layer walls, whose traction scaled with sin(phi) too, the
+    lithostatic yield pressure left phi unidentifiable)."""
     case = demonstrator_case()
     truth = with_rheology(case, papanastasiou_m_s=60.0, **{WALL_FRICTION_FIELD: math.radians(30.0)})
     target = fem_profiles(truth, mesh_size_m=COARSE, yield_pressure=yield_pressure)
@@ -103,10 +104,7 @@ def test_calibration_recovers_a_known_rheology(yield_pressure):
     assert cal.error_after < 0.2 * cal.error_before
     assert 30.0 < cal.parameters["papanastasiou"] < 120.0
     assert math.radians(25.0) < cal.parameters["wall_friction"] < math.radians(35.0)
-    if yield_pressure == "lithostatic":
-        assert cal.not_identifiable == ("friction_angle",)
-    else:
-        assert cal.not_identifiable == ()
+    assert cal.not_identifiable == ()
 
 
 def test_calibration_refuses_bad_requests():

@@ -17,6 +17,7 @@ taken from the measurement; the contact parameters of the flow stay the measured
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -105,6 +106,9 @@ class PackingProtocol:
         Longest relaxation per compaction step [s] (it ends earlier at rest).
     max_bisections : int
         Most fills tried between a too dense and a too loose fill.
+    strict : bool
+        Raise :class:`PackingError` where the target cannot be reached; otherwise (default)
+        warn and go on with the closest bed reached, its ``PackingResult.reached`` False.
     """
 
     target_porosity: float
@@ -114,6 +118,7 @@ class PackingProtocol:
     min_scale: float = 0.02
     relax_s: float = 0.15
     max_bisections: int = 4
+    strict: bool = False
 
     def __post_init__(self) -> None:
         if not 0.0 < self.target_porosity < 1.0:
@@ -155,6 +160,7 @@ class PackingResult:
             "porosity": self.porosity,
             "target_porosity": self.target_porosity,
             "tolerance": self.tolerance,
+            "reached": self.reached,
             "fill_friction_scale": self.fill_scale,
             "compaction_friction_scale": self.compaction_scale,
             "stages": [{"friction_scale": f, "porosity": e} for f, e in self.history],
@@ -183,8 +189,8 @@ def pack(
     Raises
     ------
     PackingError
-        If even the loosest fill is denser than the target, or the lowest friction scale
-        leaves it looser.
+        With ``protocol.strict``, if even the loosest fill is denser than the target, or the
+        lowest friction scale leaves it looser (otherwise a warning, and the closest bed).
     """
     target, tol = protocol.target_porosity, protocol.tolerance
     history: list[tuple[float, float]] = []
@@ -210,10 +216,14 @@ def pack(
             break
         dense_f = f
     else:
-        raise PackingError(
+        msg = (
             f"the loosest fill (friction x {protocol.fill_scales[-1]:g}) packs at porosity "
             f"{eps:.4f}, below the target {target:.4f}: add a looser fill scale"
         )
+        if protocol.strict:
+            raise PackingError(msg)
+        warnings.warn(f"packing target missed: {msg}", stacklevel=2)
+        return sim, PackingResult(eps, target, tol, f, 1.0, tuple(history), sim.time_s)
     if dense_f is not None:
         # between a dense and a loose fill: bisect the fill scale
         lo, hi = dense_f, f
@@ -230,10 +240,14 @@ def pack(
     while eps > target + tol:
         scale *= protocol.step_ratio
         if scale < protocol.min_scale:
-            raise PackingError(
+            msg = (
                 f"friction x {scale / protocol.step_ratio:.3g} still packs at porosity "
                 f"{eps:.4f}, above the target {target:.4f}: the friction lever is exhausted"
             )
+            if protocol.strict:
+                raise PackingError(msg)
+            warnings.warn(f"packing target missed: {msg}", stacklevel=2)
+            break
         sim.set_friction_scale(scale)
         sim.run_until_settled(sp.kinetic_energy_per_particle_J, sp.check_steps, relax)
         eps = porosity(sim)

@@ -202,7 +202,11 @@ def test_packing_protocol_reaches_a_target_between_loose_and_frictionless_beds()
     np.testing.assert_array_equal(sim.array("pp_law"), _small_bed().array("pp_law"))
     # a target looser than the loosest fill cannot be reached: a typed error says why
     with pytest.raises(PackingError, match="loosest fill"):
-        pack(_small_bed, protocol, porosity, PackingProtocol(0.9, fill_scales=(1.0,)))
+        pack(_small_bed, protocol, porosity, PackingProtocol(0.9, fill_scales=(1.0,), strict=True))
+    # not strict: a warning, and the bed reached, marked as missing the target
+    with pytest.warns(UserWarning, match="packing target missed"):
+        _, missed = pack(_small_bed, protocol, porosity, PackingProtocol(0.9, fill_scales=(1.0,)))
+    assert not missed.reached and missed.as_dict()["reached"] is False
 
 
 def test_packing_protocol_refills_looser_where_the_measured_friction_packs_too_dense():

@@ -62,6 +62,12 @@ def _demonstrator_doc() -> dict:
     return tomllib.loads(demonstrator_case().to_toml())
 
 
+def _demonstrator_toml() -> str:
+    from rom.case.defaults import demonstrator_case
+
+    return demonstrator_case().to_toml()
+
+
 def _numeric_paths(doc: object, prefix: tuple = ()) -> list[tuple]:
     out: list[tuple] = []
     if isinstance(doc, dict):
@@ -126,6 +132,16 @@ def case_items() -> list[Item]:
             "latin1", (CORPUS / "case_latin1.toml").read_bytes(), "case.toml: not UTF-8"
         ),
         _case_text_item("syntax", "name = \n[geometry\n", "TOML"),
+        # a missing discharge is refused, never replaced by a Beverloo estimate
+        _case_text_item(
+            "missing-discharge",
+            "\n".join(
+                line
+                for line in _demonstrator_toml().splitlines()
+                if not line.startswith("discharge_rate_m3_s = 0")
+            ),
+            "discharge",
+        ),
         _case_text_item("unknown-top-key", 'name = "x"\nbogus = 1\n'),
         _case_text_item("geometry-not-table", 'name = "x"\ngeometry = 3\n'),
         _case_text_item("material-list", 'name = "x"\nmaterial = [1, 2]\n'),
@@ -948,6 +964,19 @@ def group_items() -> list[Item]:
         _cmd("fem-material", "fem", "solve", "--material", "unobtainium", "--out", "{tmp}/o"),
         _cmd("fem-opening-neg", "fem", "solve", "--opening", "-1", "--out", "{tmp}/o"),
         _cmd("fem-case-latin1", "fem", "solve", "--case", "{latin1}", "--out", "{tmp}/o"),
+        _cmd("fem-mesh-too-fine", "fem", "solve", "--mesh-size", "0.001", "--out", "{tmp}/o"),
+        _cmd(
+            "fem-over-dof-cap",
+            "fem",
+            "solve",
+            "--mesh-size",
+            "0.01",
+            "--max-dofs",
+            "1000",
+            "--out",
+            "{tmp}/o",
+            phrase="--max-dofs",
+        ),
         _cmd(
             "dem-tube-material",
             "dem",

@@ -45,7 +45,7 @@ from rom.validation.compare import (
 @click.option(
     "--parameters",
     "cal_params",
-    default="papanastasiou,wall_slip",
+    default="papanastasiou,wall_friction",
     show_default=True,
     help=f"Comma-separated calibration parameters, of {sorted(CALIBRATION_PARAMETERS)}.",
 )

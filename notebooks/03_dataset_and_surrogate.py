@@ -21,7 +21,7 @@ from rom.sweeps.spec import parse_spec
 SMOKE = os.environ.get("SHAFTROM_SMOKE") == "1"
 OUT = Path(os.environ.get("SHAFTROM_NOTEBOOK_OUT", "runs/notebooks"))
 OUT.mkdir(parents=True, exist_ok=True)
-N = 10 if SMOKE else 48
+N = 12 if SMOKE else 48
 MESH = 0.12 if SMOKE else 0.07
 
 SPEC = f"""

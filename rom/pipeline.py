@@ -586,7 +586,7 @@ def _sections(
                     ", ".join(f"{k}={v:.4g}" for k, v in o.params.items()),
                     ", ".join(f"{v:.4g}" for v in o.surrogate),
                     ", ".join(f"{v:.4g}" for v in (o.solver or [])),
-                    "yes" if o.agrees else "no",
+                    "unverified" if o.solver_error else ("yes" if o.agrees else "no"),
                 )
             )
     s.append(

@@ -540,7 +540,7 @@ def optimise_cmd(
                     o.surrogate[k],
                     f"[{o.interval[k][0]:.4g}, {o.interval[k][1]:.4g}]",
                     (o.solver or [float("nan")])[k],
-                    "yes" if o.agrees else "NO",
+                    "unverified" if o.solver_error else ("yes" if o.agrees else "NO"),
                 )
             )
     click.echo(table(("optimum", "objective", "surrogate", "interval", "solver", "agree"), rows))

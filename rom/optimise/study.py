@@ -140,6 +140,8 @@ class Optimum:
     agrees: bool | None = None
     dp: float | None = None
     feasible_solver: bool | None = None
+    #: why the full solver gave no result at this optimum (then it is unverified)
+    solver_error: str | None = None
 
 
 @dataclass
@@ -401,7 +403,13 @@ def optimise(
         )
         _plots(study, goal, out, rnd)
         verdict = "agrees with" if agree else "disagrees with"
-        log(f"round {rnd}: {len(optima)} optimum/optima verified; solver {verdict} the surrogate")
+        failed = [o for o in optima if o.solver_error is not None]
+        log(
+            f"round {rnd}: {len(optima) - len(failed)} optimum/optima verified; "
+            f"solver {verdict} the surrogate"
+        )
+        for o in failed:
+            log(f"  unverified (the solver failed there): {o.params}: {o.solver_error}")
         result.optima = optima
         if agree:
             result.converged = True
@@ -467,7 +475,12 @@ def _verify(model: Surrogate, prob: _Problem, optima: list[Optimum]) -> list[tup
     for o in optima:
         point = {**prob.fixed, **o.params}
         case = spec.case_for(point)
-        sol = solver.solve(case, numerics, seed=0).values
+        try:
+            sol = solver.solve(case, numerics, seed=0).values
+        except Exception as exc:  # noqa: BLE001 - a solver failure leaves this optimum unverified
+            o.solver_error = f"{type(exc).__name__}: {exc}"
+            o.agrees = None
+            continue
         vals = objective_values(
             prob.goal, {k: v[None, ...] for k, v in sol.items()}, prob.level_index, prob.names
         )[0]

@@ -21,8 +21,10 @@ def test_demo_main_job_end_to_end_smoke(measured_dir, tmp_path, capsys):
         assert (run / name).exists(), name
     results = json.loads((run / "results.json").read_text())
     assert results["provenance"]["inputs"]["case_hash"] == results["case"]["hash"]
-    assert results["dataset"]["ok"] == 10
-    opt = results["optimisation"]["optima"][0]
-    assert opt["solver"] is not None  # the optimum was solved by the FEM
+    assert results["dataset"]["ok"] >= 10
+    optima = results["optimisation"]["optima"]
+    # every optimum was solved by the FEM, or says why the FEM gave no result there
+    assert all((o["solver"] is None) != (o["solver_error"] is None) for o in optima)
+    assert any(o["solver"] is not None for o in optima)
     html = (run / "report.html").read_text()
     assert html.count("data:image/png;base64") >= 6

@@ -38,7 +38,12 @@ def tiny_case(opening_m: float = 0.30) -> Case:
         cylinders=(Cylinder(-0.13, 0.45, 0.06), Cylinder(0.13, 0.45, 0.06)),
         christmas_tree=ChristmasTree(0.06, 0.08, 0.10), level_offset_m=0.05, gas_inlets=(),
     )  # fmt: skip
-    return Case("tiny_shaft", geo, builtin_material("dr_pellet"), OperatingPoint(opening_m))
+    return Case(
+        "tiny_shaft",
+        geo,
+        builtin_material("dr_pellet"),
+        OperatingPoint(opening_m, discharge_model="beverloo_slot"),
+    )
 
 
 def _outside(geo: ShaftGeometry, x: np.ndarray) -> np.ndarray:

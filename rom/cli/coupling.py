@@ -11,6 +11,7 @@ from pathlib import Path
 
 import click
 
+from rom.cli.dem import bed_options
 from rom.provenance import write_json
 
 #: seconds per hour, for the m3/h options
@@ -55,20 +56,7 @@ def _material_options(f):
             default=None,
             help="Material whose DEM contact parameters to use (wood_15: wood_12).",
         ),
-        click.option(
-            "--packing",
-            type=click.Choice(["measured", "settle"]),
-            default="measured",
-            show_default=True,
-            help="Pack the bed to the measured bulk porosity, or only settle it.",
-        ),
-        click.option(
-            "--rolling-unit",
-            type=click.Choice(["coefficient", "length"]),
-            default="coefficient",
-            show_default=True,
-            help="How the measured rolling resistance is read.",
-        ),
+        bed_options,
         click.option("--threads", type=click.IntRange(min=1), default=1, show_default=True),
         click.option("--seed", type=int, default=0, show_default=True),
         click.option(
@@ -137,7 +125,7 @@ def tube(
     n_radial: int,
     measured_dir: Path | None,
 ) -> None:
-    """Pressure drop per metre of a settled DEM packing in the 300 mm tube, air upwards."""
+    """Pressure drop per metre of a DEM packing in the 300 mm tube, air upwards."""
     from rom.case import CaseError
     from rom.case.defaults import tube_case
     from rom.engines.coupling import CouplingError, CouplingSettings, tube_pressure_drop

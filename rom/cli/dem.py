@@ -22,6 +22,32 @@ def dem_reduction_options(f):
     return f
 
 
+def bed_options(f):
+    """The tube-bed options shared by ``dem tube`` and the ``coupling`` commands:
+    ``--packing``, ``--rolling-unit``."""
+    for opt in reversed(_BED_OPTIONS):
+        f = opt(f)
+    return f
+
+
+_BED_OPTIONS = [
+    click.option(
+        "--packing",
+        type=click.Choice(["measured", "settle"]),
+        default="measured",
+        show_default=True,
+        help="Pack the bed to the measured bulk porosity, or only settle it.",
+    ),
+    click.option(
+        "--rolling-unit",
+        type=click.Choice(["coefficient", "length"]),
+        default="coefficient",
+        show_default=True,
+        help="How the measured rolling resistance is read.",
+    ),
+]
+
+
 _REDUCTION_OPTIONS = [
     click.option(
         "--depth-d",
@@ -185,20 +211,7 @@ def bench(case: str, n: int, steps: int, threads: int, cache_dir: Path, json_pat
     required=True,
     help="Output file.",
 )
-@click.option(
-    "--packing",
-    type=click.Choice(["measured", "settle"]),
-    default="measured",
-    show_default=True,
-    help="Pack the bed to the measured bulk porosity, or only settle it.",
-)
-@click.option(
-    "--rolling-unit",
-    type=click.Choice(["coefficient", "length"]),
-    default="coefficient",
-    show_default=True,
-    help="How the measured rolling resistance is read.",
-)
+@bed_options
 def tube(
     material: str,
     orifice_m: float,
